@@ -1,0 +1,39 @@
+# sclerp_mpc_ros parameters, one file for the four nodes and `sclerp-mpc simulate`.
+# Vectors are [vx, vy, vz, wx, wy, wz] (base frame, m/s and rad/s and their derivatives).
+# Limits are per-axis box bounds: the Franka Panda magnitude limits divided by sqrt(3)
+# (rounded down), which guarantees |v| <= 1.7 m/s, |w| <= 2.5 rad/s, and so on.
+
+keypoint_planner:
+  ros__parameters:
+    base_frame: panda_link0  # frame of keypoints, path and poses
+    sample_period: 0.009  # path sample period [s], equal to mpc.period
+    nominal_linear_speed: 0.5  # TCP speed [m/s] that times a keypoint segment without a duration
+    nominal_angular_speed: 1.0  # rotation speed [rad/s] that times a segment without a duration
+
+mpc:
+  ros__parameters:
+    base_frame: panda_link0  # frame of twists and poses
+    period: 0.009  # MPC period [s]
+    control_horizon: 10  # nc, control moves
+    prediction_horizon: 50  # np, predicted steps (>= nc)
+    twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]  # per-axis |twist| bound [vx vy vz wx wy wz] in m/s, rad/s (default: Panda magnitude limit / sqrt(3))
+    acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]  # per-axis |acceleration| bound in m/s^2, rad/s^2 (magnitude / sqrt(3))
+    jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]  # per-axis |jerk| bound in m/s^3, rad/s^3 (magnitude / sqrt(3))
+    twist_weight: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # Q: weight of twist tracking (eq:cost)
+    pose_weight: [1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0]  # weight of the pose-correction term (pose error to the path)
+    jerk_rate_weight: [1e-08, 1e-08, 1e-08, 1e-08, 1e-08, 1e-08]  # R: weight of the jerk increments
+    solver: daqp  # QP solver
+
+kinematic_controller:
+  ros__parameters:
+    base_frame: panda_link0  # frame of poses
+    period: 0.001  # control period [s]
+    gain: 50.0  # K of eq:inner_control_law [1/s]
+    tcp_frame: panda_hand_tcp  # controlled frame of the URDF
+    feedforward: true  # add the desired twist as feed-forward
+
+fake_panda:
+  ros__parameters:
+    period: 0.001  # integration period [s]
+    initial_positions: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # joint positions at start [rad]
+    reflex: false  # stop like the real arm when a limit is violated

@@ -1,0 +1,356 @@
+"""
+Unit dual quaternions for rigid motions: algebra, screw log/exp, Hamilton operators.
+
+Conventions (shared/CONVENTIONS.md):
+
+* a quaternion is ``[w, x, y, z]``; a dual quaternion ``x = r + eps d`` is the 8-vector
+  ``vec8(x) = [r_w, r_x, r_y, r_z, d_w, d_x, d_y, d_z]``; a pose is ``x = r + eps 1/2 p r``;
+* ``x`` and ``-x`` are the same pose; before a logarithm the sign is chosen so that
+  ``r_w >= 0`` (the shorter rotation);
+* ``log`` and ``exp`` are the screw maps: for a rotation angle theta in [0, pi], dual angle
+  ``theta + eps d`` and screw axis ``l + eps m``, ``log x = 1/2 (theta l + eps (d l + theta m))``.
+  ``vec6(2 log x) = [omega; v]`` equals Pinocchio's ``log6`` (angular, linear) of the same
+  transform, and ``exp`` matches ``exp6``;
+* the integration twist (base frame) is ``xi = omega + eps (p_dot + p x omega)``, so that
+  ``x_dot = 1/2 xi x`` and ``x[i] = exp(dt xi / 2) x[i-1]`` for a constant twist (eq:error).
+
+Every function accepts a single element (shape ``(8,)`` / ``(4,)`` / ``(3,)``) or a stack of
+them (leading axes broadcast), so that the planner can sample a whole path in one call.
+Quaternions in ``[x, y, z, w]`` order exist only at the ROS and Pinocchio boundary, through
+:func:`from_position_quaternion_xyzw` and :func:`to_position_quaternion_xyzw`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# Below this rotation angle [rad] the screw maps switch to their Taylor series.
+_SMALL_ANGLE = 1e-3
+
+C8 = np.diag([1.0, -1.0, -1.0, -1.0, 1.0, -1.0, -1.0, -1.0])
+"""Conjugation matrix: ``vec8(x*) = C8 vec8(x)``."""
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+"""The identity pose ``1``."""
+
+
+# --------------------------------------------------------------------------- quaternions
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions ``[w, x, y, z]`` (broadcast over leading axes)."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack((
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ), axis=-1)
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    """Quaternion conjugate ``q* = [w, -x, -y, -z]``."""
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product on the last axis (faster than ``np.cross`` for small arrays)."""
+    return np.stack((
+        a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+        a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+        a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+    ), axis=-1)
+
+
+def _rotvec_of_unit_quat(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Rotation vector ``theta l`` of a unit quaternion with ``r_w >= 0``, and theta.
+
+    ``theta = 2 atan2(|r_v|, r_w)`` in [0, pi]; ``theta l = (theta / |r_v|) r_v`` with the
+    series ``theta / s = (2 / c)(1 - s^2 / (3 c^2))`` for a small ``s = |r_v|``.
+    """
+    c = r[..., 0]
+    v = r[..., 1:]
+    s = np.sqrt(np.sum(v * v, axis=-1))
+    theta = 2.0 * np.arctan2(s, c)
+    small = theta < _SMALL_ANGLE
+    safe_s = np.where(small, 1.0, s)
+    safe_c = np.where(small, c, 1.0)
+    factor = np.where(small, (2.0 / safe_c) * (1.0 - s * s / (3.0 * safe_c * safe_c)),
+                      theta / safe_s)
+    return factor[..., None] * v, theta
+
+
+def _unit_quat_of_rotvec(w: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``cos(theta/2) + sin(theta/2) l`` of a rotation vector ``w = theta l``."""
+    theta2 = np.sum(w * w, axis=-1)
+    theta = np.sqrt(theta2)
+    small = theta < _SMALL_ANGLE
+    safe = np.where(small, 1.0, theta)
+    half_sinc = np.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0,
+                         np.sin(0.5 * theta) / safe)
+    return np.concatenate((np.cos(0.5 * theta)[..., None], half_sinc[..., None] * w), axis=-1)
+
+
+# ---------------------------------------------------------------------- dual quaternions
+def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dual-quaternion product ``a b = ra rb + eps (ra db + da rb)``."""
+    ra, da = a[..., :4], a[..., 4:]
+    rb, db = b[..., :4], b[..., 4:]
+    return np.concatenate((quat_mul(ra, rb), quat_mul(ra, db) + quat_mul(da, rb)), axis=-1)
+
+
+def conj(x: np.ndarray) -> np.ndarray:
+    """Dual-quaternion conjugate ``x* = r* + eps d*``, i.e. ``C8 vec8(x)``."""
+    return x * np.diagonal(C8)
+
+
+def norm(x: np.ndarray) -> np.ndarray:
+    """
+    Dual norm ``||x|| = sqrt(x x*)`` as the pair ``[|r|, (r . d) / |r|]`` (primary, dual).
+
+    A unit dual quaternion has norm ``[1, 0]``.
+    """
+    r, d = x[..., :4], x[..., 4:]
+    nr = np.sqrt(np.sum(r * r, axis=-1))
+    return np.stack((nr, np.sum(r * d, axis=-1) / nr), axis=-1)
+
+
+def normalize(x: np.ndarray) -> np.ndarray:
+    """
+    Nearest unit dual quaternion: ``r <- r / |r|``, ``d <- d / |r|`` minus its part along ``r``.
+
+    Raises
+    ------
+    ValueError
+        If the primary part is (numerically) zero: such an 8-vector is no pose.
+    """
+    x = np.asarray(x, dtype=float)
+    r, d = x[..., :4], x[..., 4:]
+    nr = np.sqrt(np.sum(r * r, axis=-1, keepdims=True))
+    if np.any(~np.isfinite(nr)) or np.any(nr < 1e-12):
+        raise ValueError(f'cannot normalise a dual quaternion with primary norm {nr.ravel()}')
+    r = r / nr
+    d = d / nr
+    d = d - np.sum(r * d, axis=-1, keepdims=True) * r
+    return np.concatenate((r, d), axis=-1)
+
+
+def shortest(x: np.ndarray) -> np.ndarray:
+    """The representative of the pose ``x ~ -x`` whose primary real part is >= 0."""
+    sign = np.where(x[..., :1] < 0.0, -1.0, 1.0)
+    return x * sign
+
+
+def from_rotation_translation(r: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Pose ``x = r + eps 1/2 p r`` from a unit quaternion ``r`` [w, x, y, z] and ``p`` [m]."""
+    p_quat = np.concatenate((np.zeros(p.shape[:-1] + (1,)), p), axis=-1)
+    return np.concatenate((r, 0.5 * quat_mul(p_quat, r)), axis=-1)
+
+
+def rotation(x: np.ndarray) -> np.ndarray:
+    """Primary part ``r`` of the pose (unit quaternion [w, x, y, z])."""
+    return x[..., :4]
+
+
+def translation(x: np.ndarray) -> np.ndarray:
+    """Position ``p = 2 d r*`` of the pose [m], a 3-vector."""
+    return 2.0 * quat_mul(x[..., 4:], quat_conj(x[..., :4]))[..., 1:]
+
+
+def vec6(h: np.ndarray) -> np.ndarray:
+    """Imaginary parts ``[h_x, h_y, h_z, h'_x, h'_y, h'_z]`` of a (pure) dual quaternion."""
+    return np.concatenate((h[..., 1:4], h[..., 5:8]), axis=-1)
+
+
+def pure(primary: np.ndarray, dual: np.ndarray) -> np.ndarray:
+    """Pure dual quaternion ``primary + eps dual`` from two 3-vectors."""
+    zeros = np.zeros(primary.shape[:-1] + (1,))
+    return np.concatenate((zeros, primary, zeros, dual), axis=-1)
+
+
+# ------------------------------------------------------------------------------ screw maps
+def log(x: np.ndarray) -> np.ndarray:
+    """
+    Screw logarithm of a unit dual quaternion, a pure dual quaternion.
+
+    .. math:: \\log x = \\tfrac12 (\\theta l + \\varepsilon (d l + \\theta m))
+              = \\tfrac12 (\\omega + \\varepsilon v),\\quad v = V(\\omega)^{-1} p
+
+    with ``V`` the left Jacobian of SO(3), ``V^{-1} = I - 1/2 [w]x + c2 [w]x^2`` and
+    ``c2 = (1 - (theta/2) cot(theta/2)) / theta^2`` (series ``1/12 + theta^2/720`` near 0).
+    The sign rule ``r_w >= 0`` is applied first, so theta is in [0, pi]. Never NaN.
+    """
+    x = shortest(np.asarray(x, dtype=float))
+    r = x[..., :4]
+    w, theta = _rotvec_of_unit_quat(r)
+    p = translation(x)
+    small = theta < _SMALL_ANGLE
+    t2 = theta * theta
+    c = r[..., 0]
+    s = np.sqrt(np.sum(r[..., 1:] ** 2, axis=-1))
+    safe_s = np.where(small, 1.0, s)
+    safe_t2 = np.where(small, 1.0, t2)
+    c2 = np.where(small, 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0,
+                  (1.0 - 0.5 * theta * c / safe_s) / safe_t2)
+    wxp = _cross(w, p)
+    v = p - 0.5 * wxp + c2[..., None] * _cross(w, wxp)
+    return pure(0.5 * w, 0.5 * v)
+
+
+def exp(h: np.ndarray) -> np.ndarray:
+    """
+    Screw exponential of a pure dual quaternion ``h = 1/2 (omega + eps v)``, a unit pose.
+
+    .. math:: r = \\cos\\tfrac{\\theta}{2} + \\sin\\tfrac{\\theta}{2} l,\\quad
+              p = V(\\omega) v,\\quad x = r + \\varepsilon \\tfrac12 p r
+
+    with ``V = I + (1 - cos theta)/theta^2 [w]x + (theta - sin theta)/theta^3 [w]x^2``
+    (Taylor series near theta = 0). The inverse of :func:`log` on pure dual quaternions.
+    """
+    h = np.asarray(h, dtype=float)
+    w = 2.0 * h[..., 1:4]
+    v = 2.0 * h[..., 5:8]
+    t2 = np.sum(w * w, axis=-1)
+    theta = np.sqrt(t2)
+    small = theta < _SMALL_ANGLE
+    safe_t = np.where(small, 1.0, theta)
+    a1 = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+                  (1.0 - np.cos(theta)) / (safe_t * safe_t))
+    a2 = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
+                  (theta - np.sin(theta)) / (safe_t * safe_t * safe_t))
+    wxv = _cross(w, v)
+    p = v + a1[..., None] * wxv + a2[..., None] * _cross(w, wxv)
+    return from_rotation_translation(_unit_quat_of_rotvec(w), p)
+
+
+def power(x: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
+    """Screw power ``x^tau = exp(tau log x)``: a fraction tau of the screw motion of ``x``."""
+    tau = np.asarray(tau, dtype=float)
+    return exp(tau[..., None] * log(x))
+
+
+def sclerp(xa: np.ndarray, xb: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
+    """
+    Screw linear interpolation (eq:sclerp_equation, eq:x_d).
+
+    .. math:: \\mathrm{ScLERP}(x_a, x_b; \\tau) = x_a (x_a^* x_b)^{\\tau}
+
+    The sign rule is applied to the relative pose ``xa* xb``, so antipodal representatives of
+    ``xb`` give the same (shorter) screw motion. ``tau`` may be an array of samples.
+    """
+    return mul(xa, power(mul(conj(xa), xb), tau))
+
+
+# ------------------------------------------------------------------- Hamilton operators
+def _hamilton4_plus(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
+
+
+def _hamilton4_minus(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[w, -x, -y, -z], [x, w, z, -y], [y, -z, w, x], [z, y, -x, w]])
+
+
+def _hamilton8(h4, x: np.ndarray) -> np.ndarray:
+    hr = h4(x[:4])
+    out = np.zeros((8, 8))
+    out[:4, :4] = hr
+    out[4:, 4:] = hr
+    out[4:, :4] = h4(x[4:])
+    return out
+
+
+def hamilton_plus(x: np.ndarray) -> np.ndarray:
+    """``H+8(x)`` with ``vec8(x y) = H+8(x) vec8(y)`` (a single 8-vector)."""
+    return _hamilton8(_hamilton4_plus, x)
+
+
+def hamilton_minus(x: np.ndarray) -> np.ndarray:
+    """``H-8(x)`` with ``vec8(y x) = H-8(x) vec8(y)`` (a single 8-vector)."""
+    return _hamilton8(_hamilton4_minus, x)
+
+
+def adjoint(x: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Adjoint ``Ad(x) h = x h x*`` (eq:adj_transf): a twist of frame x expressed in the base."""
+    return mul(mul(x, h), conj(x))
+
+
+# ------------------------------------------------------------------------------- twists
+def twist_to_dq(twist: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """
+    Integration twist ``xi = omega + eps (p_dot + p x omega)`` of a 6-vector twist.
+
+    ``twist = [vx, vy, vz, wx, wy, wz]``: the velocity of the point ``p`` [m/s] and the angular
+    velocity [rad/s], both in base-frame axes (geometry_msgs/Twist order).
+    """
+    v, w = twist[..., :3], twist[..., 3:]
+    return pure(w, v + _cross(p, w))
+
+
+def dq_to_twist(xi: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`twist_to_dq`: ``[p_dot; omega]`` with ``p_dot = xi_dual - p x omega``."""
+    w = xi[..., 1:4]
+    return np.concatenate((xi[..., 5:8] - _cross(p, w), w), axis=-1)
+
+
+def integrate(x: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
+    """
+    One step of ``x_dot = 1/2 xi x`` with the twist held: ``exp(dt xi / 2) x`` (eq:error).
+
+    ``twist`` is the 6-vector ``[p_dot; omega]`` at the pose's own point ``p(x)``.
+    """
+    xi = twist_to_dq(twist, translation(x))
+    return mul(exp(0.5 * dt * xi), x)
+
+
+def reference_twist(x_prev: np.ndarray, x_next: np.ndarray, dt: float) -> np.ndarray:
+    """C0 reference twist ``xi_r = (2/dt) log(x[i] x*[i-1])`` (eq:xi_r), a pure DQ."""
+    return (2.0 / dt) * log(mul(x_next, conj(x_prev)))
+
+
+def displacement(x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+    """
+    Pose of ``x_to`` relative to ``x_from`` as ``[p_to - p_from; rotation vector]``.
+
+    The rotation vector is that of ``r_to r_from*`` (base-frame axes, [rad]). This is the
+    6-vector whose time derivative is the twist ``[p_dot; omega]`` to first order, used by
+    the MPC's pose-correction term.
+    """
+    r_rel = shortest(quat_mul(x_to[..., :4], quat_conj(x_from[..., :4])))
+    w, _ = _rotvec_of_unit_quat(r_rel)
+    return np.concatenate((translation(x_to) - translation(x_from), w), axis=-1)
+
+
+def rotation_angle(x: np.ndarray) -> np.ndarray:
+    """Rotation angle theta in [0, pi] of the pose (the shorter rotation) [rad]."""
+    r = shortest(x)[..., :4]
+    return 2.0 * np.arctan2(np.sqrt(np.sum(r[..., 1:] ** 2, axis=-1)), r[..., 0])
+
+
+# ------------------------------------------------------------------------- conversions
+def from_position_quaternion_xyzw(position, quaternion_xyzw) -> np.ndarray:
+    """Pose from a position [m] and a unit quaternion in ROS order ``[x, y, z, w]``."""
+    q = np.asarray(quaternion_xyzw, dtype=float)
+    r = np.concatenate((q[..., 3:4], q[..., :3]), axis=-1)
+    return from_rotation_translation(r, np.asarray(position, dtype=float))
+
+
+def to_position_quaternion_xyzw(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position [m] and quaternion in ROS order ``[x, y, z, w]`` (``w >= 0``) of a pose."""
+    x = shortest(x)
+    r = x[..., :4]
+    return translation(x), np.concatenate((r[..., 1:], r[..., :1]), axis=-1)
+
+
+def from_se3(transform) -> np.ndarray:
+    """Pose of a ``pinocchio.SE3`` (rotation matrix and translation)."""
+    import pinocchio as pin
+    q = pin.Quaternion(transform.rotation).coeffs()  # x, y, z, w
+    return from_position_quaternion_xyzw(np.array(transform.translation), np.array(q))
+
+
+def to_se3(x: np.ndarray):
+    """``pinocchio.SE3`` of a unit dual quaternion."""
+    import pinocchio as pin
+    p, q = to_position_quaternion_xyzw(x)
+    return pin.SE3(pin.Quaternion(q[3], q[0], q[1], q[2]).toRotationMatrix(), p)

@@ -1,0 +1,290 @@
+"""
+Parameters: one schema for the YAML file, the ROS nodes and the offline simulation.
+
+``config/sclerp_mpc.yaml`` is in ROS parameter form (``node_name: ros__parameters:``).
+:data:`SCHEMA` lists every parameter of every node with its type, default, range and
+description; the nodes declare exactly these (with descriptors), and :func:`load_parameters`
+validates a file against them. The frozen config dataclasses of the core are built from the
+validated values by the ``*_config`` functions, the only place that maps names to fields.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+SQRT3 = math.sqrt(3.0)
+PACKAGE = 'sclerp_mpc_ros'
+
+
+class ParameterError(ValueError):
+    """An invalid parameter; the message names the node, the parameter and the value."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """
+    One declared parameter.
+
+    ``default`` fixes the type (float, int, bool, str, list of float); ``length`` the size
+    of a list; ``minimum``/``maximum`` an inclusive range on the number or on every element;
+    ``choices`` the allowed strings.
+    """
+
+    name: str
+    default: object
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    length: int | None = None
+    choices: tuple[str, ...] | None = None
+    exclusive_minimum: bool = False
+
+    def validate(self, node: str, value):
+        """Return ``value`` converted to the declared type or raise :class:`ParameterError`."""
+        where = f'{node}.{self.name}'
+        kind = type(self.default)
+        if kind is list:
+            if not isinstance(value, (list, tuple)) or any(
+                    isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+                raise ParameterError(f'{where} must be a list of numbers, got {value!r}')
+            value = [float(v) for v in value]
+            if self.length is not None and len(value) != self.length:
+                raise ParameterError(
+                    f'{where} must have {self.length} elements, got {len(value)}: {value}')
+            for element in value:
+                self._check_range(where, element)
+            return value
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f'{where} must be true or false, got {value!r}')
+            return value
+        if kind is str:
+            if not isinstance(value, str):
+                raise ParameterError(f'{where} must be a string, got {value!r}')
+            if self.choices is not None and value not in self.choices:
+                raise ParameterError(f'{where} must be one of {list(self.choices)}, got {value!r}')
+            return value
+        if kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ParameterError(f'{where} must be an integer, got {value!r}')
+            self._check_range(where, value)
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f'{where} must be a number, got {value!r}')
+        value = float(value)
+        self._check_range(where, value)
+        return value
+
+    def _check_range(self, where: str, value: float) -> None:
+        if not math.isfinite(value):
+            raise ParameterError(f'{where} must be finite, got {value!r}')
+        low_ok = (self.minimum is None or value > self.minimum
+                  or (value == self.minimum and not self.exclusive_minimum))
+        if not low_ok or (self.maximum is not None and value > self.maximum):
+            low = '(' if self.exclusive_minimum else '['
+            raise ParameterError(
+                f'{where} = {value!r} is outside {low}{self.minimum}, {self.maximum}]')
+
+
+def _per_axis(linear: float, angular: float) -> list[float]:
+    """Per-axis bounds that guarantee the magnitude limits: ``limit / sqrt(3)``, rounded down."""
+    return [math.floor(v / SQRT3 * 1e4) / 1e4 for v in (linear,) * 3 + (angular,) * 3]
+
+
+READY_POSE = [0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4]
+
+SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
+    'keypoint_planner': (
+        ParameterSpec('base_frame', 'panda_link0', 'frame of keypoints, path and poses'),
+        ParameterSpec('sample_period', 0.009, 'path sample period [s], equal to mpc.period',
+                      1e-4, 1.0, exclusive_minimum=True),
+        ParameterSpec('nominal_linear_speed', 0.5,
+                      'TCP speed [m/s] that times a keypoint segment without a duration',
+                      0.0, 10.0, exclusive_minimum=True),
+        ParameterSpec('nominal_angular_speed', 1.0,
+                      'rotation speed [rad/s] that times a segment without a duration',
+                      0.0, 20.0, exclusive_minimum=True),
+    ),
+    'mpc': (
+        ParameterSpec('base_frame', 'panda_link0', 'frame of twists and poses'),
+        ParameterSpec('period', 0.009, 'MPC period [s]', 1e-4, 1.0, exclusive_minimum=True),
+        ParameterSpec('control_horizon', 10, 'nc, control moves', 1, 100),
+        ParameterSpec('prediction_horizon', 50, 'np, predicted steps (>= nc)', 1, 500),
+        ParameterSpec('twist_limit', _per_axis(1.7, 2.5),
+                      'per-axis |twist| bound [vx vy vz wx wy wz] in m/s, rad/s '
+                      '(default: Panda magnitude limit / sqrt(3))', 0.0, 10.0, 6,
+                      exclusive_minimum=True),
+        ParameterSpec('acceleration_limit', _per_axis(13.0, 25.0),
+                      'per-axis |acceleration| bound in m/s^2, rad/s^2 (magnitude / sqrt(3))',
+                      0.0, 100.0, 6, exclusive_minimum=True),
+        ParameterSpec('jerk_limit', _per_axis(6500.0, 12500.0),
+                      'per-axis |jerk| bound in m/s^3, rad/s^3 (magnitude / sqrt(3))',
+                      0.0, 1e5, 6, exclusive_minimum=True),
+        ParameterSpec('twist_weight', [1.0] * 6, 'Q: weight of twist tracking (eq:cost)',
+                      0.0, 1e9, 6),
+        ParameterSpec('pose_weight', [1000.0] * 6,
+                      'weight of the pose-correction term (pose error to the path)', 0.0,
+                      1e12, 6),
+        ParameterSpec('jerk_rate_weight', [1e-8] * 6, 'R: weight of the jerk increments',
+                      0.0, 1e6, 6, exclusive_minimum=True),
+        ParameterSpec('solver', 'daqp', 'QP solver', choices=('daqp', 'osqp')),
+    ),
+    'kinematic_controller': (
+        ParameterSpec('base_frame', 'panda_link0', 'frame of poses'),
+        ParameterSpec('period', 0.001, 'control period [s]', 1e-4, 0.1, exclusive_minimum=True),
+        ParameterSpec('gain', 50.0, 'K of eq:inner_control_law [1/s]', 0.0, 1000.0,
+                      exclusive_minimum=True),
+        ParameterSpec('tcp_frame', 'panda_hand_tcp', 'controlled frame of the URDF'),
+        ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
+    ),
+    'fake_panda': (
+        ParameterSpec('period', 0.001, 'integration period [s]', 1e-4, 0.1,
+                      exclusive_minimum=True),
+        ParameterSpec('initial_positions', READY_POSE, 'joint positions at start [rad]',
+                      -4.0, 4.0, 7),
+        ParameterSpec('reflex', False, 'stop like the real arm when a limit is violated'),
+    ),
+}
+
+
+def validate_node(node: str, values: Mapping) -> dict:
+    """Validate the parameters of one node; missing ones take their defaults."""
+    if node not in SCHEMA:
+        raise ParameterError(f'unknown node {node!r}; known: {sorted(SCHEMA)}')
+    specs = {spec.name: spec for spec in SCHEMA[node]}
+    unknown = set(values) - set(specs)
+    if unknown:
+        raise ParameterError(f'unknown parameters for {node}: {sorted(unknown)}')
+    out = {name: spec.default for name, spec in specs.items()}
+    for name, value in values.items():
+        out[name] = specs[name].validate(node, value)
+    mpc_horizons = node == 'mpc' and out['control_horizon'] > out['prediction_horizon']
+    if mpc_horizons:
+        raise ParameterError(
+            f'mpc.control_horizon {out["control_horizon"]} exceeds '
+            f'mpc.prediction_horizon {out["prediction_horizon"]}')
+    return out
+
+
+def validate_cascade(values: Mapping[str, Mapping]) -> None:
+    """Cross-node checks: one sample period, and an MPC period of whole control periods."""
+    if abs(values['keypoint_planner']['sample_period'] - values['mpc']['period']) > 1e-12:
+        raise ParameterError(
+            f'keypoint_planner.sample_period {values["keypoint_planner"]["sample_period"]} '
+            f'must equal mpc.period {values["mpc"]["period"]}')
+    ratio = values['mpc']['period'] / values['kinematic_controller']['period']
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ParameterError(
+            f'mpc.period {values["mpc"]["period"]} must be a whole number of '
+            f'kinematic_controller.period {values["kinematic_controller"]["period"]}')
+    if abs(values['fake_panda']['period'] - values['kinematic_controller']['period']) > 1e-12:
+        raise ParameterError('fake_panda.period must equal kinematic_controller.period')
+    frames = {values[node]['base_frame'] for node in ('keypoint_planner', 'mpc',
+                                                      'kinematic_controller')}
+    if len(frames) != 1:
+        raise ParameterError(f'all nodes must use one base_frame, got {sorted(frames)}')
+
+
+def default_config_path() -> Path:
+    """The installed ``config/sclerp_mpc.yaml`` (share directory, else the source tree)."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config')
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the other locations
+        pass
+    import sys
+    candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'config')
+    candidates.append(Path(__file__).resolve().parents[2] / 'config')
+    for folder in candidates:
+        if (folder / 'sclerp_mpc.yaml').is_file():
+            return folder / 'sclerp_mpc.yaml'
+    raise FileNotFoundError(f'config/sclerp_mpc.yaml not found in {candidates}')
+
+
+def read_parameter_file(path: str | Path) -> dict[str, dict]:
+    """Read a ROS parameter YAML (``node: ros__parameters: {...}``) into ``{node: {...}}``."""
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
+    except OSError as error:
+        raise ParameterError(f'cannot read parameter file {path}: {error}') from None
+    except yaml.YAMLError as error:
+        raise ParameterError(f'parameter file {path} is not valid YAML: {error}') from None
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        raise ParameterError(f'parameter file {path} must map node names to parameters')
+    out = {}
+    for node, body in data.items():
+        if not isinstance(body, Mapping) or set(body) != {'ros__parameters'} or not isinstance(
+                body['ros__parameters'], Mapping):
+            raise ParameterError(
+                f'{path}: node {node!r} must hold exactly a ros__parameters mapping')
+        out[str(node).lstrip('/')] = dict(body['ros__parameters'])
+    return out
+
+
+def load_parameters(overrides: list[str | Path] = ()) -> dict[str, dict]:
+    """
+    The effective parameters: the installed file, then each override file merged over it.
+
+    Returns ``{node: {name: value}}`` for every node of :data:`SCHEMA`, validated.
+    """
+    merged: dict[str, dict] = {node: {} for node in SCHEMA}
+    for path in [default_config_path(), *overrides]:
+        for node, values in read_parameter_file(path).items():
+            if node not in SCHEMA:
+                raise ParameterError(f'{path}: unknown node {node!r}; known: {sorted(SCHEMA)}')
+            merged[node].update(values)
+    validated = {node: validate_node(node, values) for node, values in merged.items()}
+    validate_cascade(validated)
+    return validated
+
+
+def to_parameter_document(values: Mapping[str, Mapping]) -> dict:
+    """``{node: {ros__parameters: values}}``, ready for ``yaml.safe_dump``."""
+    return {node: {'ros__parameters': dict(body)} for node, body in values.items()}
+
+
+# ------------------------------------------------------------------ core configurations
+def planner_config(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.sclerp.PlannerConfig` of the keypoint_planner values."""
+    from sclerp_mpc_ros.core.sclerp import PlannerConfig
+    return PlannerConfig(sample_period=values['sample_period'],
+                         nominal_linear_speed=values['nominal_linear_speed'],
+                         nominal_angular_speed=values['nominal_angular_speed'])
+
+
+def mpc_config(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.mpc.MpcConfig` of the mpc values."""
+    from sclerp_mpc_ros.core.mpc import MpcConfig
+    return MpcConfig(
+        period=values['period'], control_horizon=values['control_horizon'],
+        prediction_horizon=values['prediction_horizon'],
+        twist_limit=np.array(values['twist_limit']),
+        acceleration_limit=np.array(values['acceleration_limit']),
+        jerk_limit=np.array(values['jerk_limit']),
+        twist_weight=np.array(values['twist_weight']),
+        pose_weight=np.array(values['pose_weight']),
+        jerk_rate_weight=np.array(values['jerk_rate_weight']),
+        solver=values['solver'])
+
+
+def controller_config(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.controller.ControllerConfig` of the controller values."""
+    from sclerp_mpc_ros.core.controller import ControllerConfig
+    return ControllerConfig(period=values['period'], gain=values['gain'],
+                            feedforward=values['feedforward'])
+
+
+def fake_arm_config(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.fake_arm.FakeArmConfig` of the fake_panda values."""
+    from sclerp_mpc_ros.core.fake_arm import FakeArmConfig
+    return FakeArmConfig(period=values['period'],
+                         initial_positions=np.array(values['initial_positions']),
+                         reflex=values['reflex'])

@@ -1,0 +1,136 @@
+"""
+The whole cascade in simulated time: planner -> MPC every 9 ms -> controller and fake arm.
+
+Deterministic: no wall clock enters the motion (solve and step times are only measured).
+At MPC tick ``i`` (time ``t_i``) the MPC gets the path window ``i+1 ... i+np`` relative to its
+desired pose ``x_d[i]`` and returns the jerk of the step; the controller then follows that
+step's continuous-time motion (:class:`~sclerp_mpc_ros.core.desired_motion.MotionSegment`)
+at every control period, and the fake arm integrates the joint velocity commands.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import time
+
+import numpy as np
+
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import params as parameters
+from sclerp_mpc_ros.core.controller import KinematicController
+from sclerp_mpc_ros.core.desired_motion import MotionSegment
+from sclerp_mpc_ros.core.fake_arm import FakePanda
+from sclerp_mpc_ros.core.keypoints import KeypointList
+from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANCE, RunData
+from sclerp_mpc_ros.core.metrics import run_metrics
+from sclerp_mpc_ros.core.mpc import TwistMpc
+from sclerp_mpc_ros.core.sclerp import plan_path, SampledPath
+
+SETTLE_HOLD = 0.2
+"""The run ends once the TCP has stayed on the goal this long [s] after the path ended."""
+
+MPC_COLUMNS = ('t', 'ref_vx', 'ref_vy', 'ref_vz', 'ref_wx', 'ref_wy', 'ref_wz',
+               'vx', 'vy', 'vz', 'wx', 'wy', 'wz',
+               'des_x', 'des_y', 'des_z', 'des_qx', 'des_qy', 'des_qz', 'des_qw',
+               'solve_us', 'status')
+CONTROL_COLUMNS = (('t',) + tuple(f'q{k}' for k in range(1, 8))
+                   + tuple(f'dq{k}' for k in range(1, 8))
+                   + ('ee_x', 'ee_y', 'ee_z', 'ee_qx', 'ee_qy', 'ee_qz', 'ee_qw'))
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Logs (rows of :data:`MPC_COLUMNS` and :data:`CONTROL_COLUMNS`), the path, the metrics."""
+
+    path: SampledPath
+    mpc_rows: np.ndarray
+    control_rows: np.ndarray
+    metrics: dict
+
+
+def _pose_columns(x: np.ndarray) -> np.ndarray:
+    p, q = dq.to_position_quaternion_xyzw(x)
+    return np.concatenate((p, q))
+
+
+def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> SimulationResult:
+    """
+    Run the cascade until the arm has settled on the last keypoint or ``time_limit`` [s].
+
+    ``values`` are validated parameters (:func:`~sclerp_mpc_ros.core.params.load_parameters`).
+    """
+    if not (np.isfinite(time_limit) and time_limit > 0.0):
+        raise ValueError(f'time_limit must be finite and > 0 s, got {time_limit!r}')
+    planner_config = parameters.planner_config(values['keypoint_planner'])
+    mpc_config = parameters.mpc_config(values['mpc'])
+    controller_values = values['kinematic_controller']
+    kinematics = PandaKinematics(controller_values['tcp_frame'])
+    controller = KinematicController(kinematics, parameters.controller_config(controller_values))
+    arm = FakePanda(parameters.fake_arm_config(values['fake_panda']))
+    mpc = TwistMpc(mpc_config)
+
+    control_period = controller_values['period']
+    substeps = round(mpc_config.period / control_period)
+    controller.reset(arm.q)
+    start = kinematics.fk(arm.q)
+    path = plan_path(start, keypoints.keypoints, planner_config)
+
+    horizon = mpc_config.prediction_horizon
+    desired = MotionSegment.at_rest(0.0, start)
+    mpc_rows, control_rows, twists = [], [], []
+    solve_times, step_times = [], []
+    goal = path.goal
+    settled_since = None
+    ticks = int(np.ceil(time_limit / mpc_config.period))
+    for tick in range(ticks):
+        t_tick = tick * mpc_config.period
+        window_poses, window_twists = path.window(tick, horizon)
+        state = mpc.state
+        result = mpc.step(window_twists, dq.displacement(desired.pose, window_poses))
+        desired = MotionSegment(t_tick, desired.pose, state.twist, state.acceleration,
+                                result.jerk)
+        solve_times.append(result.solve_time)
+        for sub in range(substeps):
+            tau = sub * control_period
+            pose_d, twist_d, _ = desired.sample(tau)
+            began = time.perf_counter()
+            output = controller.step(arm.q, pose_d, twist_d)
+            step_times.append(time.perf_counter() - began)
+            control_rows.append(np.concatenate(([t_tick + tau], arm.q,
+                                                output.velocity_command,
+                                                _pose_columns(output.pose))))
+            twists.append(twist_d)
+            arm.step(output.velocity_command)
+        next_pose = desired.pose_at(mpc_config.period)
+        mpc_rows.append(np.concatenate((
+            [t_tick + mpc_config.period], window_twists[0], result.twist,
+            _pose_columns(next_pose), [result.solve_time * 1e6, int(result.status)])))
+        desired = MotionSegment(t_tick + mpc_config.period, next_pose, result.twist,
+                                result.acceleration, result.jerk)
+        t_next = t_tick + mpc_config.period
+        if t_next >= path.duration:
+            x = kinematics.fk(arm.q)
+            error_p = np.linalg.norm(dq.translation(x) - dq.translation(goal))
+            error_r = dq.rotation_angle(dq.mul(dq.conj(goal), x))
+            on_goal = error_p <= POSITION_TOLERANCE and error_r <= ORIENTATION_TOLERANCE
+            settled_since = (settled_since if settled_since is not None else t_next) \
+                if on_goal else None
+            if settled_since is not None and t_next - settled_since >= SETTLE_HOLD:
+                break
+
+    control = np.array(control_rows)
+    mpc_limits = values['mpc']
+    data = RunData(
+        times=control[:, 0],
+        tcp_poses=dq.from_position_quaternion_xyzw(control[:, 15:18], control[:, 18:22]),
+        twists=np.array(twists), twist_period=control_period, goal=goal,
+        keypoint_positions=dq.translation(path.poses[list(path.keypoint_indices)])
+        if path.keypoint_indices else np.zeros((0, 3)),
+        path_end_time=path.duration,
+        twist_limit=np.array(mpc_limits['twist_limit']),
+        acceleration_limit=np.array(mpc_limits['acceleration_limit']),
+        jerk_limit=np.array(mpc_limits['jerk_limit']),
+        joint_limit_violations=sum(arm.violations.values()),
+        mpc_solve_times=np.array(solve_times), controller_step_times=np.array(step_times))
+    return SimulationResult(path=path, mpc_rows=np.array(mpc_rows), control_rows=control,
+                            metrics=run_metrics(data))

@@ -20,8 +20,8 @@ mpc:
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]  # per-axis |acceleration| bound in m/s^2, rad/s^2 (magnitude / sqrt(3))
     jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]  # per-axis |jerk| bound in m/s^3, rad/s^3 (magnitude / sqrt(3))
     twist_weight: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # Q: weight of twist tracking (eq:cost)
-    pose_weight: [1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0]  # weight of the pose-correction term (pose error to the path)
-    jerk_rate_weight: [1e-08, 1e-08, 1e-08, 1e-08, 1e-08, 1e-08]  # R: weight of the jerk increments
+    pose_weight: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0]  # weight of the pose-correction term (pose error to the path)
+    jerk_rate_weight: [1.0e-08, 1.0e-08, 1.0e-08, 1.0e-08, 1.0e-08, 1.0e-08]  # R: weight of the jerk increments
     solver: daqp  # QP solver
 
 kinematic_controller:

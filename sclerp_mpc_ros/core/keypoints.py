@@ -26,6 +26,8 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 
 QUATERNION_NORM_TOLERANCE = 1e-2
 """A quaternion whose norm is off by more than this is rejected; less is normalised."""
+QUATERNION_WARN_TOLERANCE = 1e-6
+"""Normalising a norm off by more than this is reported (below: rounding of the text)."""
 
 
 class KeypointError(ValueError):
@@ -87,7 +89,7 @@ def make_keypoint(position, orientation_xyzw, duration=None,
             f'{name} orientation {q.tolist()} has norm {q_norm:.6g}, more than '
             f'{QUATERNION_NORM_TOLERANCE} from 1: not a rotation')
     warning = None
-    if q_norm != 1.0 and abs(q_norm - 1.0) > 1e-12:
+    if abs(q_norm - 1.0) > QUATERNION_WARN_TOLERANCE:
         warning = f'{name} orientation had norm {q_norm:.9g}; normalised'
     if duration is not None:
         if isinstance(duration, bool) or not isinstance(duration, (int, float)):

@@ -127,7 +127,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       0.0, 1e5, 6, exclusive_minimum=True),
         ParameterSpec('twist_weight', [1.0] * 6, 'Q: weight of twist tracking (eq:cost)',
                       0.0, 1e9, 6),
-        ParameterSpec('pose_weight', [1000.0] * 6,
+        ParameterSpec('pose_weight', [1.0e4] * 6,
                       'weight of the pose-correction term (pose error to the path)', 0.0,
                       1e12, 6),
         ParameterSpec('jerk_rate_weight', [1e-8] * 6, 'R: weight of the jerk increments',

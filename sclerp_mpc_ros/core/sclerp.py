@@ -163,11 +163,21 @@ def plan_path(start: np.ndarray, keypoints: Sequence[Keypoint],
         count += steps
         keypoint_indices.append(count - 1)
         current = samples[-1]
-    poses = np.concatenate(pieces, axis=0)
+    return path_from_poses(np.concatenate(pieces, axis=0), dt, tuple(keypoint_indices))
+
+
+def path_from_poses(poses: np.ndarray, sample_period: float,
+                    keypoint_indices: tuple[int, ...] = ()) -> SampledPath:
+    """
+    Path of poses sampled every ``sample_period``, with their reference twists (eq:xi_r).
+
+    The same function serves the planner and the MPC node, which receives only the poses.
+    """
+    poses = np.asarray(poses, dtype=float)
     reference = np.zeros((len(poses), 8))
     if len(poses) > 1:
-        reference[1:] = dq.reference_twist(poses[:-1], poses[1:], dt)
+        reference[1:] = dq.reference_twist(poses[:-1], poses[1:], sample_period)
     twists = dq.dq_to_twist(reference, dq.translation(poses))
-    times = np.arange(len(poses)) * dt
+    times = np.arange(len(poses)) * sample_period
     return SampledPath(times=times, poses=poses, reference_twists=reference, twists=twists,
-                       keypoint_indices=tuple(keypoint_indices))
+                       keypoint_indices=keypoint_indices)

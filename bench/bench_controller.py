@@ -1,0 +1,107 @@
+"""
+Timing of the 1 kHz kinematic-controller path: FK + pose Jacobian + law + shaper.
+
+``run(report)`` appends markdown lines (used by ``make bench``); ``python bench_controller.py``
+prints them. The closed loop tracks a constant screw motion from the ready pose, so the timed
+inputs are those of normal operation.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
+from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+
+STEPS = 6000
+TWIST = np.array([0.03, -0.02, 0.01, 0.05, -0.03, 0.1])
+
+
+def _stats(samples: list[float]) -> tuple[float, float, float]:
+    array = np.array(samples) * 1e6
+    return float(np.percentile(array, 50)), float(np.percentile(array, 99)), float(array.max())
+
+
+def _time(function, steps: int) -> tuple[float, float, float]:
+    samples = []
+    clock = time.perf_counter
+    for _ in range(steps):
+        start = clock()
+        function()
+        samples.append(clock() - start)
+    return _stats(samples)
+
+
+def _tracking(kinematics: PandaKinematics, feedforward: bool, steps: int):
+    """Closed loop (q += dq dt) on x_d(t) = exp(t xi / 2) x0; timings and final errors."""
+    config = ControllerConfig(feedforward=feedforward)
+    controller = KinematicController(kinematics, config)
+    dt = config.period
+    q = READY_POSE.copy()
+    x0 = kinematics.fk(q)
+    xi = dq.twist_to_dq(TWIST, dq.translation(x0))
+    samples = []
+    position_error = []
+    rotation_error = []
+    clock = time.perf_counter
+    for i in range(steps):
+        x_d = dq.mul(dq.exp(0.5 * i * dt * xi), x0)
+        twist = dq.dq_to_twist(xi, dq.translation(x_d))
+        start = clock()
+        out = controller.step(q, x_d, twist)
+        samples.append(clock() - start)
+        q = q + out.velocity_command * dt
+        x_next = dq.mul(dq.exp(0.5 * (i + 1) * dt * xi), x0)
+        x = kinematics.fk(q)
+        position_error.append(np.linalg.norm(dq.translation(x) - dq.translation(x_next)))
+        rotation_error.append(float(dq.rotation_angle(dq.mul(dq.conj(x_next), x))))
+    tail = steps // 2
+    return (_stats(samples), max(position_error[tail:]), max(rotation_error[tail:]))
+
+
+def run(report: list[str]) -> None:
+    """Append the controller timings and tracking errors to ``report`` (markdown lines)."""
+    kinematics = PandaKinematics()
+    q = READY_POSE + 0.05
+    shaper = JointVelocityShaper(PANDA_JOINT_LIMITS, 0.001)
+    target = 0.3 * np.sin(np.arange(7.0))
+    rows = [
+        ('fk', _time(lambda: kinematics.fk(q), STEPS)),
+        ('pose_jacobian (FK + 8x7 J)', _time(lambda: kinematics.pose_jacobian(q), STEPS)),
+        ('JointVelocityShaper.step', _time(lambda: shaper.step(target, q), STEPS)),
+    ]
+    results = {}
+    for feedforward in (True, False):
+        results[feedforward] = _tracking(kinematics, feedforward, STEPS)
+    rows.append(('controller.step, feed-forward (FK + J + law + shaper)', results[True][0]))
+    rows.append(('controller.step, no feed-forward', results[False][0]))
+    report.append('## Kinematic controller (1 kHz path)')
+    report.append('')
+    version = '.'.join(map(str, sys.version_info[:3]))
+    report.append(f'{STEPS} calls each, Python {version}, wall clock (machine shared with other '
+                  'jobs).')
+    report.append('')
+    report.append('| call | p50 [µs] | p99 [µs] | max [µs] |')
+    report.append('|---|---|---|---|')
+    for name, (p50, p99, worst) in rows:
+        report.append(f'| {name} | {p50:.1f} | {p99:.1f} | {worst:.1f} |')
+    report.append('')
+    report.append(f'Tracking of a constant screw twist {TWIST.tolist()} from the ready pose, '
+                  f'gain {ControllerConfig().gain:g}/s, error over the last {STEPS // 2} steps:')
+    report.append('')
+    report.append('| feed-forward | max position error [m] | max rotation error [rad] |')
+    report.append('|---|---|---|')
+    for feedforward in (True, False):
+        _, position, rotation = results[feedforward]
+        report.append(f'| {feedforward} | {position:.2e} | {rotation:.2e} |')
+    report.append('')
+
+
+if __name__ == '__main__':
+    lines: list[str] = []
+    run(lines)
+    print('\n'.join(lines))

@@ -1,0 +1,320 @@
+"""
+Inner kinematic control law of the Panda (eq:pose_error, eq:inner_control_law).
+
+The error is the paper's ``e = 1 - x_d* x`` (eq:pose_error) with its own Jacobian
+``J_e = -H+8(x_d*) J`` (shared/CONVENTIONS.md, point 3: the paper's ``H-8(x_d) C8 J`` is the
+Jacobian of ``1 - x* x_d``). The law
+
+.. math:: \\dot q = -J_e^{\\dagger} \\big(K\\,\\mathrm{vec}_8(e)
+          + \\tfrac12 \\mathrm{vec}_8(x_d^* \\xi_d x)\\big)
+
+gives ``e_dot = -K e`` on the reachable directions; the second term is the feed-forward of the
+desired motion ``x_d_dot = 1/2 xi_d x_d``. ``J_e^dagger`` is an SVD damped inverse of the six task
+singular values with Nakamura-Hanafusa damping. The command passes through the
+:class:`~sclerp_mpc_ros.core.joint_limits.JointVelocityShaper`, so joint velocity, acceleration
+and jerk limits hold at the control rate. Derivation: docs/controller_math.md.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.joint_limits import JointLimits, JointVelocityShaper, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.kinematics import (hamilton_minus_fast, hamilton_plus_fast,
+                                            PandaKinematics)
+
+TASK_RANK = 6
+"""Rank of the error Jacobian away from singularities (unit dual quaternions form a 6-manifold)."""
+
+UNIT_TOLERANCE = 1e-6
+"""Tolerance on ``|r|^2 - 1`` and ``r . d`` for a desired pose to count as a unit DQ."""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """
+    Parameters of :class:`KinematicController`.
+
+    Attributes
+    ----------
+    period : float
+        Control period [s].
+    gain : float
+        ``K = gain I`` of eq:inner_control_law [1/s]; the error decays as ``exp(-gain t)``.
+    damping : float
+        Largest damping ``lambda_max`` of the inverse, reached at a zero task singular value
+        [same unit as the singular values of ``J_e``, 1/rad].
+    singular_value_threshold : float
+        Smallest task singular value below which damping starts [1/rad].
+    feedforward : bool
+        Add the desired-twist feed-forward term.
+    joint_limits : JointLimits
+        Limits the velocity command is shaped to.
+    shaper_margin : float
+        Safety factor of the shaper on velocity, acceleration and jerk.
+    position_margin : float
+        Distance [rad] from the position limits at which the shaper stops a joint.
+    """
+
+    period: float = 0.001
+    gain: float = 50.0
+    damping: float = 0.03
+    singular_value_threshold: float = 0.04
+    feedforward: bool = True
+    joint_limits: JointLimits = field(default=PANDA_JOINT_LIMITS)
+    shaper_margin: float = 0.95
+    position_margin: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ('period', 'gain', 'damping', 'singular_value_threshold'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
+        if not isinstance(self.feedforward, bool):
+            raise ValueError(f'feedforward must be a bool, got {self.feedforward!r}')
+        if not isinstance(self.joint_limits, JointLimits):
+            raise ValueError(f'joint_limits must be a JointLimits, got {self.joint_limits!r}')
+
+
+@dataclass
+class ControllerOutput:
+    """
+    Result of one :meth:`KinematicController.step`.
+
+    Attributes
+    ----------
+    velocity_command : np.ndarray, shape (7,)
+        Shaped joint velocity command [rad/s].
+    pose : np.ndarray, shape (8,)
+        Measured TCP pose ``fk(q)``, the representative with ``r . r_d >= 0``.
+    error : np.ndarray, shape (8,)
+        ``vec8(1 - x_d* x)`` (eq:pose_error).
+    min_singular_value : float
+        Smallest of the six task singular values of ``J_e`` [1/rad] (manipulability measure).
+    limited : bool
+        The shaper altered the law's velocity (a joint limit was active).
+    velocity_reference : np.ndarray, shape (7,)
+        The law's velocity before shaping [rad/s].
+    """
+
+    velocity_command: np.ndarray
+    pose: np.ndarray
+    error: np.ndarray
+    min_singular_value: float
+    limited: bool
+    velocity_reference: np.ndarray
+
+
+def _finite_vector(name: str, value, size: int) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.shape != (size,):
+        raise ValueError(f'{name} must have shape ({size},), got {array.shape}')
+    if not np.isfinite(array).all():
+        raise ValueError(f'{name} must be finite, got {array}')
+    return array
+
+
+def validate_unit_pose(name: str, value) -> np.ndarray:
+    """
+    Check that ``value`` is a finite unit dual quaternion ``(8,)`` and return it as floats.
+
+    Raises
+    ------
+    ValueError
+        If the shape is wrong, an entry is not finite, or ``| |r|^2 - 1 |`` or ``|r . d|``
+        exceeds :data:`UNIT_TOLERANCE`.
+    """
+    x = _finite_vector(name, value, 8)
+    r, d = x[:4], x[4:]
+    norm_error = abs(float(r @ r) - 1.0)
+    dual_error = abs(float(r @ d))
+    if norm_error > UNIT_TOLERANCE or dual_error > UNIT_TOLERANCE:
+        raise ValueError(f'{name} is not a unit dual quaternion (| |r|^2 - 1 | = {norm_error:.3g},'
+                         f' |r . d| = {dual_error:.3g}): {x}')
+    return x
+
+
+def _translation(x: np.ndarray) -> tuple[float, float, float]:
+    """``dq.translation`` of one pose in scalar arithmetic: vector part of ``2 d r*`` [m]."""
+    rw, rx, ry, rz, dw, dx, dy, dz = x.tolist()
+    return (2.0 * (rw * dx - dw * rx - (dy * rz - dz * ry)),
+            2.0 * (rw * dy - dw * ry - (dz * rx - dx * rz)),
+            2.0 * (rw * dz - dw * rz - (dx * ry - dy * rx)))
+
+
+def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarray:
+    """
+    Jacobian of the error ``e = 1 - x_d* x`` (eq:pose_error) for a fixed ``x_d``.
+
+    .. math:: \\mathrm{vec}_8(\\dot e) = -H^+_8(x_d^*) J \\dot q = J_e \\dot q
+
+    Parameters
+    ----------
+    x_desired : np.ndarray, shape (8,)
+        Desired pose.
+    pose_jacobian : np.ndarray, shape (8, 7)
+        ``J`` with ``vec8(x_dot) = J q_dot`` (:meth:`PandaKinematics.pose_jacobian`).
+    """
+    jacobian = hamilton_plus_fast(dq.conj(x_desired)) @ pose_jacobian
+    jacobian *= -1.0
+    return jacobian
+
+
+def damping_factor(min_singular_value: float, damping: float, threshold: float) -> float:
+    """
+    Squared damping ``lambda^2`` of the inverse (Nakamura-Hanafusa style).
+
+    .. math:: \\lambda^2 = \\lambda_{max}^2 (1 - (\\sigma_{min}/\\epsilon)^2)
+              \\text{ if } \\sigma_{min} < \\epsilon, \\text{ else } 0
+    """
+    if min_singular_value >= threshold:
+        return 0.0
+    ratio = min_singular_value / threshold
+    return damping * damping * (1.0 - ratio * ratio)
+
+
+class KinematicController:
+    """
+    eq:inner_control_law with the error of eq:pose_error, feed-forward and joint-limit shaping.
+
+    Parameters
+    ----------
+    kinematics : PandaKinematics
+        Kinematics of the controlled frame.
+    config : ControllerConfig
+        Gains, damping, limits.
+    """
+
+    def __init__(self, kinematics: PandaKinematics, config: ControllerConfig | None = None
+                 ) -> None:
+        if not isinstance(kinematics, PandaKinematics):
+            raise TypeError(f'kinematics must be a PandaKinematics, got {kinematics!r}')
+        config = ControllerConfig() if config is None else config
+        if not isinstance(config, ControllerConfig):
+            raise TypeError(f'config must be a ControllerConfig, got {config!r}')
+        self._kinematics = kinematics
+        self._config = config
+        self._shaper = JointVelocityShaper(config.joint_limits, config.period,
+                                           margin=config.shaper_margin,
+                                           position_margin=config.position_margin)
+        self._gain = float(config.gain)
+        self._damping = float(config.damping)
+        self._threshold = float(config.singular_value_threshold)
+        self._feedforward = config.feedforward
+        self._xi = np.zeros(8)
+
+    @property
+    def config(self) -> ControllerConfig:
+        """The configuration."""
+        return self._config
+
+    @property
+    def kinematics(self) -> PandaKinematics:
+        """The kinematics model."""
+        return self._kinematics
+
+    @property
+    def shaper(self) -> JointVelocityShaper:
+        """The joint-velocity shaper (its state is the last command)."""
+        return self._shaper
+
+    def reset(self, q, velocity=None) -> None:
+        """
+        Re-seed the shaper from the measured state, so that the next command does not jump.
+
+        Parameters
+        ----------
+        q : array_like, shape (7,)
+            Measured joint positions [rad] (validated).
+        velocity : array_like, shape (7,), optional
+            Measured joint velocities [rad/s]; zero by default, clipped to the velocity limit
+            (measurement noise near the limit). Acceleration is taken as zero.
+
+        Raises
+        ------
+        ValueError
+            If ``q`` or ``velocity`` is not a finite (7,) vector.
+        """
+        _finite_vector('q', q, 7)
+        if velocity is not None:
+            bound = self._config.joint_limits.velocity
+            velocity = np.clip(_finite_vector('velocity', velocity, 7), -bound, bound)
+        self._shaper.reset(velocity=velocity)
+
+    def velocity_reference(self, q, x_desired, twist_desired):
+        """
+        The law's joint velocity before shaping, with its intermediate values.
+
+        Returns
+        -------
+        tuple
+            ``(q_dot [rad/s] (7,), pose (8,), error (8,), min_singular_value)``.
+        """
+        q = _finite_vector('q', q, 7)
+        x_d = validate_unit_pose('x_desired', x_desired)
+        twist = _finite_vector('twist_desired', twist_desired, 6)
+        return self._law(q, x_d, twist)
+
+    def step(self, q, x_desired, twist_desired) -> ControllerOutput:
+        """
+        One control period: the law, then the joint-limit shaper.
+
+        Parameters
+        ----------
+        q : array_like, shape (7,)
+            Measured joint positions [rad].
+        x_desired : array_like, shape (8,)
+            Desired TCP pose, a unit dual quaternion (base ``panda_link0``).
+        twist_desired : array_like, shape (6,)
+            Desired twist ``[p_dot; omega]`` [m/s, rad/s], base axes, at the desired pose's
+            point; used by the feed-forward term.
+
+        Raises
+        ------
+        ValueError
+            If an input has the wrong shape, is not finite or ``x_desired`` is not unit; checked
+            before any arithmetic or state change.
+        """
+        q = _finite_vector('q', q, 7)
+        x_d = validate_unit_pose('x_desired', x_desired)
+        twist = _finite_vector('twist_desired', twist_desired, 6)
+        reference, x, error, sigma_min = self._law(q, x_d, twist)
+        command = self._shaper._step(reference, q)
+        return ControllerOutput(velocity_command=command, pose=x, error=error,
+                                min_singular_value=sigma_min, limited=self._shaper.limited,
+                                velocity_reference=reference)
+
+    def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
+        """eq:inner_control_law on validated inputs."""
+        x, jacobian = self._kinematics._pose_jacobian(q)
+        if x[0] * x_d[0] + x[1] * x_d[1] + x[2] * x_d[2] + x[3] * x_d[3] < 0.0:
+            # x ~ -x: take the representative next to x_d, so that e is small near the goal.
+            x = -x
+            jacobian *= -1.0
+        h_plus = hamilton_plus_fast(dq.conj(x_d))       # vec8(x_d* y) = h_plus vec8(y)
+        product = h_plus @ x                            # vec8(x_d* x)
+        error = -product
+        error[0] += 1.0                                 # e = 1 - x_d* x
+        jacobian_e = h_plus @ jacobian
+        jacobian_e *= -1.0                              # J_e = -H+8(x_d*) J
+        rhs = self._gain * error
+        if self._feedforward:
+            # 1/2 vec8(x_d* xi_d x) with xi_d = omega + eps (p_dot + p_d x omega)
+            xi = self._xi
+            p = _translation(x_d)
+            w = twist[3:]
+            xi[1:4] = w
+            xi[5] = twist[0] + p[1] * w[2] - p[2] * w[1]
+            xi[6] = twist[1] + p[2] * w[0] - p[0] * w[2]
+            xi[7] = twist[2] + p[0] * w[1] - p[1] * w[0]
+            rhs += 0.5 * (h_plus @ (hamilton_minus_fast(x) @ xi))
+        u, s, vt = np.linalg.svd(jacobian_e, full_matrices=False)
+        s = s[:TASK_RANK]
+        sigma_min = float(s[-1])
+        lam2 = damping_factor(sigma_min, self._damping, self._threshold)
+        inverse = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
+        reference = vt[:TASK_RANK].T @ (inverse * (u[:, :TASK_RANK].T @ rhs))
+        reference *= -1.0
+        return reference, x, error, sigma_min

@@ -1,0 +1,222 @@
+"""
+A fake Panda that integrates joint velocity commands and checks them like the real arm.
+
+The real arm checks the commanded joint velocity at every period with the finite differences
+``a[k] = (v[k] - v[k-1]) / dt`` and ``j[k] = (a[k] - a[k-1]) / dt`` against its limits, starting
+from ``v = a = 0`` (shared/CONVENTIONS.md), and stops with a reflex when one is violated. This
+arm counts every violation; with ``reflex=True`` it also stops the way the real one does.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import enum
+
+import numpy as np
+
+from sclerp_mpc_ros.core.joint_limits import JointLimits, N_JOINTS, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.kinematics import READY_POSE
+
+
+class ReflexReason(enum.Enum):
+    """Why the arm stopped (``NONE`` while it runs); values are the violation-count keys."""
+
+    NONE = 'none'
+    NON_FINITE_COMMAND = 'non_finite_command'
+    VELOCITY = 'velocity'
+    ACCELERATION = 'acceleration'
+    JERK = 'jerk'
+    POSITION = 'position'
+
+
+# Priority when several kinds are violated in one period.
+_CHECK_ORDER = (ReflexReason.NON_FINITE_COMMAND, ReflexReason.VELOCITY,
+                ReflexReason.ACCELERATION, ReflexReason.JERK, ReflexReason.POSITION)
+
+
+@dataclass(frozen=True)
+class FakeArmConfig:
+    """
+    Parameters of :class:`FakePanda`.
+
+    Attributes
+    ----------
+    period : float
+        Integration and check period [s].
+    initial_positions : np.ndarray, shape (7,)
+        Joint positions at start and after ``reset()`` [rad].
+    reflex : bool
+        Stop (hold position, ignore commands until ``reset()``) at the first violation.
+    limits : JointLimits
+        Limits the commands are checked against (manufacturer values by default).
+    tolerance : float
+        A value counts as a violation above ``tolerance`` times its limit (>= 1).
+    """
+
+    period: float = 0.001
+    initial_positions: np.ndarray = field(default_factory=lambda: READY_POSE.copy())
+    reflex: bool = False
+    limits: JointLimits = PANDA_JOINT_LIMITS
+    tolerance: float = 1.0 + 1e-9
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.period, (int, float)) and np.isfinite(self.period)
+                and self.period > 0.0):
+            raise ValueError(f'period must be finite and > 0, got {self.period!r}')
+        if not isinstance(self.limits, JointLimits):
+            raise ValueError(f'limits must be a JointLimits, got {self.limits!r}')
+        q0 = np.array(self.initial_positions, dtype=float)
+        if q0.shape != (N_JOINTS,) or not np.isfinite(q0).all():
+            raise ValueError(f'initial_positions must be a finite (7,) vector, got {q0}')
+        if np.any(q0 < self.limits.position_min) or np.any(q0 > self.limits.position_max):
+            raise ValueError(f'initial_positions {q0} outside the position limits')
+        q0.setflags(write=False)
+        object.__setattr__(self, 'initial_positions', q0)
+        if not isinstance(self.reflex, bool):
+            raise ValueError(f'reflex must be a bool, got {self.reflex!r}')
+        if not (np.isfinite(self.tolerance) and self.tolerance >= 1.0):
+            raise ValueError(f'tolerance must be >= 1, got {self.tolerance!r}')
+
+
+class FakePanda:
+    """
+    Kinematic Panda: ``q[k] = q[k-1] + v[k] dt`` with libfranka-like checks of ``v``.
+
+    Parameters
+    ----------
+    config : FakeArmConfig, optional
+        Period, initial positions, reflex behaviour, limits.
+    """
+
+    def __init__(self, config: FakeArmConfig | None = None) -> None:
+        self._config = FakeArmConfig() if config is None else config
+        if not isinstance(self._config, FakeArmConfig):
+            raise TypeError(f'config must be a FakeArmConfig, got {config!r}')
+        limits = self._config.limits
+        tolerance = self._config.tolerance
+        self._v_max = tolerance * limits.velocity
+        self._a_max = tolerance * limits.acceleration
+        self._j_max = tolerance * limits.jerk
+        self._q_min = limits.position_min
+        self._q_max = limits.position_max
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def config(self) -> FakeArmConfig:
+        """The configuration."""
+        return self._config
+
+    @property
+    def q(self) -> np.ndarray:
+        """Measured joint positions [rad] (a copy)."""
+        return self._q.copy()
+
+    @property
+    def dq(self) -> np.ndarray:
+        """Joint velocity applied in the last period [rad/s] (zero when stopped or rejected)."""
+        return self._dq.copy()
+
+    @property
+    def violations(self) -> dict[str, int]:
+        """Periods in which each kind of limit was violated (keys: ReflexReason values)."""
+        return dict(self._violations)
+
+    @property
+    def total_violations(self) -> int:
+        """Sum of all violation counts."""
+        return sum(self._violations.values())
+
+    @property
+    def reflex(self) -> ReflexReason:
+        """Reason of the stop, ``NONE`` while running."""
+        return self._reflex
+
+    @property
+    def stopped(self) -> bool:
+        """Whether the arm is stopped by a reflex (commands are ignored until ``reset()``)."""
+        return self._reflex is not ReflexReason.NONE
+
+    @property
+    def steps(self) -> int:
+        """Periods stepped since the last reset."""
+        return self._steps
+
+    def reset(self, q=None) -> None:
+        """
+        Put the arm at rest at ``q`` (default ``initial_positions``) and clear all counters.
+
+        Raises
+        ------
+        ValueError
+            If ``q`` is not a finite (7,) vector inside the position limits.
+        """
+        if q is None:
+            q = self._config.initial_positions
+        q = np.array(q, dtype=float)
+        if q.shape != (N_JOINTS,) or not np.isfinite(q).all():
+            raise ValueError(f'q must be a finite (7,) vector, got {q}')
+        if np.any(q < self._q_min) or np.any(q > self._q_max):
+            raise ValueError(f'q {q} outside the position limits')
+        self._q = q
+        self._dq = np.zeros(N_JOINTS)
+        self._command = np.zeros(N_JOINTS)        # last checked command
+        self._command_acceleration = np.zeros(N_JOINTS)
+        self._violations = {reason.value: 0 for reason in _CHECK_ORDER}
+        self._reflex = ReflexReason.NONE
+        self._steps = 0
+
+    # ------------------------------------------------------------------- step
+    def step(self, velocity_command) -> None:
+        """
+        One period: check the command, count violations, integrate, hold the position limits.
+
+        A non-finite command (or one of the wrong shape) is counted as ``NON_FINITE_COMMAND``
+        and not applied: the arm holds its position. With ``reflex=True`` the first violated
+        kind stops the arm before the command is applied; afterwards commands are ignored.
+        """
+        self._steps += 1
+        if self.stopped:
+            self._dq[:] = 0.0
+            return
+        dt = self._config.period
+        command = np.asarray(velocity_command, dtype=float)
+        if command.shape != (N_JOINTS,) or not np.isfinite(command).all():
+            self._violate(ReflexReason.NON_FINITE_COMMAND)
+            self._dq[:] = 0.0
+            return
+        acceleration = (command - self._command) / dt
+        jerk = (acceleration - self._command_acceleration) / dt
+        violated = []
+        if np.any(np.abs(command) > self._v_max):
+            violated.append(ReflexReason.VELOCITY)
+        if np.any(np.abs(acceleration) > self._a_max):
+            violated.append(ReflexReason.ACCELERATION)
+        if np.any(np.abs(jerk) > self._j_max):
+            violated.append(ReflexReason.JERK)
+        for reason in violated:
+            self._violate(reason)
+        if self._config.reflex and violated:
+            self._stop(violated[0])
+            return
+        self._command = command.copy()
+        self._command_acceleration = acceleration
+        q = self._q + command * dt
+        outside = (q < self._q_min) | (q > self._q_max)
+        if outside.any():
+            self._violate(ReflexReason.POSITION)
+            if self._config.reflex:
+                self._stop(ReflexReason.POSITION)
+                return
+            q = np.minimum(np.maximum(q, self._q_min), self._q_max)
+        self._dq = (q - self._q) / dt
+        self._q = q
+
+    def _violate(self, reason: ReflexReason) -> None:
+        self._violations[reason.value] += 1
+        if self._config.reflex and not self.stopped and reason is ReflexReason.NON_FINITE_COMMAND:
+            self._stop(reason)
+
+    def _stop(self, reason: ReflexReason) -> None:
+        """Reflex: hold the position, remember why."""
+        self._reflex = reason
+        self._dq[:] = 0.0

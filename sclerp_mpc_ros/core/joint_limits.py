@@ -1,0 +1,319 @@
+"""
+Joint limits of the Franka Emika Panda and the one jerk-limited joint-velocity command shaper.
+
+The real arm checks the commanded joint velocity at every period ``dt`` with the finite
+differences ``a[k] = (v[k] - v[k-1]) / dt`` and ``j[k] = (a[k] - a[k-1]) / dt`` against the
+limits below (shared/CONVENTIONS.md, manufacturer's control-parameters page) and stops with a
+reflex when one is exceeded; a motion must start at ``v = a = 0``. :class:`JointVelocityShaper`
+produces commands whose finite differences stay inside ``margin`` times those limits. It is used
+by the kinematic controller and by every safety stop. The derivation is in
+docs/controller_math.md.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+N_JOINTS = 7
+
+
+def _limit_vector(name: str, value, positive: bool) -> np.ndarray:
+    """Validate one 7-vector of limits and return a read-only float copy."""
+    array = np.array(value, dtype=float)
+    if array.shape != (N_JOINTS,):
+        raise ValueError(f'{name} must have shape ({N_JOINTS},), got {array.shape}')
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f'{name} must be finite, got {array}')
+    if positive and not np.all(array > 0.0):
+        raise ValueError(f'{name} must be > 0, got {array}')
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """
+    Per-joint limits of a 7-joint arm.
+
+    Attributes
+    ----------
+    position_min, position_max : np.ndarray, shape (7,)
+        Joint position range [rad], ``position_min < position_max``.
+    velocity : np.ndarray, shape (7,)
+        Bound on ``|q_dot|`` [rad/s].
+    acceleration : np.ndarray, shape (7,)
+        Bound on ``|q_ddot|`` [rad/s^2].
+    jerk : np.ndarray, shape (7,)
+        Bound on ``|q_dddot|`` [rad/s^3].
+
+    Raises
+    ------
+    ValueError
+        If a vector is not of shape (7,), not finite, a rate bound is not positive or a
+        position range is empty.
+    """
+
+    position_min: np.ndarray
+    position_max: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ('position_min', 'position_max'):
+            object.__setattr__(self, name, _limit_vector(name, getattr(self, name), False))
+        for name in ('velocity', 'acceleration', 'jerk'):
+            object.__setattr__(self, name, _limit_vector(name, getattr(self, name), True))
+        if not np.all(self.position_min < self.position_max):
+            raise ValueError(f'position_min {self.position_min} must be < position_max '
+                             f'{self.position_max}')
+
+    def scaled(self, factor: float) -> 'JointLimits':
+        """The same position range with velocity, acceleration and jerk bounds times factor."""
+        if not (np.isfinite(factor) and factor > 0.0):
+            raise ValueError(f'factor must be finite and > 0, got {factor}')
+        return JointLimits(self.position_min, self.position_max, factor * self.velocity,
+                           factor * self.acceleration, factor * self.jerk)
+
+
+PANDA_JOINT_LIMITS = JointLimits(
+    position_min=[-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973],
+    position_max=[2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973],
+    velocity=[2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61],
+    acceleration=[15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0],
+    jerk=[7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0],
+)
+"""Manufacturer limits of the Panda joints (shared/CONVENTIONS.md table)."""
+
+
+def _braking_acceleration(gap: np.ndarray, jerk: np.ndarray, dt: float) -> np.ndarray:
+    """
+    Largest acceleration ``a >= 0`` after which the velocity can still stop within ``gap``.
+
+    Solves ``a dt + a^2 / (2 j) = gap`` (velocity gained in this step plus the velocity gained
+    while the acceleration is ramped down to zero at jerk ``j``), i.e.
+    ``a = j (sqrt(dt^2 + 2 gap / j) - dt)``; zero for ``gap <= 0``. Units: gap [rad/s],
+    jerk [rad/s^3], result [rad/s^2].
+    """
+    gap = np.maximum(gap, 0.0)
+    return jerk * (np.sqrt(dt * dt + 2.0 * gap / jerk) - dt)
+
+
+def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,
+                      jerk: np.ndarray) -> np.ndarray:
+    """
+    Largest speed [rad/s] from which a jerk-limited stop, starting at zero acceleration, fits.
+
+    The stop ramps the deceleration up at jerk ``j`` to at most ``A``, holds it and ramps it
+    down; its velocity profile is point-symmetric, so its length is ``v T / 2``:
+
+    .. math:: d = v^{3/2} / \\sqrt{j} \\quad (v \\le A^2/j), \\qquad
+              d = \\frac{v^2}{2A} + \\frac{v A}{2 j} \\quad \\text{otherwise},
+
+    inverted here for ``v``. ``distance`` [rad] <= 0 gives 0.
+    """
+    d = np.maximum(distance, 0.0)
+    triangle = np.cbrt(d * d * jerk)
+    ratio = acceleration / (2.0 * jerk)
+    trapezoid = acceleration * (np.sqrt(ratio * ratio + 2.0 * d / acceleration) - ratio)
+    return np.where(d * jerk * jerk < acceleration ** 3, triangle, trapezoid)
+
+
+class JointVelocityShaper:
+    """
+    Follows a target joint velocity at period dt within velocity, acceleration and jerk limits.
+
+    Every step chooses the new acceleration ``a[k]`` (so ``v[k] = v[k-1] + a[k] dt``) as the
+    *braking acceleration* toward the (clipped) target ``v_t``,
+
+    .. math:: a^* = \\mathrm{sign}(e)\\, j (\\sqrt{dt^2 + 2|e|/j} - dt),\\quad e = v_t - v[k-1],
+
+    the largest one from which the acceleration can still be ramped to zero at jerk ``j`` without
+    passing ``v_t`` (the discrete form of ``|a| <= sqrt(2 j |e|)``), then clips it to the box
+    ``|a[k] - a[k-1]| <= j dt``, ``|a[k]| <= A``. So the commanded signal's first and second
+    finite differences never exceed ``margin`` times the acceleration and jerk limits, and the
+    braking certificate ``v + a^2/(2j) <= V`` keeps ``|v| <= margin V`` (docs/controller_math.md).
+    Before a position limit the target is capped at the speed from which a stop at half the
+    acceleration and jerk ends ``position_margin`` inside the limit (:func:`stopping_velocity`).
+
+    Parameters
+    ----------
+    limits : JointLimits
+        Manufacturer limits; the shaper uses ``margin`` times the rate bounds.
+    dt : float
+        Command period [s].
+    margin : float
+        Safety factor in (0, 1] on velocity, acceleration and jerk.
+    position_margin : float
+        Distance [rad] from each position limit at which the shaper brings the joint to rest.
+    """
+
+    # Fraction of the acceleration and jerk bounds that the position-limit stop profile uses;
+    # the rest lets the shaper follow the decreasing cap with little lag.
+    _POSITION_STOP_FRACTION = 0.5
+
+    def __init__(self, limits: JointLimits, dt: float, margin: float = 0.95,
+                 position_margin: float = 0.02) -> None:
+        if not isinstance(limits, JointLimits):
+            raise TypeError(f'limits must be a JointLimits, got {type(limits).__name__}')
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ValueError(f'dt must be finite and > 0, got {dt}')
+        if not (np.isfinite(margin) and 0.0 < margin <= 1.0):
+            raise ValueError(f'margin must be in (0, 1], got {margin}')
+        span = np.min(limits.position_max - limits.position_min)
+        if not (np.isfinite(position_margin) and 0.0 <= position_margin < 0.5 * span):
+            raise ValueError(f'position_margin must be in [0, {0.5 * span}), '
+                             f'got {position_margin}')
+        self._limits = limits
+        self._dt = float(dt)
+        self._margin = float(margin)
+        self._v_max = margin * limits.velocity
+        self._a_max = margin * limits.acceleration
+        self._j_max = margin * limits.jerk
+        self._j_dt = self._j_max * self._dt
+        self._q_hi = limits.position_max - position_margin
+        self._q_lo = limits.position_min + position_margin
+        self._a_stop = self._POSITION_STOP_FRACTION * self._a_max
+        self._j_stop = self._POSITION_STOP_FRACTION * self._j_max
+        # Beyond this distance [rad] from the stop line the cap exceeds the velocity bound.
+        ratio = self._a_stop / (2.0 * self._j_stop)
+        self._cap_free_distance = np.where(
+            self._v_max * self._j_stop < self._a_stop ** 2,
+            self._v_max ** 1.5 / np.sqrt(self._j_stop),
+            self._v_max ** 2 / (2.0 * self._a_stop) + self._v_max * ratio) * (1.0 + 1e-9)
+        self._velocity = np.zeros(N_JOINTS)
+        self._acceleration = np.zeros(N_JOINTS)
+        self._limited = np.zeros(N_JOINTS, dtype=bool)
+        self._at_bound = np.zeros(N_JOINTS, dtype=bool)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def dt(self) -> float:
+        """Command period [s]."""
+        return self._dt
+
+    @property
+    def limits(self) -> JointLimits:
+        """The manufacturer limits the shaper was built with (before ``margin``)."""
+        return self._limits
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Last commanded joint velocity [rad/s] (a copy)."""
+        return self._velocity.copy()
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """Finite difference of the last two commands [rad/s^2] (a copy)."""
+        return self._acceleration.copy()
+
+    @property
+    def limited(self) -> bool:
+        """Whether the last step altered the target on some joint (see ``limited_mask``)."""
+        return bool(self._limited.any())
+
+    @property
+    def limited_mask(self) -> np.ndarray:
+        """
+        Per joint: the last target was clipped (velocity or position cap) or a limit was active.
+
+        A limit is active when the acceleration or jerk box, not the braking law alone, chose
+        the acceleration. The lag of the braking law itself on a smooth target is not counted.
+        """
+        return self._limited.copy()
+
+    @property
+    def limited_bits(self) -> int:
+        """``limited_mask`` as a bitmask: bit i set for joint i + 1."""
+        return int(np.dot(self._limited, 1 << np.arange(N_JOINTS)))
+
+    @property
+    def at_position_bound(self) -> bool:
+        """Whether some joint's target was reduced by the position-limit cap in the last step."""
+        return bool(self._at_bound.any())
+
+    @property
+    def position_bound_mask(self) -> np.ndarray:
+        """Per joint: the position-limit cap reduced the target in the last step."""
+        return self._at_bound.copy()
+
+    def reset(self, velocity=None, acceleration=None) -> None:
+        """
+        Re-seed the state (zeros by default), e.g. from the measured joint velocity [rad/s].
+
+        Raises
+        ------
+        ValueError
+            If a vector is not finite or of shape (7,), or exceeds its (manufacturer) limit.
+            A state between ``margin`` times the limit and the limit is accepted; the next
+            steps bring it back inside the margin at the jerk bound (a positive acceleration
+            of a velocity already at the limit can still carry it over by ``a^2 / (2 j)``).
+        """
+        v = self._state_vector('velocity', velocity, self._limits.velocity)
+        a = self._state_vector('acceleration', acceleration, self._limits.acceleration)
+        self._velocity[:] = v
+        self._acceleration[:] = a
+        self._limited[:] = False
+        self._at_bound[:] = False
+
+    @staticmethod
+    def _state_vector(name: str, value, bound: np.ndarray) -> np.ndarray:
+        if value is None:
+            return np.zeros(N_JOINTS)
+        array = np.asarray(value, dtype=float)
+        if array.shape != (N_JOINTS,) or not np.all(np.isfinite(array)):
+            raise ValueError(f'{name} must be a finite ({N_JOINTS},) vector, got {value!r}')
+        if np.any(np.abs(array) > bound * (1.0 + 1e-9)):
+            raise ValueError(f'{name} {array} exceeds the limit {bound}')
+        return array
+
+    # ------------------------------------------------------------------- step
+    def step(self, target_velocity, q) -> np.ndarray:
+        """
+        Next velocity command [rad/s] toward ``target_velocity`` at joint positions ``q`` [rad].
+
+        Raises
+        ------
+        ValueError
+            If an input is not a finite (7,) vector (checked before any state change).
+        """
+        target = np.asarray(target_velocity, dtype=float)
+        q = np.asarray(q, dtype=float)
+        if target.shape != (N_JOINTS,) or q.shape != (N_JOINTS,):
+            raise ValueError(f'target_velocity and q must have shape ({N_JOINTS},), got '
+                             f'{target.shape} and {q.shape}')
+        if not (np.isfinite(target).all() and np.isfinite(q).all()):
+            raise ValueError(f'non-finite input: target_velocity {target}, q {q}')
+        return self._step(target, q)
+
+    def _step(self, target: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """:meth:`step` without input validation (inputs are finite float (7,) arrays)."""
+        v = self._velocity
+        a = self._acceleration
+        v_max = self._v_max
+        # Velocity bound, then the speed toward each position limit from which a stop fits.
+        to_upper = self._q_hi - q
+        to_lower = q - self._q_lo
+        free = self._cap_free_distance
+        if (to_upper > free).all() and (to_lower > free).all():
+            clipped = np.minimum(np.maximum(target, -v_max), v_max)
+            self._at_bound[:] = False
+        else:
+            upper = np.minimum(v_max, stopping_velocity(to_upper, self._a_stop, self._j_stop))
+            lower = np.minimum(v_max, stopping_velocity(to_lower, self._a_stop, self._j_stop))
+            clipped = np.minimum(np.maximum(target, -lower), upper)
+            self._at_bound = ((clipped < target) & (upper < v_max)) | (
+                (clipped > target) & (lower < v_max))
+        # Braking acceleration toward the clipped target (no overshoot).
+        error = clipped - v
+        a_star = np.copysign(_braking_acceleration(np.abs(error), self._j_max, self._dt), error)
+        # Hard box: jerk and acceleration of the finite differences.
+        low = np.maximum(a - self._j_dt, -self._a_max)
+        high = np.minimum(a + self._j_dt, self._a_max)
+        a_new = np.minimum(np.maximum(a_star, low), high)
+        self._limited = (clipped != target) | (a_new != a_star)
+        v_new = v + a_new * self._dt
+        self._velocity = v_new
+        self._acceleration = a_new
+        return v_new.copy()

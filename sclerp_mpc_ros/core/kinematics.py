@@ -1,0 +1,256 @@
+"""
+Pinocchio kinematics of the Franka Emika Panda as unit dual quaternions.
+
+The model is example-robot-data's ``panda.urdf`` with the two finger joints locked
+(``pinocchio.buildReducedModel``), so it has the seven arm joints ``panda_joint1..7``. The base
+frame is ``panda_link0`` (Pinocchio's universe); poses are unit dual quaternions
+``x = r + eps 1/2 p r`` of ``T_base_tcp`` (shared/CONVENTIONS.md) and twists the 6-vectors
+``[p_dot; omega]`` (TCP point velocity and angular velocity, base-frame axes, m/s and rad/s).
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+import sysconfig
+
+import numpy as np
+import pinocchio as pin
+
+from sclerp_mpc_ros.core import dual_quaternion as dq
+
+PANDA_JOINT_NAMES = tuple(f'panda_joint{i}' for i in range(1, 8))
+"""Arm joints in the order of ``q``."""
+
+READY_POSE = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
+"""The Panda's ready configuration [rad]."""
+READY_POSE.setflags(write=False)
+
+_URDF_RELATIVE = Path('share', 'example-robot-data', 'robots', 'panda_description', 'urdf',
+                      'panda.urdf')
+
+
+def panda_urdf_path() -> Path:
+    """
+    Path of example-robot-data's ``panda.urdf`` in the cmeel prefix of the environment.
+
+    Raises
+    ------
+    FileNotFoundError
+        If no candidate location holds the file; the message lists the places searched.
+    """
+    candidates = []
+    for key in ('purelib', 'platlib'):
+        candidates.append(Path(sysconfig.get_paths()[key]) / 'cmeel.prefix' / _URDF_RELATIVE)
+    try:
+        import cmeel  # noqa: F401 - only its location matters
+        candidates.append(Path(cmeel.__file__).resolve().parent.parent / 'cmeel.prefix'
+                          / _URDF_RELATIVE)
+    except ImportError:
+        pass
+    prefixes = (os.environ.get('CMEEL_PREFIX'), os.environ.get('CONDA_PREFIX'), '/opt/openrobots')
+    for prefix in prefixes:
+        if prefix:
+            candidates.append(Path(prefix) / _URDF_RELATIVE)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    searched = '\n  '.join(str(c) for c in dict.fromkeys(candidates))
+    raise FileNotFoundError(
+        f'example-robot-data panda.urdf not found; install example-robot-data '
+        f'(pip wheel, cmeel prefix). Searched:\n  {searched}')
+
+
+def _linear_operator(function) -> np.ndarray:
+    """
+    Matrix ``S`` (64, 8) with ``function(x).ravel() == S @ x`` for an operator linear in ``x``.
+
+    Built once from the dual-quaternion module's own Hamilton operators, so that the hot path
+    gets ``H(x)`` with one matrix product instead of building it entry by entry.
+    """
+    return np.stack([function(basis).ravel() for basis in np.eye(8)], axis=1)
+
+
+HAMILTON_PLUS_OPERATOR = _linear_operator(dq.hamilton_plus)
+"""``hamilton_plus(x) == (HAMILTON_PLUS_OPERATOR @ x).reshape(8, 8)``."""
+HAMILTON_MINUS_OPERATOR = _linear_operator(dq.hamilton_minus)
+"""``hamilton_minus(x) == (HAMILTON_MINUS_OPERATOR @ x).reshape(8, 8)``."""
+
+
+def hamilton_plus_fast(x: np.ndarray) -> np.ndarray:
+    """``dq.hamilton_plus(x)`` of one 8-vector, as a single matrix product."""
+    return (HAMILTON_PLUS_OPERATOR @ x).reshape(8, 8)
+
+
+def hamilton_minus_fast(x: np.ndarray) -> np.ndarray:
+    """``dq.hamilton_minus(x)`` of one 8-vector, as a single matrix product."""
+    return (HAMILTON_MINUS_OPERATOR @ x).reshape(8, 8)
+
+
+def _joint_vector(q) -> np.ndarray:
+    """Validate a configuration: finite, shape (7,)."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (7,):
+        raise ValueError(f'q must have shape (7,), got {q.shape}')
+    if not np.isfinite(q).all():
+        raise ValueError(f'q must be finite, got {q}')
+    return q
+
+
+class PandaKinematics:
+    """
+    Forward kinematics and Jacobians of a Panda frame (default the TCP ``panda_hand_tcp``).
+
+    Every query runs one Pinocchio frame-Jacobian pass (forward kinematics along the support
+    of the frame and its placement) on preallocated ``Data``.
+
+    Parameters
+    ----------
+    tcp_frame : str
+        Name of the controlled frame of the URDF.
+    urdf_path : str or Path, optional
+        URDF to load instead of example-robot-data's ``panda.urdf``.
+
+    Raises
+    ------
+    ValueError
+        If ``tcp_frame`` is not a frame of the model (the message lists the valid ones).
+    FileNotFoundError
+        If the URDF cannot be found.
+    """
+
+    def __init__(self, tcp_frame: str = 'panda_hand_tcp', urdf_path=None) -> None:
+        path = Path(urdf_path) if urdf_path is not None else panda_urdf_path()
+        if not path.is_file():
+            raise FileNotFoundError(f'URDF {path} does not exist')
+        full = pin.buildModelFromUrdf(str(path))
+        missing = [name for name in PANDA_JOINT_NAMES if not full.existJointName(name)]
+        if missing:
+            raise ValueError(f'{path} lacks the arm joints {missing}')
+        lock = [full.getJointId(name) for name in full.names[1:]
+                if name not in PANDA_JOINT_NAMES]
+        model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+        if tuple(model.names[1:]) != PANDA_JOINT_NAMES or model.nq != 7:
+            raise ValueError(f'unexpected joints {list(model.names[1:])} in {path}')
+        frames = [frame.name for frame in model.frames]
+        if not isinstance(tcp_frame, str) or tcp_frame not in frames:
+            raise ValueError(f'unknown frame {tcp_frame!r}; valid frames: {frames}')
+        self._model = model
+        self._data = model.createData()
+        self._frame_id = model.getFrameId(tcp_frame)
+        self._tcp_frame = tcp_frame
+        self._urdf_path = path
+
+    # ------------------------------------------------------------------ model
+    @property
+    def model(self) -> 'pin.Model':
+        """The reduced Pinocchio model (seven arm joints)."""
+        return self._model
+
+    @property
+    def tcp_frame(self) -> str:
+        """Name of the controlled frame."""
+        return self._tcp_frame
+
+    @property
+    def frame_id(self) -> int:
+        """Pinocchio index of the controlled frame."""
+        return self._frame_id
+
+    @property
+    def urdf_path(self) -> Path:
+        """The URDF the model was built from."""
+        return self._urdf_path
+
+    @property
+    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(q_min, q_max)`` of the URDF [rad]."""
+        return (np.array(self._model.lowerPositionLimit),
+                np.array(self._model.upperPositionLimit))
+
+    # --------------------------------------------------------------- queries
+    def fk(self, q) -> np.ndarray:
+        """
+        Unit dual quaternion of ``T_base_tcp`` at configuration ``q`` [rad].
+
+        Returns
+        -------
+        np.ndarray, shape (8,)
+            ``vec8(x)``, ``x = r + eps 1/2 p r``, base ``panda_link0``, ``p`` in m. The sign of
+            ``r`` is Eigen's (``x`` and ``-x`` are the same pose).
+        """
+        q = _joint_vector(q)
+        pin.forwardKinematics(self._model, self._data, q)
+        return self._pose(pin.updateFramePlacement(self._model, self._data, self._frame_id))
+
+    def twist_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Pose and geometric Jacobian of the TCP: ``[p_dot; omega] = J6 q_dot``.
+
+        Returns
+        -------
+        x : np.ndarray, shape (8,)
+            ``fk(q)``.
+        J6 : np.ndarray, shape (6, 7)
+            Pinocchio's ``LOCAL_WORLD_ALIGNED`` frame Jacobian: rows 0-2 the TCP point's
+            velocity [m/s per rad/s], rows 3-5 the angular velocity [1], base-frame axes.
+        """
+        return self._twist_jacobian(_joint_vector(q))
+
+    def pose_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Pose and dual-quaternion (pose) Jacobian: ``vec8(x_dot) = J q_dot``.
+
+        .. math:: J = \\tfrac12 H^-_8(x) M(p) J_6,\\qquad
+                  M(p) [\\dot p; \\omega] = \\mathrm{vec}_8(\\omega + \\varepsilon
+                  (\\dot p + p \\times \\omega))
+
+        from ``x_dot = 1/2 xi x`` with the integration twist ``xi`` (shared/CONVENTIONS.md).
+
+        Returns
+        -------
+        x : np.ndarray, shape (8,)
+            ``fk(q)``.
+        J : np.ndarray, shape (8, 7)
+            Pose Jacobian [1/rad, and m/rad in the dual part].
+        """
+        return self._pose_jacobian(_joint_vector(q))
+
+    # -------------------------------------------------------------- internals
+    def _twist_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`twist_jacobian` of a validated ``q``."""
+        model, data, fid = self._model, self._data, self._frame_id
+        jacobian = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        # computeFrameJacobian runs the forward kinematics of the frame's support.
+        return self._pose(pin.updateFramePlacement(model, data, fid)), jacobian
+
+    def _pose_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`pose_jacobian` of a validated ``q``."""
+        x, j6 = self._twist_jacobian(q)
+        p = self._translation
+        jw = j6[3:]
+        xi = np.zeros((8, 7))
+        xi[1:4] = jw
+        # dual part of xi: p_dot + p x omega, column by column
+        xi[5:8] = j6[:3]
+        xi[5] += p[1] * jw[2] - p[2] * jw[1]
+        xi[6] += p[2] * jw[0] - p[0] * jw[2]
+        xi[7] += p[0] * jw[1] - p[1] * jw[0]
+        jacobian = hamilton_minus_fast(x) @ xi
+        jacobian *= 0.5
+        return x, jacobian
+
+    def _pose(self, placement: 'pin.SE3') -> np.ndarray:
+        """``vec8`` of an SE3: ``r`` from the rotation matrix, ``d = 1/2 p r``."""
+        qx, qy, qz, qw = pin.Quaternion(placement.rotation).coeffs()
+        p = np.array(placement.translation)
+        self._translation = p
+        px, py, pz = p
+        # d = 1/2 (0, p) r with r = (qw, qx, qy, qz)
+        return np.array([
+            qw, qx, qy, qz,
+            -0.5 * (px * qx + py * qy + pz * qz),
+            0.5 * (px * qw + py * qz - pz * qy),
+            0.5 * (py * qw + pz * qx - px * qz),
+            0.5 * (pz * qw + px * qy - py * qx),
+        ])

@@ -1,0 +1,150 @@
+"""
+What the four nodes share: declared parameters from the schema, and the spin loop.
+
+Parameters are declared from :data:`sclerp_mpc_ros.core.params.SCHEMA` with descriptors
+(description, range, read-only), validated with the same checks as the YAML tools, at
+start-up and on every runtime change. ``run`` spins an ``EventsExecutor`` with a timeout
+(its ``spin()`` without one busy-waits in rclpy 7.1.6) and handles SIGINT/SIGTERM itself,
+so that a node can still publish its last, safe message after the signal.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from sclerp_mpc_ros.core.params import ParameterError, SCHEMA, validate_node
+
+EXIT_BAD_PARAMETERS = 2
+
+
+def localhost_discovery_default() -> None:
+    """DDS discovery stays on this machine unless the user chose otherwise (e.g. SUBNET)."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+def now_seconds(node: Node) -> float:
+    """The node clock [s]."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+class CascadeNode(Node):
+    """
+    A node whose parameters are those of ``SCHEMA[name]``.
+
+    ``values`` holds the validated parameters; names in ``dynamic`` may change at run
+    time (after validation), all others are read-only. Subclasses set ``finished`` when
+    they have completed their shutdown after :meth:`request_stop`.
+    """
+
+    def __init__(self, name: str, dynamic: frozenset[str] = frozenset(), **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.finished = False
+        self._dynamic = dynamic
+        self._specs = {spec.name: spec for spec in SCHEMA[name]}
+        raw = {}
+        for spec in SCHEMA[name]:
+            try:
+                parameter = self.declare_parameter(spec.name, spec.default,
+                                                   self._descriptor(spec))
+            except ParameterException as error:
+                raise ParameterError(f'{name}.{spec.name}: {error}') from None
+            raw[spec.name] = _plain(parameter.value)
+        self.values = validate_node(name, raw)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _descriptor(self, spec) -> ParameterDescriptor:
+        descriptor = ParameterDescriptor(description=spec.description,
+                                         read_only=spec.name not in self._dynamic)
+        scalar = type(spec.default) in (int, float)
+        if scalar and spec.minimum is not None and spec.maximum is not None:
+            if isinstance(spec.default, int):
+                descriptor.integer_range = [IntegerRange(
+                    from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(
+                    from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+        if spec.choices:
+            descriptor.additional_constraints = f'one of {list(spec.choices)}'
+        return descriptor
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        candidate = dict(self.values)
+        try:
+            for parameter in parameters:
+                if parameter.name not in self._specs:
+                    raise ParameterError(f'unknown parameter {parameter.name}')
+                candidate[parameter.name] = _plain(parameter.value)
+            candidate = validate_node(self.get_name(), candidate)
+            self.check_parameters(candidate)
+        except (ParameterError, ValueError) as error:
+            self.get_logger().warning(f'parameter change refused: {error}')
+            return SetParametersResult(successful=False, reason=str(error))
+        self.values = candidate
+        self.on_parameters_changed()
+        return SetParametersResult(successful=True)
+
+    def check_parameters(self, values: dict) -> None:
+        """Extra checks of a parameter change; raise ValueError to refuse it."""
+
+    def on_parameters_changed(self) -> None:
+        """Apply ``self.values`` after an accepted runtime change."""
+
+    def request_stop(self) -> None:
+        """Begin a safe shutdown; the default has nothing to wind down."""
+        self.finished = True
+
+
+def _plain(value):
+    """Parameter values as Python scalars and lists (ROS gives arrays for lists)."""
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def run(node_class, args: list[str] | None = None) -> int:
+    """
+    Spin ``node_class()`` until SIGINT/SIGTERM, then let it finish its safe stop.
+
+    Returns the process exit status: 0 after a signal, 2 for invalid parameters.
+    """
+    localhost_discovery_default()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, lambda *_: stop.set())
+    node = None
+    try:
+        try:
+            node = node_class()
+        except (ParameterError, ValueError) as error:
+            print(f'[{node_class.__name__}] invalid parameters: {error}', file=sys.stderr)
+            return EXIT_BAD_PARAMETERS
+        executor = EventsExecutor()
+        executor.add_node(node)
+        stopping = False
+        while rclpy.ok() and not node.finished:
+            if stop.is_set() and not stopping:
+                stopping = True
+                node.request_stop()
+            executor.spin_once(timeout_sec=0.05)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

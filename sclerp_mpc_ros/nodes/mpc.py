@@ -1,0 +1,171 @@
+"""
+mpc: the jerk-bounded twist MPC at ``period`` (9 ms) on the latest path.
+
+Time runs on a nominal grid ``t_i = t_0 + i dt`` of the node clock; a late timer callback
+catches up by solving the missed steps (at most ``MAX_CATCH_UP``), so the desired motion stays
+on wall time. Each step publishes the motion segment of ``[t_i, t_i + dt]``
+(/sclerp/desired_trajectory, the controller's input), the smoothed twist, the reference twist
+and the desired pose at ``t_i``, and a status. The desired pose is seeded from the measured
+TCP pose (/sclerp/ee_pose); a new path starts at the next tick without resetting the MPC's
+twist, acceleration and jerk, so replanning never steps them.
+"""
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+import numpy as np
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.desired_motion import MotionSegment
+from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
+from sclerp_mpc_ros.core.mpc import MpcStatus, TwistMpc
+from sclerp_mpc_ros.core.params import mpc_config
+from sclerp_mpc_ros.core.sclerp import path_from_poses, SampledPath
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.nodes.base import CascadeNode, run
+from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_arrays, pose_to_dq
+from sclerp_mpc_ros.nodes.conversions import segment_to_trajectory, to_time
+
+MAX_CATCH_UP = 5
+"""Steps solved in one callback at most; further behind, the grid restarts at now."""
+
+
+class MpcNode(CascadeNode):
+    """Smooths the path's reference twist into the desired motion."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('mpc', **kwargs)
+        self._config = mpc_config(self.values)
+        self._mpc = TwistMpc(self._config)
+        self._period_ns = int(round(self._config.period * 1e9))
+        self._segment: MotionSegment | None = None
+        self._next_tick_ns: int | None = None
+        self._path: SampledPath | None = None
+        self._path_tick = 0
+        self.fallbacks = 0
+        self.steps = 0
+        frame = self.values['base_frame']
+        self._trajectory_pub = self.create_publisher(
+            MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY, topics.CONTROL_QOS)
+        self._twist_pub = self.create_publisher(TwistStamped, topics.TWIST, topics.CONTROL_QOS)
+        self._reference_pub = self.create_publisher(TwistStamped, topics.REFERENCE_TWIST,
+                                                    topics.CONTROL_QOS)
+        self._pose_pub = self.create_publisher(PoseStamped, topics.DESIRED_POSE,
+                                               topics.CONTROL_QOS)
+        self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
+                                                 topics.EVENT_QOS)
+        self._twist_msg = TwistStamped()
+        self._reference_msg = TwistStamped()
+        self._pose_msg = PoseStamped()
+        for message in (self._twist_msg, self._reference_msg, self._pose_msg):
+            message.header.frame_id = frame
+        self.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
+        self.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee_pose,
+                                 topics.CONTROL_QOS)
+        self.create_timer(self._config.period, self._on_timer)
+
+    # ------------------------------------------------------------------------ inputs
+    def _on_ee_pose(self, message: PoseStamped) -> None:
+        if self._segment is not None:
+            return
+        now = self.get_clock().now().nanoseconds
+        self._segment = MotionSegment.at_rest(now * 1e-9, pose_to_dq(message.pose))
+        self._next_tick_ns = now
+        self.get_logger().info('desired pose seeded from the measured TCP pose')
+
+    def _on_path(self, message: PoseArray) -> None:
+        if message.header.frame_id != self.values['base_frame']:
+            self.get_logger().error(f'path in frame {message.header.frame_id!r} refused')
+            return
+        try:
+            poses = np.array([make_keypoint(*pose_arrays(p), name=f'path pose {k}')[0].pose
+                              for k, p in enumerate(message.poses)])
+        except KeypointError as error:
+            self.get_logger().error(f'path refused: {error}')
+            return
+        if len(poses) == 0:
+            self.get_logger().error('empty path refused')
+            return
+        self._path = path_from_poses(poses, self._config.period)
+        self._path_tick = 0
+        self.get_logger().info(f'new path: {len(poses)} samples')
+
+    # ------------------------------------------------------------------------- steps
+    def _on_timer(self) -> None:
+        if self._segment is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        steps = 0
+        while self._next_tick_ns <= now and steps < MAX_CATCH_UP:
+            result, reference = self._advance(self._next_tick_ns * 1e-9)
+            self._next_tick_ns += self._period_ns
+            steps += 1
+        if steps == 0:
+            return
+        if self._next_tick_ns <= now:
+            self.get_logger().warning(
+                f'MPC {((now - self._next_tick_ns) * 1e-6):.1f} ms behind: grid restarted',
+                throttle_duration_sec=1.0)
+            self._next_tick_ns = now + self._period_ns
+        self._publish(result, reference)
+
+    def _window(self) -> tuple[np.ndarray, np.ndarray]:
+        horizon = self._config.prediction_horizon
+        if self._path is None:
+            return (np.repeat(self._segment.pose[None, :], horizon, axis=0),
+                    np.zeros((horizon, 6)))
+        return self._path.window(self._path_tick, horizon)
+
+    def _advance(self, t_tick: float):
+        """One MPC step at nominal time ``t_tick``: the segment ``[t_tick, t_tick + dt]``."""
+        current = self._segment
+        pose = current.pose_at(t_tick - current.start_time)
+        poses, twists = self._window()
+        state = self._mpc.state
+        result = self._mpc.step(twists, dq.displacement(pose, poses))
+        if result.status != MpcStatus.SOLVED:
+            self.fallbacks += 1
+        self._segment = MotionSegment(t_tick, pose, state.twist, state.acceleration,
+                                      result.jerk)
+        reference = np.zeros(6)
+        if self._path is not None:
+            if self._path_tick < len(self._path.times):
+                reference = self._path.twists[self._path_tick]
+            self._path_tick += 1
+        self.steps += 1
+        return result, reference
+
+    def _publish(self, result, reference: np.ndarray) -> None:
+        segment = self._segment
+        stamp = to_time(segment.start_time)
+        self._trajectory_pub.publish(segment_to_trajectory(
+            segment, self._config.period, self.values['base_frame']))
+        self._twist_msg.header.stamp = stamp
+        fill_twist(self._twist_msg.twist, segment.twist)
+        self._twist_pub.publish(self._twist_msg)
+        self._reference_msg.header.stamp = stamp
+        fill_twist(self._reference_msg.twist, reference)
+        self._reference_pub.publish(self._reference_msg)
+        self._pose_msg.header.stamp = stamp
+        fill_pose(self._pose_msg.pose, segment.pose)
+        self._pose_pub.publish(self._pose_msg)
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if result.status == MpcStatus.SOLVED
+            else DiagnosticStatus.WARN,
+            name='sclerp_mpc', message=result.status.name, hardware_id='mpc')
+        status.values = [
+            KeyValue(key='status', value=str(int(result.status))),
+            KeyValue(key='solve_us', value=f'{result.solve_time * 1e6:.1f}'),
+            KeyValue(key='iterations', value=str(result.iterations)),
+            KeyValue(key='fallbacks', value=str(self.fallbacks)),
+            KeyValue(key='path_tick', value=str(self._path_tick)),
+        ]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = stamp
+        self._status_pub.publish(array)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run sclerp_mpc_ros mpc``."""
+    return run(MpcNode, args)

@@ -1,0 +1,293 @@
+"""
+``sclerp-mpc record DIR``: a rosbag2 (format 9) of the cascade's topics, without rosbag2.
+
+Raw (serialised CDR) subscriptions hand bytes and the receive time (node clock) to a queue;
+a writer thread owns the ``rosbags`` Writer, so the executor thread does no I/O. Storage
+``sqlite3`` (default) commits and rewrites ``metadata.yaml`` every ``--flush-period``
+seconds, so a recorder killed with SIGKILL leaves a readable bag up to the last flush;
+``mcap`` is only complete after a clean stop (see docs/tools.md). SIGINT and SIGTERM stop
+the recording and close the bag.
+
+Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+from pathlib import Path
+import queue
+import signal
+import sys
+import threading
+import time
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+SUBSCRIBER_DEPTH = 1000
+"""History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
+
+
+def subscriber_qos(offered):
+    """
+    The recorder's QoS for a publisher offering ``offered``: the same reliability and
+    durability (a transient-local subscriber gets the latched path), a deep history.
+    """
+    from rclpy.qos import HistoryPolicy, QoSProfile
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                      depth=max(SUBSCRIBER_DEPTH, offered.depth),
+                      reliability=offered.reliability, durability=offered.durability)
+
+
+def message_class(msgtype: str):
+    """The Python class of ``pkg/msg/Type`` (type support of the raw subscription)."""
+    package, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+class _Stop:
+    """Set by SIGINT/SIGTERM; the main loop polls it."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum, _frame) -> None:
+        self.signal = signum
+
+
+class BagWriterThread(threading.Thread):
+    """
+    Owns the rosbags Writer (sqlite3 connections are bound to their thread).
+
+    Takes ``(connection index, receive ns, bytes)`` from :attr:`inbox`; ``None`` ends it.
+    Every ``flush_period`` it commits (sqlite3) or closes the pending chunk (mcap) and, for
+    sqlite3, rewrites ``metadata.yaml``.
+    """
+
+    def __init__(self, path: Path, storage: str, topics: list[tuple[str, str, object]],
+                 custom_data: dict[str, str], flush_period: float) -> None:
+        super().__init__(name='bag-writer', daemon=True)
+        self.path, self.storage_name = path, storage
+        self.topics, self.custom_data = topics, custom_data
+        self.flush_period = flush_period
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.opened = threading.Event()
+        self.error: BaseException | None = None
+        self.counts: dict[str, int] = {}
+        self.writer = None
+
+    def run(self) -> None:
+        try:
+            self._run()
+        except BaseException as error:  # noqa: BLE001 - reported by the main thread
+            self.error = error
+            self.opened.set()
+
+    def _open(self):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        from sclerp_mpc_ros.tools import bag
+        plugin = StoragePlugin.MCAP if self.storage_name == 'mcap' else StoragePlugin.SQLITE3
+        writer = Writer(self.path, version=bag.BAG_VERSION, storage_plugin=plugin)
+        writer.open()
+        connections = [writer.add_connection(topic, msgtype, typestore=bag.typestore(),
+                                             serialization_format='cdr',
+                                             offered_qos_profiles=[bag.rosbags_qos(qos)])
+                       for topic, msgtype, qos in self.topics]
+        for key, value in self.custom_data.items():
+            writer.set_custom_data(key, value)
+        if self.storage_name == 'sqlite3':
+            # Large page cache: a transaction is never spilled into the file before commit.
+            writer.storage.conn.execute('PRAGMA cache_size=-65536')
+        return writer, connections
+
+    def _flush(self, writer) -> None:
+        from sclerp_mpc_ros.tools import bag
+        if self.storage_name == 'sqlite3':
+            writer.storage.conn.commit()
+            bag.write_metadata(self.path, bag.metadata_document(writer))
+        elif writer.storage.chunk.bio.tell():
+            writer.storage.close_chunk()
+            writer.storage.bio.flush()
+
+    def _run(self) -> None:
+        writer, connections = self._open()
+        self.writer = writer
+        try:
+            self._flush(writer)
+            self.opened.set()
+            began = time.monotonic()
+            next_flush = began + self.flush_period
+            running = True
+            while running:
+                try:
+                    item = self.inbox.get(timeout=max(0.0, next_flush - time.monotonic()))
+                except queue.Empty:
+                    item = ()
+                while item is not None:
+                    if item:
+                        index, stamp, data = item
+                        connection = connections[index]
+                        if not writer.counts[connection.id]:
+                            print(f'first message on {connection.topic} after '
+                                  f'{time.monotonic() - began:.2f} s', flush=True)
+                        writer.write(connection, stamp, data)
+                    try:
+                        item = self.inbox.get_nowait()
+                    except queue.Empty:
+                        break
+                if item is None:
+                    running = False
+                if time.monotonic() >= next_flush:
+                    self._flush(writer)
+                    next_flush = time.monotonic() + self.flush_period
+        finally:
+            self.counts = {c.topic: writer.counts[c.id] for c in connections}
+            writer.close()
+
+
+def _parse_topics(names: list[str] | None):
+    from sclerp_mpc_ros.nodes import topics
+    if not names:
+        return [(name, kind, qos) for name, (kind, qos) in topics.TOPIC_TYPES.items()]
+    unknown = [name for name in names if name not in topics.TOPIC_TYPES]
+    if unknown:
+        raise ValueError(f'unknown topics {unknown}; known: {sorted(topics.TOPIC_TYPES)}')
+    return [(name, *topics.TOPIC_TYPES[name]) for name in dict.fromkeys(names)]
+
+
+def command_record(args) -> int:
+    """Record until SIGINT/SIGTERM (or ``--duration``); print the counts; close the bag."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from sclerp_mpc_ros.core import params
+    from sclerp_mpc_ros.tools import bag
+    path = Path(args.dir)
+    if path.exists():
+        print(f'error: {path} exists already; record writes a new bag folder', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        selected = _parse_topics(args.topics)
+        values = params.load_parameters(args.params or [])
+    except (ValueError, FileNotFoundError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    custom = {bag.PARAMETERS_KEY: bag.parameter_document_text(values),
+              bag.PARAMETER_FILES_KEY: ', '.join(
+                  [str(params.default_config_path()), *map(str, args.params or [])])}
+
+    stop = _Stop()
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    thread = BagWriterThread(path, args.storage, selected, custom, args.flush_period)
+    thread.start()
+    thread.opened.wait()
+    if thread.error is not None:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        print(f'error: cannot open bag {path}: {thread.error}', file=sys.stderr)
+        return EXIT_FAILED
+    try:
+        failed = _spin(args, selected, thread, stop)
+    finally:
+        thread.inbox.put(None)
+        thread.join()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if thread.error is not None:
+        print(f'error: recording failed: {thread.error!r}', file=sys.stderr)
+        return EXIT_FAILED
+    total = sum(thread.counts.values())
+    reason = (f'stopped by {signal.Signals(stop.signal).name}' if stop.signal
+              else 'duration elapsed' if not failed else 'failed')
+    print(f'recording {reason}: {total} messages in {path}', flush=True)
+    for topic, count in thread.counts.items():
+        print(f'  {topic}: {count}', flush=True)
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
+    """Subscribe and spin until stopped; True if ROS failed."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = rclpy.create_node('sclerp_recorder', context=context,
+                                 start_parameter_services=False)
+        clock = node.get_clock()
+        put = thread.inbox.put
+        for index, (topic, msgtype, qos) in enumerate(selected):
+            def callback(data, index=index, now=clock.now, put=put):
+                put((index, now().nanoseconds, data))
+            node.create_subscription(message_class(msgtype), topic, callback,
+                                     subscriber_qos(qos), raw=True)
+        executor = _executor(context)
+        executor.add_node(node)
+        print(f'recording {len(selected)} topics to {args.dir} '
+              f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
+              flush=True)
+        deadline = (time.monotonic() + args.duration) if args.duration else None
+        while stop.signal is None and thread.is_alive():
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            executor.spin_once(timeout_sec=0.05)
+        return thread.error is not None or not thread.is_alive()
+    except Exception as error:  # noqa: BLE001 - reported, the bag is still closed
+        print(f'error: {error!r}', file=sys.stderr)
+        return True
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _executor(context):
+    """
+    EventsExecutor (C++ event queue, several times less CPU per message at 1 kHz) when
+    available, else the SingleThreadedExecutor; both are driven by ``spin_once(timeout)``.
+    """
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    except ImportError:
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0.0 or value == float('inf'):
+        raise argparse.ArgumentTypeError(f'must be > 0, got {text}')
+    return value
+
+
+def register(subparsers) -> None:
+    """Add ``record`` to the sub-commands of ``sclerp-mpc``."""
+    parser = subparsers.add_parser(
+        'record', help='record the cascade topics to a rosbag2 folder',
+        description=__doc__.split('\n\n')[1])
+    parser.add_argument('dir', help='bag folder to create (must not exist)')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC',
+                        help='topics to record (default: all of the cascade)')
+    parser.add_argument('--storage', choices=('sqlite3', 'mcap'), default='sqlite3',
+                        help='storage plugin (default sqlite3: survives SIGKILL)')
+    parser.add_argument('--params', action='append', metavar='FILE',
+                        help='parameter YAML the nodes run with, stored in the bag for plot '
+                             'and report (repeatable, merged over the installed config)')
+    parser.add_argument('--flush-period', type=_positive, default=0.5, metavar='S',
+                        help='commit to disk every S seconds (default 0.5)')
+    parser.add_argument('--duration', type=_positive, metavar='S',
+                        help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
+    parser.set_defaults(run=command_record)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sclerp_mpc_ros.tools.record DIR ...`` (the same as ``sclerp-mpc record``)."""
+    parser = argparse.ArgumentParser(prog='sclerp-mpc')
+    register(parser.add_subparsers(dest='command', required=True))
+    args = parser.parse_args(['record', *(sys.argv[1:] if argv is None else argv)])
+    return args.run(args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

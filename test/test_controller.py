@@ -1,0 +1,241 @@
+"""Tests of the inner control law (eq:pose_error, eq:inner_control_law) in closed loop."""
+import numpy as np
+import pytest
+
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.controller import (ControllerConfig, damping_factor, error_jacobian,
+                                            KinematicController, TASK_RANK)
+from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+
+DT = 0.001
+TWIST = np.array([0.03, -0.02, 0.01, 0.05, -0.03, 0.1])   # [m/s, rad/s]
+
+
+@pytest.fixture(scope='module')
+def kinematics():
+    return PandaKinematics()
+
+
+def pose_errors(x, x_d):
+    """Position [m] and rotation [rad] distance of two poses."""
+    position = np.linalg.norm(dq.translation(x) - dq.translation(x_d))
+    return position, float(dq.rotation_angle(dq.mul(dq.conj(x_d), x)))
+
+
+def error_of(kinematics, q, x_d):
+    x = kinematics.fk(q)
+    x = x if x[:4] @ x_d[:4] >= 0 else -x
+    return dq.IDENTITY - dq.mul(dq.conj(x_d), x)
+
+
+def offset_goal(kinematics, q, twist, duration):
+    return dq.integrate(kinematics.fk(q), np.asarray(twist, dtype=float), duration)
+
+
+# ------------------------------------------------------------------------ Jacobian
+@pytest.mark.parametrize('seed', range(5))
+def test_error_jacobian_finite_differences(kinematics, seed):
+    rng = np.random.default_rng(seed)
+    q = READY_POSE + rng.uniform(-0.3, 0.3, 7)
+    x_d = offset_goal(kinematics, q, rng.normal(size=6), 0.1)
+    x, jacobian = kinematics.pose_jacobian(q)
+    if x[:4] @ x_d[:4] < 0:
+        x, jacobian = -x, -jacobian
+    analytic = error_jacobian(x_d, jacobian)
+    h = 1e-6
+    numeric = np.zeros((8, 7))
+    for k in range(7):
+        step = np.zeros(7)
+        step[k] = h
+        numeric[:, k] = (error_of(kinematics, q + step, x_d)
+                         - error_of(kinematics, q - step, x_d)) / (2 * h)
+    np.testing.assert_allclose(analytic, numeric, atol=1e-8)
+
+
+def test_papers_jacobian_belongs_to_the_other_error(kinematics):
+    """CONVENTIONS point 3: H-8(x_d) C8 J differentiates 1 - x* x_d, not 1 - x_d* x."""
+    q = READY_POSE + 0.1
+    x_d = offset_goal(kinematics, q, [0.1, 0.0, 0.05, 0.3, 0.2, 0.0], 0.5)
+    x, jacobian = kinematics.pose_jacobian(q)
+    paper = dq.hamilton_minus(x_d) @ dq.C8 @ jacobian
+    h = 1e-6
+    q_dot = np.linspace(-1.0, 1.0, 7)
+
+    def other_error(qq):
+        return dq.IDENTITY - dq.mul(dq.conj(kinematics.fk(qq)), x_d)
+
+    other_rate = (other_error(q + h * q_dot) - other_error(q - h * q_dot)) / (2 * h)
+    ours_rate = (error_of(kinematics, q + h * q_dot, x_d)
+                 - error_of(kinematics, q - h * q_dot, x_d)) / (2 * h)
+    np.testing.assert_allclose(-paper @ q_dot, other_rate, atol=1e-8)
+    assert np.abs(paper @ q_dot - ours_rate).max() > 1e-2
+    assert np.abs(-paper @ q_dot - ours_rate).max() > 1e-2
+    np.testing.assert_allclose(error_jacobian(x_d, jacobian) @ q_dot, ours_rate, atol=1e-8)
+
+
+# ------------------------------------------------------------------------------ law
+def test_law_sign_gives_exponential_decay(kinematics):
+    config = ControllerConfig(feedforward=False)
+    controller = KinematicController(kinematics, config)
+    q = READY_POSE.copy()
+    x_d = offset_goal(kinematics, q, [0.2, -0.1, 0.1, 0.3, -0.2, 0.4], 0.005)
+    q_dot, _, error, _ = controller.velocity_reference(q, x_d, np.zeros(6))
+    h = 1e-5
+    rate = (error_of(kinematics, q + h * q_dot, x_d) - error_of(kinematics, q, x_d)) / h
+    expected = -config.gain * error
+    # Only the real parts (second order in the error) are not reachable.
+    np.testing.assert_allclose(rate, expected, atol=2e-3 * np.abs(expected).max())
+    assert rate @ error < 0.0
+
+
+def test_feedforward_reproduces_desired_twist_at_zero_error(kinematics):
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = READY_POSE.copy()
+    x = kinematics.fk(q)
+    q_dot, _, error, _ = controller.velocity_reference(q, x, TWIST)
+    np.testing.assert_allclose(error, 0.0, atol=1e-15)
+    _, j6 = kinematics.twist_jacobian(q)
+    np.testing.assert_allclose(j6 @ q_dot, TWIST, atol=1e-10)
+
+
+def test_antipodal_desired_pose_gives_same_command(kinematics):
+    q = READY_POSE + 0.05
+    x_d = offset_goal(kinematics, q, [0.1, 0.0, 0.0, 0.0, 0.2, 0.0], 0.1)
+    controller = KinematicController(kinematics, ControllerConfig())
+    a = controller.velocity_reference(q, x_d, TWIST)
+    b = controller.velocity_reference(q, -x_d, TWIST)
+    np.testing.assert_allclose(a[0], b[0], atol=1e-12)
+    np.testing.assert_allclose(a[1], -b[1], atol=0)
+
+
+def test_min_singular_value_is_the_sixth(kinematics):
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = READY_POSE + 0.2
+    x_d = kinematics.fk(q)
+    out = controller.step(q, x_d, np.zeros(6))
+    x, jacobian = kinematics.pose_jacobian(q)
+    x, jacobian = (x, jacobian) if x[:4] @ x_d[:4] >= 0 else (-x, -jacobian)
+    sigma = np.linalg.svd(error_jacobian(x_d, jacobian), compute_uv=False)
+    assert out.min_singular_value == pytest.approx(sigma[TASK_RANK - 1], rel=1e-12)
+    assert sigma[TASK_RANK] < 1e-12        # the structural zero
+
+
+def test_damping_factor():
+    assert damping_factor(0.1, 0.03, 0.04) == 0.0
+    assert damping_factor(0.0, 0.03, 0.04) == pytest.approx(0.03 ** 2)
+    assert 0.0 < damping_factor(0.02, 0.03, 0.04) < 0.03 ** 2
+
+
+def test_singular_configuration_stays_finite_and_bounded(kinematics):
+    # Elbow and wrist (almost) stretched: a task singular value close to zero.
+    q = np.array([0.0, 0.0, 0.0, -0.0699, 0.0, 0.0, 0.0])
+    controller = KinematicController(kinematics, ControllerConfig())
+    x_d = offset_goal(kinematics, q, [0.0, 0.0, 0.3, 0.0, 0.0, 0.0], 0.2)
+    q_dot, _, _, sigma_min = controller.velocity_reference(q, x_d, np.zeros(6))
+    config = controller.config
+    assert sigma_min < config.singular_value_threshold
+    assert np.isfinite(q_dot).all()
+    undamped = KinematicController(kinematics, ControllerConfig(damping=1e-9))
+    q_dot_undamped = undamped.velocity_reference(q, x_d, np.zeros(6))[0]
+    assert np.linalg.norm(q_dot) < np.linalg.norm(q_dot_undamped)
+
+
+# ------------------------------------------------------------------------ closed loop
+def track_screw(kinematics, feedforward, seconds=3.0, arm=None):
+    controller = KinematicController(kinematics, ControllerConfig(feedforward=feedforward))
+    q = READY_POSE.copy()
+    x0 = kinematics.fk(q)
+    xi = dq.twist_to_dq(TWIST, dq.translation(x0))
+    errors = []
+    for i in range(int(round(seconds / DT))):
+        x_d = dq.mul(dq.exp(0.5 * i * DT * xi), x0)
+        out = controller.step(q, x_d, dq.dq_to_twist(xi, dq.translation(x_d)))
+        assert np.isfinite(out.velocity_command).all()
+        if arm is None:
+            q = q + out.velocity_command * DT
+        else:
+            arm.step(out.velocity_command)
+            q = arm.q
+        x_next = dq.mul(dq.exp(0.5 * (i + 1) * DT * xi), x0)
+        errors.append(pose_errors(kinematics.fk(q), x_next))
+    return np.array(errors)
+
+
+def test_tracks_moving_pose_with_feedforward(kinematics):
+    errors = track_screw(kinematics, feedforward=True)
+    settled = errors[1000:]
+    assert settled[:, 0].max() < 1e-4
+    assert settled[:, 1].max() < 1e-3
+
+
+def test_feedforward_reduces_tracking_error(kinematics):
+    with_ff = track_screw(kinematics, feedforward=True, seconds=1.0)[500:]
+    without = track_screw(kinematics, feedforward=False, seconds=1.0)[500:]
+    # Without feed-forward the lag is |v| / K; measured 7e-4 m against 6e-8 m (bench).
+    assert without[:, 0].max() > 1e-4
+    assert without[:, 0].max() > 100 * with_ff[:, 0].max()
+
+
+def test_static_goal_5cm_converges_within_joint_limits(kinematics):
+    arm = FakePanda(FakeArmConfig(period=DT))
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = arm.q
+    direction = np.array([1.0, 1.0, -0.6])
+    x_d = dq.integrate(kinematics.fk(q), np.concatenate(
+        (0.05 * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
+    assert pose_errors(kinematics.fk(q), x_d)[0] == pytest.approx(0.05, rel=0.01)
+    limited = []
+    for _ in range(2000):
+        out = controller.step(q, x_d, np.zeros(6))
+        limited.append(out.limited)
+        arm.step(out.velocity_command)
+        q = arm.q
+    position, rotation = pose_errors(kinematics.fk(q), x_d)
+    assert position < 1e-6 and rotation < 1e-6
+    assert arm.total_violations == 0
+    assert any(limited)                       # the initial demand was shaped
+    np.testing.assert_allclose(out.velocity_command, 0.0, atol=1e-6)
+
+
+def test_tracking_on_fake_arm_has_no_violations(kinematics):
+    arm = FakePanda(FakeArmConfig(period=DT, reflex=True))
+    errors = track_screw(kinematics, feedforward=True, seconds=1.0, arm=arm)
+    assert not arm.stopped and arm.total_violations == 0
+    assert errors[500:, 0].max() < 1e-4
+
+
+def test_reset_reseeds_shaper_without_jump(kinematics):
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = READY_POSE.copy()
+    velocity = np.full(7, 0.5)
+    controller.reset(q, velocity)
+    out = controller.step(q, kinematics.fk(q), np.zeros(6))
+    acceleration = (out.velocity_command - velocity) / DT
+    assert np.all(np.abs(acceleration) <= PANDA_JOINT_LIMITS.jerk * DT + 1e-9)
+
+
+# ------------------------------------------------------------------------ validation
+@pytest.mark.parametrize('field,value', [
+    ('q', np.zeros(6)), ('q', np.full(7, np.nan)),
+    ('x', np.zeros(8)), ('x', np.r_[1.0, 0, 0, 0, 0.1, 0, 0, 0]), ('x', np.full(8, np.inf)),
+    ('x', np.ones(7)), ('t', np.zeros(7)), ('t', np.r_[0, 0, np.nan, 0, 0, 0])])
+def test_bad_input_raises_before_state_change(kinematics, field, value):
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = READY_POSE.copy()
+    x_d = kinematics.fk(q)
+    controller.step(q, offset_goal(kinematics, q, TWIST, 0.1), TWIST)
+    velocity = controller.shaper.velocity
+    args = {'q': q, 'x': x_d, 't': np.zeros(6)}
+    args[field] = value
+    with pytest.raises(ValueError):
+        controller.step(args['q'], args['x'], args['t'])
+    np.testing.assert_array_equal(controller.shaper.velocity, velocity)
+
+
+@pytest.mark.parametrize('kwargs', [{'gain': 0.0}, {'period': -1.0}, {'damping': np.nan},
+                                    {'singular_value_threshold': 0.0}, {'feedforward': 1}])
+def test_bad_config_raises(kwargs):
+    with pytest.raises(ValueError):
+        ControllerConfig(**kwargs)

@@ -1,0 +1,62 @@
+"""Parameter schema, the installed YAML and the checks across nodes."""
+import math
+
+import pytest
+import yaml
+
+from sclerp_mpc_ros.core import params
+
+
+def test_installed_file_equals_the_schema_defaults():
+    data = params.read_parameter_file(params.default_config_path())
+    assert set(data) == set(params.SCHEMA)
+    for node, specs in params.SCHEMA.items():
+        assert data[node] == {spec.name: spec.default for spec in specs}, node
+
+
+def test_default_limits_guarantee_the_panda_magnitude_limits():
+    values = params.load_parameters()['mpc']
+    for key, linear, angular in (('twist_limit', 1.7, 2.5), ('acceleration_limit', 13, 25),
+                                 ('jerk_limit', 6500, 12500)):
+        bound = values[key]
+        assert math.sqrt(3) * bound[0] <= linear and math.sqrt(3) * bound[3] <= angular
+        assert math.sqrt(3) * bound[0] > 0.999 * linear
+
+
+def write(tmp_path, document):
+    path = tmp_path / 'override.yaml'
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def test_override_merges_over_the_installed_file(tmp_path):
+    path = write(tmp_path, {'mpc': {'ros__parameters': {'solver': 'osqp'}}})
+    values = params.load_parameters([path])
+    assert values['mpc']['solver'] == 'osqp' and values['mpc']['prediction_horizon'] == 50
+
+
+@pytest.mark.parametrize('node, body, message', [
+    ('mpc', {'solver': 'cvxpy'}, 'one of'),
+    ('mpc', {'twist_limit': [1.0] * 5}, '6 elements'),
+    ('mpc', {'twist_limit': [1.0, 1, 1, 1, 1, -1]}, 'outside'),
+    ('mpc', {'control_horizon': 60}, 'exceeds'),
+    ('mpc', {'control_horizon': 2.5}, 'integer'),
+    ('mpc', {'period': 0.005}, 'sample_period'),
+    ('kinematic_controller', {'gain': 'high'}, 'number'),
+    ('kinematic_controller', {'period': 0.002}, 'whole number|fake_panda.period'),
+    ('fake_panda', {'reflex': 'yes'}, 'true or false'),
+    ('fake_panda', {'typo': 1}, 'unknown parameters'),
+    ('planner', {'x': 1}, 'unknown node'),
+])
+def test_invalid_values_are_refused(tmp_path, node, body, message):
+    path = write(tmp_path, {node: {'ros__parameters': body}})
+    with pytest.raises(params.ParameterError, match=message):
+        params.load_parameters([path])
+
+
+def test_malformed_files_are_refused(tmp_path):
+    path = write(tmp_path, {'mpc': {'period': 0.009}})
+    with pytest.raises(params.ParameterError, match='ros__parameters'):
+        params.load_parameters([path])
+    with pytest.raises(params.ParameterError, match='cannot read'):
+        params.load_parameters([tmp_path / 'nope.yaml'])

@@ -1,0 +1,141 @@
+"""The cascade in simulated time: goal reached, limits held, determinism, the CLI."""
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
+from sclerp_mpc_ros.core.simulation import CONTROL_COLUMNS, MPC_COLUMNS, simulate
+from sclerp_mpc_ros.tools.cli import main, PATH_COLUMNS
+from sclerp_mpc_ros.tools.outputs import read_csv
+
+DEFAULT_KEYPOINTS = params.default_config_path().parent / 'keypoints_default.yaml'
+READY_TCP = [0.30689, 0.0, 0.48688]
+
+
+def keypoints(*entries):
+    return parse_keypoints({'frame_id': 'panda_link0', 'keypoints': list(entries)})
+
+
+def check_run(metrics):
+    assert metrics['reached'], metrics
+    assert metrics['final_position_error_m'] <= 1e-3
+    assert metrics['final_orientation_error_rad'] <= 5e-3
+    assert metrics['joint_limit_violations'] == 0
+    for key in ('max_twist_ratio', 'max_acceleration_ratio', 'max_jerk_ratio'):
+        assert metrics[key] <= 1.0 + 1e-9, (key, metrics[key])
+
+
+@pytest.fixture(scope='module')
+def default_run():
+    values = params.load_parameters()
+    return simulate(load_keypoints(DEFAULT_KEYPOINTS, 'panda_link0'), values, 10.0)
+
+
+def test_default_motion_reaches_the_goal_inside_the_limits(default_run):
+    check_run(default_run.metrics)
+    # the demo is meant to need the limits: the twist bound is reached
+    assert default_run.metrics['max_twist_ratio'] > 0.99
+    assert default_run.metrics['max_acceleration_ratio'] > 0.99
+
+
+def test_the_run_is_deterministic(default_run):
+    again = simulate(load_keypoints(DEFAULT_KEYPOINTS, 'panda_link0'), params.load_parameters(),
+                     10.0)
+    solve = MPC_COLUMNS.index('solve_us')
+    np.testing.assert_array_equal(np.delete(again.mpc_rows, solve, axis=1),
+                                  np.delete(default_run.mpc_rows, solve, axis=1))
+    np.testing.assert_array_equal(again.control_rows, default_run.control_rows)
+
+
+def test_desired_pose_ends_exactly_on_the_last_keypoint(default_run):
+    last = default_run.mpc_rows[-1]
+    desired = dq.from_position_quaternion_xyzw(last[13:16], last[16:20])
+    error_p = np.linalg.norm(dq.translation(desired) - dq.translation(default_run.path.goal))
+    assert error_p < 1e-6
+    assert dq.rotation_angle(dq.mul(dq.conj(default_run.path.goal), desired)) < 1e-6
+
+
+def test_infeasible_translation_is_limited_and_still_reaches_the_goal():
+    target = [READY_TCP[0] + 0.3, READY_TCP[1], READY_TCP[2]]
+    run = simulate(keypoints({'position': target, 'orientation': [1, 0, 0, 0],
+                              'duration': 0.03}), params.load_parameters(), 5.0)
+    check_run(run.metrics)
+    v_max = params.load_parameters()['mpc']['twist_limit'][0]
+    assert run.metrics['max_twist_ratio'] == pytest.approx(1.0, abs=1e-3)
+    # no faster than the twist bound allows, and not much slower than a time-optimal move
+    assert 0.3 / v_max < run.metrics['settle_time_s'] < 0.3 / v_max + 0.5
+
+
+def test_empty_request_succeeds_without_motion():
+    run = simulate(keypoints(), params.load_parameters(), 1.0)
+    check_run(run.metrics)
+    assert np.abs(run.control_rows[:, 8:15]).max() < 1e-9
+
+
+def write_yaml(path, data):
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_simulate_command_writes_the_files(tmp_path, capsys):
+    out = tmp_path / 'run'
+    keypoint_file = write_yaml(tmp_path / 'k.yaml', {
+        'frame_id': 'panda_link0',
+        'keypoints': [{'position': [0.35, 0.1, 0.45], 'orientation': [1, 0, 0, 0]}]})
+    assert main(['simulate', str(keypoint_file), '--out', str(out)]) == 0
+    assert 'reached: True' in capsys.readouterr().out
+    columns, mpc_rows = read_csv(out / 'mpc.csv')
+    assert tuple(columns) == MPC_COLUMNS and mpc_rows.shape[1] == len(MPC_COLUMNS)
+    columns, control_rows = read_csv(out / 'control.csv')
+    assert tuple(columns) == CONTROL_COLUMNS
+    np.testing.assert_allclose(np.diff(control_rows[:, 0]), 1e-3, atol=1e-12)
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert set(metrics) == {
+        'reached', 'settle_time_s', 'final_position_error_m', 'final_orientation_error_rad',
+        'max_keypoint_miss_m', 'max_twist_ratio', 'max_acceleration_ratio', 'max_jerk_ratio',
+        'joint_limit_violations', 'mpc_solve_us', 'controller_step_us'}
+    assert set(metrics['mpc_solve_us']) == {'p50', 'p99', 'max'}
+    effective = params.read_parameter_file(out / 'params.yaml')
+    assert effective == params.load_parameters()
+    # full double precision: the text round-trips
+    line = (out / 'control.csv').read_text().splitlines()[5].split(',')
+    assert float(line[1]) == control_rows[4, 1] and len(line[1]) > 10
+
+
+def test_simulate_exit_codes(tmp_path, capsys):
+    good = write_yaml(tmp_path / 'k.yaml', {
+        'frame_id': 'panda_link0',
+        'keypoints': [{'position': [0.5, 0.1, 0.3], 'orientation': [1, 0, 0, 0]}]})
+    assert main(['simulate', str(good), '--out', str(tmp_path / 'a'),
+                 '--time-limit', '0.1']) == 1
+    bad = write_yaml(tmp_path / 'bad.yaml', {'frame_id': 'panda_link0',
+                                             'keypoints': [{'position': [1, 2]}]})
+    assert main(['simulate', str(bad), '--out', str(tmp_path / 'b')]) == 2
+    assert 'keypoint 0' in capsys.readouterr().err
+    params_file = write_yaml(tmp_path / 'p.yaml', {'mpc': {'ros__parameters': {'solver': 'x'}}})
+    assert main(['simulate', str(good), '--params', str(params_file)]) == 2
+    assert 'mpc.solver' in capsys.readouterr().err
+    assert main(['simulate', str(good), '--time-limit', '-1']) == 2
+    assert not (tmp_path / 'b').exists()
+
+
+def test_plan_command_writes_the_path(tmp_path):
+    keypoint_file = write_yaml(tmp_path / 'k.yaml', {
+        'frame_id': 'panda_link0',
+        'keypoints': [{'position': [0.4, 0.0, 0.4], 'orientation': [1, 0, 0, 0],
+                       'duration': 0.09}]})
+    out = tmp_path / 'path.csv'
+    assert main(['plan', str(keypoint_file), '--start', '0.3,0,0.4,1,0,0,0',
+                 '--out', str(out)]) == 0
+    columns, rows = read_csv(out)
+    assert tuple(columns) == PATH_COLUMNS and rows.shape == (11, 14)
+    np.testing.assert_allclose(rows[1:, 8], 0.1 / 0.09, rtol=1e-9)   # vx of the segment
+    np.testing.assert_allclose(rows[-1, 1:8], [0.4, 0, 0.4, 1, 0, 0, 0], atol=1e-12)
+    assert main(['plan', str(keypoint_file), '--start', '0,0,0,0,0,0,0', '--out',
+                 str(out)]) == 2
+    assert math.isfinite(rows[:, 1:].sum())

@@ -80,7 +80,8 @@ def test_law_sign_gives_exponential_decay(kinematics):
     config = ControllerConfig(feedforward=False)
     controller = KinematicController(kinematics, config)
     q = READY_POSE.copy()
-    x_d = offset_goal(kinematics, q, [0.2, -0.1, 0.1, 0.3, -0.2, 0.4], 0.005)
+    # small enough for the linear region of the square-root feedback (eq:feedback_sqrt)
+    x_d = offset_goal(kinematics, q, [0.2, -0.1, 0.1, 0.3, -0.2, 0.4], 0.001)
     q_dot, _, error, _ = controller.velocity_reference(q, x_d, np.zeros(6))
     h = 1e-5
     rate = (error_of(kinematics, q + h * q_dot, x_d) - error_of(kinematics, q, x_d)) / h
@@ -88,6 +89,29 @@ def test_law_sign_gives_exponential_decay(kinematics):
     # Only the real parts (second order in the error) are not reachable.
     np.testing.assert_allclose(rate, expected, atol=2e-3 * np.abs(expected).max())
     assert rate @ error < 0.0
+
+
+def test_large_error_feedback_is_scaled_along_the_linear_law(kinematics):
+    """eq:feedback_sqrt: far from the goal the feedback is K e times one factor c < 1."""
+    q = READY_POSE.copy()
+    x_d = offset_goal(kinematics, q, [0.3, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0)
+    shaped = KinematicController(kinematics, ControllerConfig(feedforward=False))
+    linear = KinematicController(kinematics, ControllerConfig(
+        feedforward=False, feedback_deceleration_fraction=1e9))
+    q_dot = shaped.velocity_reference(q, x_d, np.zeros(6))[0]
+    q_dot_linear = linear.velocity_reference(q, x_d, np.zeros(6))[0]
+    c = np.linalg.norm(q_dot) / np.linalg.norm(q_dot_linear)
+    assert 0.0 < c < 0.5
+    np.testing.assert_allclose(q_dot, c * q_dot_linear, atol=1e-12)
+    # the tightest joint asks exactly the speed from which it stops at the allowed deceleration
+    config = shaped.config
+    a = config.feedback_deceleration_fraction * config.shaper_margin \
+        * PANDA_JOINT_LIMITS.acceleration
+    distance = np.abs(q_dot_linear) / config.gain
+    far = distance > a / config.gain ** 2
+    stop_speed = np.sqrt(a[far] * (2.0 * distance[far] - a[far] / config.gain ** 2))
+    assert np.all(np.abs(q_dot[far]) <= stop_speed * (1 + 1e-12))
+    assert np.isclose(np.abs(q_dot[far]) / stop_speed, 1.0, rtol=1e-12).any()
 
 
 def test_feedforward_reproduces_desired_twist_at_zero_error(kinematics):
@@ -235,7 +259,8 @@ def test_bad_input_raises_before_state_change(kinematics, field, value):
 
 
 @pytest.mark.parametrize('kwargs', [{'gain': 0.0}, {'period': -1.0}, {'damping': np.nan},
-                                    {'singular_value_threshold': 0.0}, {'feedforward': 1}])
+                                    {'singular_value_threshold': 0.0}, {'feedforward': 1},
+                                    {'feedback_deceleration_fraction': 0.0}])
 def test_bad_config_raises(kwargs):
     with pytest.raises(ValueError):
         ControllerConfig(**kwargs)

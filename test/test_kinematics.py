@@ -5,8 +5,7 @@ import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import (hamilton_minus_fast, hamilton_plus_fast,
-                                            PANDA_JOINT_NAMES, panda_urdf_path,
+from sclerp_mpc_ros.core.kinematics import (PANDA_JOINT_NAMES, panda_urdf_path,
                                             PandaKinematics, READY_POSE)
 
 RNG_SEED = 20240611
@@ -135,14 +134,6 @@ def test_pose_jacobian_is_consistent_with_twist(kinematics):
     q_dot = np.linspace(-1.0, 1.0, 7)
     xi = dq.twist_to_dq(j6 @ q_dot, dq.translation(x))
     np.testing.assert_allclose(jacobian @ q_dot, 0.5 * dq.mul(xi, x), atol=1e-12)
-
-
-def test_fast_hamilton_operators():
-    rng = np.random.default_rng(6)
-    for _ in range(5):
-        x = rng.normal(size=8)
-        np.testing.assert_array_equal(hamilton_plus_fast(x), dq.hamilton_plus(x))
-        np.testing.assert_array_equal(hamilton_minus_fast(x), dq.hamilton_minus(x))
 
 
 @pytest.mark.parametrize('bad', [np.zeros(6), np.zeros((7, 1)), np.full(7, np.nan),

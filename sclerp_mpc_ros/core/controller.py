@@ -22,8 +22,8 @@ import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import JointLimits, JointVelocityShaper, PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import (hamilton_minus_fast, hamilton_plus_fast,
-                                            PandaKinematics)
+from sclerp_mpc_ros.core.dual_quaternion import hamilton_minus, hamilton_plus
+from sclerp_mpc_ros.core.kinematics import PandaKinematics
 
 TASK_RANK = 6
 """Rank of the error Jacobian away from singularities (unit dual quaternions form a 6-manifold)."""
@@ -56,6 +56,10 @@ class ControllerConfig:
         Safety factor of the shaper on velocity, acceleration and jerk.
     position_margin : float
         Distance [rad] from the position limits at which the shaper stops a joint.
+    feedback_deceleration_fraction : float
+        Fraction of the shaper's acceleration bounds that the error feedback may ask for to
+        stop on the goal (square-root law, eq:feedback_sqrt); large values give back the
+        purely linear law ``K e``.
     """
 
     period: float = 0.001
@@ -66,9 +70,11 @@ class ControllerConfig:
     joint_limits: JointLimits = field(default=PANDA_JOINT_LIMITS)
     shaper_margin: float = 0.95
     position_margin: float = 0.02
+    feedback_deceleration_fraction: float = 0.8
 
     def __post_init__(self) -> None:
-        for name in ('period', 'gain', 'damping', 'singular_value_threshold'):
+        for name in ('period', 'gain', 'damping', 'singular_value_threshold',
+                     'feedback_deceleration_fraction'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
@@ -157,7 +163,7 @@ def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarr
     pose_jacobian : np.ndarray, shape (8, 7)
         ``J`` with ``vec8(x_dot) = J q_dot`` (:meth:`PandaKinematics.pose_jacobian`).
     """
-    jacobian = hamilton_plus_fast(dq.conj(x_desired)) @ pose_jacobian
+    jacobian = hamilton_plus(dq.conj(x_desired)) @ pose_jacobian
     jacobian *= -1.0
     return jacobian
 
@@ -204,6 +210,12 @@ class KinematicController:
         self._threshold = float(config.singular_value_threshold)
         self._feedforward = config.feedforward
         self._xi = np.zeros(8)
+        self._rhs = np.zeros((8, 2))
+        # Deceleration [rad/s^2] per joint that the error feedback may ask for (sqrt law).
+        self._feedback_deceleration = (config.feedback_deceleration_fraction
+                                       * config.shaper_margin
+                                       * np.asarray(config.joint_limits.acceleration))
+        self._linear_distance = self._feedback_deceleration / (self._gain * self._gain)
 
     @property
     def config(self) -> ControllerConfig:
@@ -286,6 +298,24 @@ class KinematicController:
                                 min_singular_value=sigma_min, limited=self._shaper.limited,
                                 velocity_reference=reference)
 
+    def _feedback_scale(self, displacement: np.ndarray) -> float:
+        """
+        Common factor c in (0, 1] of the error feedback ``K c dq`` (eq:feedback_sqrt).
+
+        Per joint the feedback speed ``K |dq_i|`` is limited by the speed ``sqrt(2 a_i
+        (|dq_i| - a_i / (2 K^2)))`` from which the joint can still stop within ``|dq_i|`` at
+        the deceleration ``a_i`` (the square-root law, linear below ``|dq_i| = a_i / K^2``);
+        one factor for all joints keeps the direction of the correction.
+        """
+        distance = np.abs(displacement)
+        far = distance > self._linear_distance
+        if not far.any():
+            return 1.0
+        d = distance[far]
+        a = self._feedback_deceleration[far]
+        speed = np.sqrt(a * (2.0 * d - self._linear_distance[far]))
+        return float(min(1.0, np.min(speed / (self._gain * d))))
+
     def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
         """eq:inner_control_law on validated inputs."""
         x, jacobian = self._kinematics._pose_jacobian(q)
@@ -293,13 +323,15 @@ class KinematicController:
             # x ~ -x: take the representative next to x_d, so that e is small near the goal.
             x = -x
             jacobian *= -1.0
-        h_plus = hamilton_plus_fast(dq.conj(x_d))       # vec8(x_d* y) = h_plus vec8(y)
+        h_plus = hamilton_plus(dq.conj(x_d))       # vec8(x_d* y) = h_plus vec8(y)
         product = h_plus @ x                            # vec8(x_d* x)
         error = -product
         error[0] += 1.0                                 # e = 1 - x_d* x
         jacobian_e = h_plus @ jacobian
         jacobian_e *= -1.0                              # J_e = -H+8(x_d*) J
-        rhs = self._gain * error
+        rhs = self._rhs
+        rhs[:, 0] = error
+        rhs[:, 1] = 0.0
         if self._feedforward:
             # 1/2 vec8(x_d* xi_d x) with xi_d = omega + eps (p_dot + p_d x omega)
             xi = self._xi
@@ -309,12 +341,15 @@ class KinematicController:
             xi[5] = twist[0] + p[1] * w[2] - p[2] * w[1]
             xi[6] = twist[1] + p[2] * w[0] - p[0] * w[2]
             xi[7] = twist[2] + p[0] * w[1] - p[1] * w[0]
-            rhs += 0.5 * (h_plus @ (hamilton_minus_fast(x) @ xi))
+            rhs[:, 1] = 0.5 * (h_plus @ (hamilton_minus(x) @ xi))
         u, s, vt = np.linalg.svd(jacobian_e, full_matrices=False)
         s = s[:TASK_RANK]
         sigma_min = float(s[-1])
         lam2 = damping_factor(sigma_min, self._damping, self._threshold)
         inverse = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
-        reference = vt[:TASK_RANK].T @ (inverse * (u[:, :TASK_RANK].T @ rhs))
-        reference *= -1.0
+        # columns: -J_e^+ e (joint displacement that removes the error) and -J_e^+ feed-forward
+        solved = vt[:TASK_RANK].T @ (inverse[:, None] * (u[:, :TASK_RANK].T @ rhs))
+        displacement = -solved[:, 0]
+        reference = self._gain * self._feedback_scale(displacement) * displacement
+        reference -= solved[:, 1]
         return reference, x, error, sigma_min

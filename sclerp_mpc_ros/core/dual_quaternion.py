@@ -260,14 +260,29 @@ def _hamilton8(h4, x: np.ndarray) -> np.ndarray:
     return out
 
 
+def _linear_operator(h4) -> np.ndarray:
+    """
+    Matrix ``S`` (64, 8) with ``_hamilton8(h4, x).ravel() == S @ x`` (the map is linear in x).
+
+    Built once, so that ``H(x)`` costs one matrix product instead of an entry-by-entry build.
+    """
+    operator = np.stack([_hamilton8(h4, basis).ravel() for basis in np.eye(8)], axis=1)
+    operator.setflags(write=False)
+    return operator
+
+
+_HAMILTON_PLUS_OPERATOR = _linear_operator(_hamilton4_plus)
+_HAMILTON_MINUS_OPERATOR = _linear_operator(_hamilton4_minus)
+
+
 def hamilton_plus(x: np.ndarray) -> np.ndarray:
     """``H+8(x)`` with ``vec8(x y) = H+8(x) vec8(y)`` (a single 8-vector)."""
-    return _hamilton8(_hamilton4_plus, x)
+    return (_HAMILTON_PLUS_OPERATOR @ np.asarray(x, dtype=float)).reshape(8, 8)
 
 
 def hamilton_minus(x: np.ndarray) -> np.ndarray:
     """``H-8(x)`` with ``vec8(y x) = H-8(x) vec8(y)`` (a single 8-vector)."""
-    return _hamilton8(_hamilton4_minus, x)
+    return (_HAMILTON_MINUS_OPERATOR @ np.asarray(x, dtype=float)).reshape(8, 8)
 
 
 def adjoint(x: np.ndarray, h: np.ndarray) -> np.ndarray:

@@ -161,18 +161,28 @@ class FakePanda:
         self._dq = np.zeros(N_JOINTS)
         self._command = np.zeros(N_JOINTS)        # last checked command
         self._command_acceleration = np.zeros(N_JOINTS)
+        self._command_periods = 1
         self._violations = {reason.value: 0 for reason in _CHECK_ORDER}
         self._reflex = ReflexReason.NONE
         self._steps = 0
 
     # ------------------------------------------------------------------- step
-    def step(self, velocity_command) -> None:
+    def step(self, velocity_command, periods: int = 1) -> None:
         """
         One period: check the command, count violations, integrate, hold the position limits.
 
         A non-finite command (or one of the wrong shape) is counted as ``NON_FINITE_COMMAND``
         and not applied: the arm holds its position. With ``reflex=True`` the first violated
         kind stops the arm before the command is applied; afterwards commands are ignored.
+
+        Parameters
+        ----------
+        velocity_command : array_like, shape (7,)
+            Commanded joint velocities [rad/s].
+        periods : int
+            Periods of the commanded signal since the previous command (its stamps' spacing;
+            more than 1 when samples were lost): the finite differences are taken over it,
+            ``a = dv / (periods dt)``, ``j = da / ((periods + periods_prev) dt / 2)``.
         """
         self._steps += 1
         if self.stopped:
@@ -184,8 +194,10 @@ class FakePanda:
             self._violate(ReflexReason.NON_FINITE_COMMAND)
             self._dq[:] = 0.0
             return
-        acceleration = (command - self._command) / dt
-        jerk = (acceleration - self._command_acceleration) / dt
+        periods = max(1, int(periods))
+        acceleration = (command - self._command) / (periods * dt)
+        jerk = (acceleration - self._command_acceleration) / (
+            0.5 * (periods + self._command_periods) * dt)
         violated = []
         if np.any(np.abs(command) > self._v_max):
             violated.append(ReflexReason.VELOCITY)
@@ -200,6 +212,24 @@ class FakePanda:
             return
         self._command = command.copy()
         self._command_acceleration = acceleration
+        self._command_periods = periods
+        self._integrate(command)
+
+    def hold(self) -> None:
+        """
+        One period without a new command: integrate the last one again, unchecked.
+
+        The checks run on the commanded samples; a period in which none arrived is a missed
+        sample, not a new one (the next command is checked over the periods it spans).
+        """
+        self._steps += 1
+        if self.stopped:
+            self._dq[:] = 0.0
+            return
+        self._integrate(self._command)
+
+    def _integrate(self, command: np.ndarray) -> None:
+        dt = self._config.period
         q = self._q + command * dt
         outside = (q < self._q_min) | (q > self._q_max)
         if outside.any():

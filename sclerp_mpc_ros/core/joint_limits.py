@@ -124,16 +124,22 @@ class JointVelocityShaper:
     """
     Follows a target joint velocity at period dt within velocity, acceleration and jerk limits.
 
-    Every step chooses the new acceleration ``a[k]`` (so ``v[k] = v[k-1] + a[k] dt``) as the
-    *braking acceleration* toward the (clipped) target ``v_t``,
+    The target is scaled by one common factor into the velocity bound. Per joint the new
+    acceleration ``a[k]`` (so ``v[k] = v[k-1] + a[k] dt``) must lie in the box
+    ``|a[k] - a[k-1]| <= j dt``, ``|a[k]| <= A`` and, on the side of the target ``v_t``, below the
+    *braking acceleration*
 
     .. math:: a^* = \\mathrm{sign}(e)\\, j (\\sqrt{dt^2 + 2|e|/j} - dt),\\quad e = v_t - v[k-1],
 
     the largest one from which the acceleration can still be ramped to zero at jerk ``j`` without
-    passing ``v_t`` (the discrete form of ``|a| <= sqrt(2 j |e|)``), then clips it to the box
-    ``|a[k] - a[k-1]| <= j dt``, ``|a[k]| <= A``. So the commanded signal's first and second
-    finite differences never exceed ``margin`` times the acceleration and jerk limits, and the
-    braking certificate ``v + a^2/(2j) <= V`` keeps ``|v| <= margin V`` (docs/controller_math.md).
+    passing ``v_t`` (the discrete form of ``|a| <= sqrt(2 j |e|)``). The step is synchronised
+    (direction preserving): ``a[k] = s e / dt`` with the largest common ``s`` in [0, 1] that
+    every joint admits, so the command moves on the straight line from ``v[k-1]`` to ``v_t``.
+    A joint whose interval the line misses (its jerk bound forces it) and a joint held by a
+    position cap take their own admissible value; the box is applied last.
+    So the commanded signal's first and second finite differences never exceed ``margin`` times
+    the acceleration and jerk limits, and the braking certificate ``v + a^2/(2j) <= V``
+    keeps ``|v| <= margin V`` (docs/controller_math.md).
     Before a position limit the target is capped at the speed from which a stop at half the
     acceleration and jerk ends ``position_margin`` inside the limit (:func:`stopping_velocity`).
 
@@ -292,28 +298,71 @@ class JointVelocityShaper:
         v = self._velocity
         a = self._acceleration
         v_max = self._v_max
-        # Velocity bound, then the speed toward each position limit from which a stop fits.
+        dt = self._dt
+        # 1. Velocity bound by one common factor (keeps the direction of the target).
+        peak = np.max(np.abs(target) / v_max)
+        scaled = target / peak if peak > 1.0 else target
+        # Position caps, per joint: a joint next to its limit is stopped on its own.
         to_upper = self._q_hi - q
         to_lower = q - self._q_lo
         free = self._cap_free_distance
         if (to_upper > free).all() and (to_lower > free).all():
-            clipped = np.minimum(np.maximum(target, -v_max), v_max)
+            clipped = scaled
             self._at_bound[:] = False
         else:
             upper = np.minimum(v_max, stopping_velocity(to_upper, self._a_stop, self._j_stop))
             lower = np.minimum(v_max, stopping_velocity(to_lower, self._a_stop, self._j_stop))
-            clipped = np.minimum(np.maximum(target, -lower), upper)
-            self._at_bound = ((clipped < target) & (upper < v_max)) | (
-                (clipped > target) & (lower < v_max))
-        # Braking acceleration toward the clipped target (no overshoot).
+            clipped = np.minimum(np.maximum(scaled, -lower), upper)
+            self._at_bound = ((clipped < scaled) & (upper < v_max)) | (
+                (clipped > scaled) & (lower < v_max))
+        # 2. Braking acceleration toward the clipped target (no overshoot), per joint.
         error = clipped - v
-        a_star = np.copysign(_braking_acceleration(np.abs(error), self._j_max, self._dt), error)
-        # Hard box: jerk and acceleration of the finite differences.
+        a_star = np.copysign(_braking_acceleration(np.abs(error), self._j_max, dt), error)
+        # 3. Hard box: jerk and acceleration of the finite differences.
         low = np.maximum(a - self._j_dt, -self._a_max)
         high = np.minimum(a + self._j_dt, self._a_max)
-        a_new = np.minimum(np.maximum(a_star, low), high)
-        self._limited = (clipped != target) | (a_new != a_star)
-        v_new = v + a_new * self._dt
+        # Admissible interval of each joint's new acceleration: the box, cut on the side of
+        # the target by the braking acceleration unless the box forces more.
+        toward = error >= 0.0
+        hi = np.where(toward, np.maximum(np.minimum(high, a_star), low), high)
+        lo = np.where(toward, low, np.minimum(np.maximum(low, a_star), high))
+        # 4. Synchronisation: a_new = s (v_t - v) / dt with the largest common s in [0, 1]
+        # admissible on every joint that is not held by a position cap.
+        rate = error / dt
+        sync = ~self._at_bound
+        s = self._common_scale(rate[sync], lo[sync], hi[sync])
+        a_new = np.minimum(np.maximum(s * rate, lo), hi)
+        held = self._at_bound
+        if held.any():
+            a_new[held] = np.minimum(np.maximum(a_star[held], low[held]), high[held])
+        self._limited = (clipped != target) | (
+            np.abs(a_new - a_star) > 1e-9 * (np.abs(a_star) + self._j_dt))
+        v_new = v + a_new * dt
         self._velocity = v_new
         self._acceleration = a_new
         return v_new.copy()
+
+    @staticmethod
+    def _common_scale(rate: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+        """
+        Largest ``s`` in [0, 1] with ``lo <= s rate <= hi`` on every joint.
+
+        If no ``s`` satisfies all joints (a joint's jerk bound forces its acceleration away
+        from the common line), the largest ``s`` that satisfies every joint's upper side
+        (acceleration, jerk and braking bounds toward the target) is returned and the caller
+        clips each joint into its interval.
+        """
+        s_hi = 1.0
+        s_lo = 0.0
+        moving = rate != 0.0
+        if moving.any():
+            r = rate[moving]
+            first = lo[moving] / r
+            second = hi[moving] / r
+            positive = r > 0.0
+            upper = np.where(positive, second, first)
+            lower = np.where(positive, first, second)
+            s_hi = min(1.0, float(upper.min()))
+            s_lo = max(0.0, float(lower.max()))
+        del s_lo   # when s_lo > s_hi the upper sides win; the caller clips the forced joints
+        return max(0.0, s_hi)

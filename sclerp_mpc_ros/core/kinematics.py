@@ -61,32 +61,6 @@ def panda_urdf_path() -> Path:
         f'(pip wheel, cmeel prefix). Searched:\n  {searched}')
 
 
-def _linear_operator(function) -> np.ndarray:
-    """
-    Matrix ``S`` (64, 8) with ``function(x).ravel() == S @ x`` for an operator linear in ``x``.
-
-    Built once from the dual-quaternion module's own Hamilton operators, so that the hot path
-    gets ``H(x)`` with one matrix product instead of building it entry by entry.
-    """
-    return np.stack([function(basis).ravel() for basis in np.eye(8)], axis=1)
-
-
-HAMILTON_PLUS_OPERATOR = _linear_operator(dq.hamilton_plus)
-"""``hamilton_plus(x) == (HAMILTON_PLUS_OPERATOR @ x).reshape(8, 8)``."""
-HAMILTON_MINUS_OPERATOR = _linear_operator(dq.hamilton_minus)
-"""``hamilton_minus(x) == (HAMILTON_MINUS_OPERATOR @ x).reshape(8, 8)``."""
-
-
-def hamilton_plus_fast(x: np.ndarray) -> np.ndarray:
-    """``dq.hamilton_plus(x)`` of one 8-vector, as a single matrix product."""
-    return (HAMILTON_PLUS_OPERATOR @ x).reshape(8, 8)
-
-
-def hamilton_minus_fast(x: np.ndarray) -> np.ndarray:
-    """``dq.hamilton_minus(x)`` of one 8-vector, as a single matrix product."""
-    return (HAMILTON_MINUS_OPERATOR @ x).reshape(8, 8)
-
-
 def _joint_vector(q) -> np.ndarray:
     """Validate a configuration: finite, shape (7,)."""
     q = np.asarray(q, dtype=float)
@@ -236,7 +210,7 @@ class PandaKinematics:
         xi[5] += p[1] * jw[2] - p[2] * jw[1]
         xi[6] += p[2] * jw[0] - p[0] * jw[2]
         xi[7] += p[0] * jw[1] - p[1] * jw[0]
-        jacobian = hamilton_minus_fast(x) @ xi
+        jacobian = dq.hamilton_minus(x) @ xi
         jacobian *= 0.5
         return x, jacobian
 

@@ -1,11 +1,14 @@
 """
 fake_panda: a simulated Panda that clocks the control loop at ``period`` (1 kHz).
 
-Every period it applies the newest velocity command (matched by joint name), checks it
-against the joint limits like the real arm (core.fake_arm), integrates and publishes
-/joint_states. A period without a new command extrapolates the last one with its
-acceleration (as a missed packet); a command older than ``COMMAND_TIMEOUT`` is stale and the
-arm ramps to rest inside its limits, instead of integrating it forever.
+Every period it publishes /joint_states stamped on the arm's tick grid ``t_0 + k dt`` (a
+late timer callback still gets the next tick of the grid; a skipped tick is integrated with
+the held command); the controller answers each state with a velocity command stamped with
+that state's stamp. The arm applies the newest command (matched by joint
+name) once, checking it against the joint limits like the real arm (core.fake_arm) over the
+periods its stamp spans; a period without a new command integrates the last one again (a
+missed sample). A command older than ``COMMAND_TIMEOUT`` is stale: the arm ramps to rest
+inside its limits instead of integrating it forever.
 """
 from __future__ import annotations
 
@@ -18,9 +21,9 @@ from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import joint_values
+from sclerp_mpc_ros.nodes.conversions import from_time, joint_values, to_time
 
-COMMAND_TIMEOUT = 0.005
+COMMAND_TIMEOUT = 0.02
 """A command older than this [s] is stale: ramp to rest."""
 
 
@@ -33,12 +36,12 @@ class FakePandaNode(CascadeNode):
         self._period = config.period
         self.arm = FakePanda(config)
         self._ramp = JointVelocityShaper(PANDA_JOINT_LIMITS, config.period)
-        self._latest: np.ndarray | None = None
-        self._latest_time = 0.0
-        self._new_command = False
-        self._applied = np.zeros(len(PANDA_JOINT_NAMES))
-        self._applied_acceleration = np.zeros(len(PANDA_JOINT_NAMES))
-        self._ramping = True
+        self._pending: tuple[np.ndarray, float] | None = None
+        self._last_command_time: float | None = None
+        self._last_stamp: float | None = None
+        self._ramping = False
+        self._t0: float | None = None
+        self._tick = 0
         self.rejected_commands = 0
         self.missed_commands = 0
         self._state = JointState()
@@ -57,34 +60,40 @@ class FakePandaNode(CascadeNode):
             self.get_logger().error(f'velocity command refused: {error}',
                                     throttle_duration_sec=1.0)
             return
-        self._latest = command
-        self._latest_time = self.get_clock().now().nanoseconds * 1e-9
-        self._new_command = True
+        self._pending = (command, from_time(message.header.stamp))
+        self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
 
-    def _next_command(self, now: float) -> np.ndarray:
-        if self._latest is not None and now - self._latest_time <= COMMAND_TIMEOUT:
-            if self._new_command:
-                self._new_command = False
-                self._ramping = False
-                return self._latest
+    def _apply(self, now: float) -> None:
+        fresh = (self._last_command_time is not None
+                 and now - self._last_command_time <= COMMAND_TIMEOUT)
+        if self._pending is not None and fresh:
+            command, stamp = self._pending
+            self._pending = None
+            periods = 1 if self._last_stamp is None or self._ramping else max(
+                1, round((stamp - self._last_stamp) / self._period))
+            self._last_stamp = stamp
+            self._ramping = False
+            self.arm.step(command, periods)
+        elif fresh:
             self.missed_commands += 1
-            return self._applied + self._applied_acceleration * self._period
-        if not self._ramping:
-            self._ramping = True
-            self._ramp.reset(velocity=np.clip(self._applied, -PANDA_JOINT_LIMITS.velocity,
-                                              PANDA_JOINT_LIMITS.velocity),
-                             acceleration=np.clip(self._applied_acceleration,
-                                                  -PANDA_JOINT_LIMITS.acceleration,
-                                                  PANDA_JOINT_LIMITS.acceleration))
-        return self._ramp.step(np.zeros(len(PANDA_JOINT_NAMES)), self.arm.q)
+            self.arm.hold()
+        else:
+            if not self._ramping:
+                self._ramping = True
+                self._ramp.reset(velocity=self.arm.dq)
+            self.arm.step(self._ramp.step(np.zeros(len(PANDA_JOINT_NAMES)), self.arm.q))
 
     def _on_timer(self) -> None:
-        now = self.get_clock().now()
-        command = self._next_command(now.nanoseconds * 1e-9)
-        self._applied_acceleration = (command - self._applied) / self._period
-        self._applied = command
-        self.arm.step(command)
-        self._state.header.stamp = now.to_msg()
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if self._t0 is None:
+            self._t0 = now
+        tick = max(self._tick + 1, round((now - self._t0) / self._period))
+        for _ in range(tick - self._tick - 1):
+            self.missed_commands += 1
+            self.arm.hold()
+        self._tick = tick
+        self._apply(now)
+        self._state.header.stamp = to_time(self._t0 + tick * self._period)
         self._state.position = self.arm.q.tolist()
         self._state.velocity = self.arm.dq.tolist()
         self._publisher.publish(self._state)

@@ -2,7 +2,7 @@
 kinematic_controller: eq:inner_control_law on every /joint_states sample (1 kHz).
 
 The loop is clocked by the arm, as on the real Panda: each joint state is answered with one
-velocity command. The desired pose and twist are the MPC's segment
+velocity command, stamped with the state's stamp. The desired pose and twist are the MPC's segment
 (/sclerp/desired_trajectory) evaluated at the current time. Without a segment, or with one
 older than ``TRAJECTORY_TIMEOUT``, the joints are brought to rest by the jerk-limited shaper;
 on SIGINT/SIGTERM the node brakes the same way and sends a zero command last.
@@ -91,7 +91,7 @@ class KinematicControllerNode(CascadeNode):
             pose_d, twist_d, _ = segment.sample(t - segment.start_time)
             output = self._controller.step(q, pose_d, twist_d)
             command, pose = output.velocity_command, output.pose
-        stamp = now.to_msg()
+        stamp = message.header.stamp  # the answer to this state: the arm checks by it
         self._publish(command, stamp)
         self._pose.header.stamp = stamp
         fill_pose(self._pose.pose, pose)

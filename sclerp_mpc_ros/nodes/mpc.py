@@ -119,8 +119,9 @@ class MpcNode(CascadeNode):
 
     def _advance(self, t_tick: float):
         """One MPC step at nominal time ``t_tick``: the segment ``[t_tick, t_tick + dt]``."""
-        current = self._segment
-        pose = current.pose_at(t_tick - current.start_time)
+        # The MPC's state is at the end of its last step: start there, whatever the wall time
+        # (after a stall the desired motion resumes where it was, it does not jump ahead).
+        pose = self._segment.pose_at(self._config.period)
         poses, twists = self._window()
         state = self._mpc.state
         result = self._mpc.step(twists, dq.displacement(pose, poses))

@@ -277,7 +277,8 @@ def _decode(name: str, msgtype: str, receive: list[int], messages: list) -> Topi
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None,
-             decode: Iterable[str] | None = None) -> Bag:
+             decode: Iterable[str] | None = None,
+             decode_types: Iterable[str] = ()) -> Bag:
     """
     Read a rosbag2 folder (sqlite3 or mcap) into :class:`Topic` arrays.
 
@@ -288,6 +289,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
     decode
         Topics whose messages are deserialised into fields (default: all read topics);
         the others get receive times only, which is much faster for 1 kHz streams.
+    decode_types
+        Message types deserialised whatever their topic (e.g. every DiagnosticArray).
     """
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
@@ -301,6 +304,7 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
     store = typestore()
     wanted = None if topics is None else set(topics)
     decoded = None if decode is None else set(decode)
+    kinds = set(decode_types)
     receive: dict[str, list[int]] = {}
     raw: dict[str, list] = {}
     types: dict[str, str] = {}
@@ -314,8 +318,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
                 raw.setdefault(connection.topic, [])
             for connection, timestamp, data in reader.messages(connections=connections):
                 receive[connection.topic].append(timestamp)
-                if ((decoded is None or connection.topic in decoded)
-                        and connection.msgtype in store.types):
+                if ((decoded is None or connection.topic in decoded
+                     or connection.msgtype in kinds) and connection.msgtype in store.types):
                     raw[connection.topic].append(
                         store.deserialize_cdr(data, connection.msgtype))
             start = reader.start_time if reader.message_count else 0
@@ -357,3 +361,41 @@ def parameter_document_text(values: Mapping[str, Mapping]) -> str:
     """The text stored under :data:`PARAMETERS_KEY`: the ROS parameter document as JSON."""
     from sclerp_mpc_ros.core import params
     return json.dumps(params.to_parameter_document(values), separators=(',', ':'))
+
+
+def run_parameters(data: Bag, files: Iterable[str | Path] | None = None) -> tuple[dict, str]:
+    """
+    The parameters a bag's run used and where they came from.
+
+    ``files`` given: the installed config merged with them (the user says what ran);
+    else the parameters recorded in the bag; else the installed config alone.
+    """
+    from sclerp_mpc_ros.core import params
+    files = list(files or [])
+    if files:
+        return params.load_parameters(files), 'installed config + ' + ', '.join(map(str, files))
+    recorded = data.parameters()
+    if recorded is not None:
+        return recorded, 'recorded in the bag'
+    return params.load_parameters([]), f'{params.default_config_path()} (none in the bag)'
+
+
+def diagnostic_values(data: Bag, key: str, since_ns: int = 0) -> np.ndarray:
+    """
+    Every numeric value of ``key`` in the (decoded) DiagnosticArray messages of the bag
+    received at or after ``since_ns``, topic by topic in receive order.
+    """
+    values = []
+    for topic in data.topics.values():
+        if topic.msgtype != 'diagnostic_msgs/msg/DiagnosticArray':
+            continue
+        for receive, message in zip(topic.receive_ns, topic.diagnostics):
+            if receive < since_ns:
+                continue
+            for status in message.values():
+                if key in status:
+                    try:
+                        values.append(float(status[key]))
+                    except ValueError:
+                        pass
+    return np.asarray(values, dtype=float)

@@ -1,0 +1,209 @@
+"""
+``sclerp-mpc report BAG``: the run metrics of ``simulate`` computed from a recorded bag.
+
+The run is the motion of the last ``/sclerp/path`` in the bag: time 0 is its receive time,
+the goal its last pose, the reference ends ``(samples - 1) * sample_period`` later. TCP
+poses come from ``/sclerp/ee_pose``, twists from ``/sclerp/twist`` (uniform at its median
+stamp period; dropped samples are filled in linearly), keypoints from the last
+``/sclerp/keypoints`` request before that path (else the goal alone), MPC solve times from
+the ``solve_us`` values of ``/sclerp/mpc_status``, controller step times from ``step_us``
+values and joint limit violations from ``joint_limit_violations`` values (largest) of any
+recorded DiagnosticArray. Also: rate and period jitter of ``/sclerp/twist`` and
+``/joint_states`` from the receive times.
+
+Exit status: 0 goal reached, 1 not reached, 2 bad input (unreadable bag, no path/poses).
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+import sys
+
+import numpy as np
+
+EXIT_OK, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
+RATE_TOPICS = ('/sclerp/twist', '/joint_states')
+
+
+@dataclass(frozen=True)
+class BagRun:
+    """A bag's run: the :class:`~sclerp_mpc_ros.core.metrics.RunData` and its context."""
+
+    data: object
+    start_ns: int
+    parameters: dict
+    parameter_source: str
+    filled_twist_samples: int
+
+
+def uniform_twists(stamps_ns: np.ndarray, twists: np.ndarray) -> tuple[np.ndarray, float, int]:
+    """
+    Twists on a uniform grid at the median stamp period, for the finite differences of
+    :func:`~sclerp_mpc_ros.core.metrics.derivative_ratios`.
+
+    Samples are kept as they are; a gap of ``k`` periods (best-effort losses) gets ``k - 1``
+    linearly interpolated samples, so a lost message does not double a difference. Returns
+    the twists, the period [s] and the number of filled samples.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    twists = np.asarray(twists, dtype=float).reshape(-1, 6)
+    if len(stamps) < 2:
+        return twists, float('nan'), 0
+    steps = np.diff(stamps)
+    period_ns = float(np.median(steps))
+    if period_ns <= 0:
+        return twists, float('nan'), 0
+    counts = np.maximum(1, np.rint(steps / period_ns).astype(int))
+    rows, filled = [twists[0]], 0
+    for index, count in enumerate(counts):
+        for k in range(1, count):
+            rows.append(twists[index] + (twists[index + 1] - twists[index]) * k / count)
+        filled += int(count) - 1
+        rows.append(twists[index + 1])
+    return np.array(rows), period_ns * 1e-9, filled
+
+
+def _poses(topic, index):
+    from sclerp_mpc_ros.core import dual_quaternion as dq
+    position = topic.fields['position'][index]
+    quaternion = topic.fields['orientation'][index]
+    quaternion = quaternion / np.linalg.norm(quaternion, axis=-1, keepdims=True)
+    return dq.from_position_quaternion_xyzw(position, quaternion)
+
+
+def bag_run(data, params_files=None) -> BagRun:
+    """The :class:`BagRun` of a read bag; ``ValueError`` when something needed is missing."""
+    from sclerp_mpc_ros.core import dual_quaternion as dq
+    from sclerp_mpc_ros.core.metrics import RunData
+    from sclerp_mpc_ros.nodes import topics
+    from sclerp_mpc_ros.tools import bag
+    values, source = bag.run_parameters(data, params_files)
+    path = data.topic(topics.PATH)
+    if path is None or not any(len(p) for p in path.poses):
+        raise ValueError(f'{data.path}: no {topics.PATH} message with poses: goal unknown')
+    last = max(i for i, p in enumerate(path.poses) if len(p))
+    start = int(path.receive_ns[last])
+    path_poses = path.poses[last]
+    goal = dq.from_position_quaternion_xyzw(path_poses[-1, :3], path_poses[-1, 3:]
+                                            / np.linalg.norm(path_poses[-1, 3:]))
+    ee = data.topic(topics.EE_POSE)
+    if ee is None:
+        raise ValueError(f'{data.path}: no {topics.EE_POSE} message')
+    selected = ee.receive_ns >= start
+    if not selected.any():
+        raise ValueError(f'{data.path}: no {topics.EE_POSE} after the last {topics.PATH}')
+    times = (ee.receive_ns[selected] - start) * 1e-9
+    tcp_poses = _poses(ee, selected)
+
+    twist = data.topic(topics.TWIST)
+    filled = 0
+    if twist is not None and (twist.receive_ns >= start).sum() >= 1:
+        chosen = twist.receive_ns >= start
+        twists, period, filled = uniform_twists(bag.uniform_times(twist)[chosen],
+                                                twist.fields['twist'][chosen])
+        if not np.isfinite(period):
+            period = values['kinematic_controller']['period']
+    else:
+        twists, period = np.zeros((1, 6)), values['kinematic_controller']['period']
+
+    keypoint_positions = dq.translation(goal)[None, :]
+    requests = data.topic(topics.KEYPOINTS)
+    if requests is not None:
+        before = [i for i, t in enumerate(requests.receive_ns)
+                  if t <= start and len(requests.poses[i])]
+        if before:
+            keypoint_positions = requests.poses[before[-1]][:, :3]
+    mpc = values['mpc']
+    violations = bag.diagnostic_values(data, 'joint_limit_violations', start)
+    run = RunData(
+        times=times, tcp_poses=tcp_poses, twists=twists, twist_period=period, goal=goal,
+        keypoint_positions=keypoint_positions,
+        path_end_time=values['keypoint_planner']['sample_period'] * (len(path_poses) - 1),
+        twist_limit=np.array(mpc['twist_limit']),
+        acceleration_limit=np.array(mpc['acceleration_limit']),
+        jerk_limit=np.array(mpc['jerk_limit']),
+        joint_limit_violations=int(violations.max()) if violations.size else 0,
+        mpc_solve_times=bag.diagnostic_values(data, 'solve_us', start) * 1e-6,
+        controller_step_times=bag.diagnostic_values(data, 'step_us', start) * 1e-6)
+    return BagRun(data=run, start_ns=start, parameters=values, parameter_source=source,
+                  filled_twist_samples=filled)
+
+
+def bag_report(path, params_files=None) -> tuple[dict, BagRun]:
+    """``run_metrics`` of the bag's run plus ``rates`` ``{topic: period statistics}``."""
+    from sclerp_mpc_ros.core.metrics import run_metrics
+    from sclerp_mpc_ros.nodes import topics
+    from sclerp_mpc_ros.tools import bag
+    data = bag.read_bag(path, decode=[topics.PATH, topics.EE_POSE, topics.TWIST,
+                                      topics.KEYPOINTS],
+                        decode_types=['diagnostic_msgs/msg/DiagnosticArray'])
+    run = bag_run(data, params_files)
+    metrics = run_metrics(run.data)
+    metrics['twist_period_s'] = float(run.data.twist_period)
+    metrics['filled_twist_samples'] = run.filled_twist_samples
+    metrics['rates'] = {name: bag.period_statistics(data.topics[name].receive_ns)
+                        if name in data.topics else bag.period_statistics([])
+                        for name in RATE_TOPICS}
+    return metrics, run
+
+
+def rate_lines(rates: dict) -> list[str]:
+    """One line per stream: rate and the period percentiles."""
+    lines = []
+    for name, figures in rates.items():
+        if figures['count'] < 2:
+            lines.append(f'{name}: {figures["count"]} messages')
+            continue
+        lines.append(f'{name}: {figures["rate_hz"]:.1f} Hz ({figures["count"]} messages); '
+                     f'period [us] p50 {figures["p50"]:.0f}, p99 {figures["p99"]:.0f}, '
+                     f'max {figures["max"]:.0f}')
+    return lines
+
+
+def command_report(args) -> int:
+    """Print (and with --json write) the metrics of a bag."""
+    from sclerp_mpc_ros.core.params import ParameterError
+    from sclerp_mpc_ros.tools import bag, outputs
+    from sclerp_mpc_ros.tools.cli import summary
+    try:
+        metrics, run = bag_report(args.bag, args.params)
+    except (bag.BagError, ParameterError, FileNotFoundError, ValueError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f'bag {args.bag}: run of {run.data.times[-1]:.3f} s after the last path; '
+          f'parameters: {run.parameter_source}')
+    shown = {key: ({} if key.endswith('_us') and not np.isfinite(value['max']) else value)
+             for key, value in metrics.items()}  # no "nan" line for absent timings
+    print(summary(shown))
+    for line in rate_lines(metrics['rates']):
+        print(line)
+    if run.filled_twist_samples:
+        print(f'note: {run.filled_twist_samples} lost twist samples interpolated')
+    if args.json:
+        outputs.write_json(args.json, metrics)
+        print(f'wrote {args.json}')
+    return EXIT_OK if metrics['reached'] else EXIT_NOT_REACHED
+
+
+def register(subparsers) -> None:
+    """Add ``report`` to the sub-commands of ``sclerp-mpc``."""
+    parser = subparsers.add_parser('report', help='metrics of a recorded bag',
+                                   description=__doc__.split('\n\n')[1])
+    parser.add_argument('bag', help='rosbag2 folder (from sclerp-mpc record)')
+    parser.add_argument('--params', action='append', metavar='FILE',
+                        help='parameter YAML of the run (default: recorded in the bag, '
+                             'else the installed config; repeatable)')
+    parser.add_argument('--json', metavar='FILE', help='also write the metrics as JSON')
+    parser.set_defaults(run=command_report)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sclerp_mpc_ros.tools.report BAG`` (the same as ``sclerp-mpc report``)."""
+    parser = argparse.ArgumentParser(prog='sclerp-mpc')
+    register(parser.add_subparsers(dest='command', required=True))
+    args = parser.parse_args(['report', *(sys.argv[1:] if argv is None else argv)])
+    return args.run(args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

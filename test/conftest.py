@@ -1,0 +1,72 @@
+"""
+ROS environment of the test session.
+
+DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST; a value the
+user set, e.g. SUBNET, is kept) and the tests use a ROS_DOMAIN_ID of their own, derived from
+the pid in 1..100, so parallel sessions and other agents' nodes never see each other. Every
+subprocess gets this environment through :func:`ros_env` / the ``ros_popen`` fixture.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+DOMAIN_ID = 1 + os.getpid() % 100
+
+
+def ros_env(**extra: str) -> dict[str, str]:
+    """The environment for a subprocess that touches DDS (plus ``extra`` variables)."""
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['ROS_DOMAIN_ID'] = os.environ.get('ROS_DOMAIN_ID', str(DOMAIN_ID))
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env['PYTHONUNBUFFERED'] = '1'
+    env.update(extra)
+    return env
+
+
+def python_module(module: str, *args: str) -> list[str]:
+    """``python -m module args`` with the test interpreter (the venv's)."""
+    return [sys.executable, '-m', module, *map(str, args)]
+
+
+@pytest.fixture(scope='session', autouse=True)
+def ros_environment():
+    """Set the session's discovery range (default) and domain id in ``os.environ``."""
+    with pytest.MonkeyPatch.context() as patch:
+        if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in os.environ:
+            patch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        patch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
+        if 'RMW_IMPLEMENTATION' not in os.environ:
+            patch.setenv('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+        yield ros_env()
+
+
+@pytest.fixture
+def ros_popen():
+    """
+    ``ros_popen(argv, **popen_kwargs)`` starts a subprocess with :func:`ros_env`; processes
+    still running at the end of the test are killed (by their pid) and reaped.
+    """
+    started: list[subprocess.Popen] = []
+
+    def start(argv, **kwargs):
+        kwargs.setdefault('env', ros_env())
+        process = subprocess.Popen(argv, **kwargs)
+        started.append(process)
+        return process
+
+    yield start
+    for process in started:
+        if process.poll() is None:
+            process.kill()
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+        for stream in (process.stdout, process.stderr):
+            if stream is not None:
+                stream.close()

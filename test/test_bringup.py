@@ -1,0 +1,310 @@
+"""
+``sclerp-mpc bringup``: process supervision with dummy children (no ROS node runs here).
+
+A harness subprocess runs :func:`supervise` (so real signals reach it) over children that
+behave like nodes: one stops on SIGINT, one ignores SIGINT, one exits 3 at once.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import yaml
+
+from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.tools import bringup
+
+POLITE = ("import signal, sys, time\n"
+          "def stop(*_):\n"
+          "    print('polite got SIGINT', flush=True); sys.exit(0)\n"
+          "signal.signal(signal.SIGINT, stop)\n"
+          "print('ready', flush=True)\n"
+          "time.sleep(30)\n")
+STUBBORN = ("import signal, time\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "print('ready', flush=True)\n"
+            "time.sleep(30)\n")
+CRASH = "import sys; print('bad parameter', flush=True); sys.exit(3)"
+HARNESS = ("import json, sys\n"
+           "from sclerp_mpc_ros.tools.bringup import supervise\n"
+           "sys.exit(supervise(json.loads(sys.argv[1]), grace=float(sys.argv[2]), "
+           "term_grace=1.0))\n")
+
+
+def _child(code: str) -> list[str]:
+    return [sys.executable, '-c', code]
+
+
+def _harness(ros_popen, commands: dict, grace: float = 0.5):
+    process = ros_popen([sys.executable, '-c', HARNESS, json.dumps(commands), str(grace)],
+                        stdout=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+
+    def read():
+        for line in process.stdout:
+            lines.put(line.rstrip('\n'))
+        lines.put(None)
+    threading.Thread(target=read, daemon=True).start()
+    return process, lines
+
+
+def _until(lines: queue.Queue, seen: list[str], pattern: str, timeout: float = 15.0) -> str:
+    """The first line (already seen or arriving within ``timeout``) matching ``pattern``."""
+    for line in seen:
+        if re.search(pattern, line):
+            return line
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
+        except queue.Empty:
+            break
+        if line is None:
+            break
+        seen.append(line)
+        if re.search(pattern, line):
+            return line
+    pytest.fail(f'no line matching {pattern!r} in {timeout} s; output: {seen}')
+
+
+def _rest(process, lines: queue.Queue, seen: list[str]) -> int:
+    code = process.wait(timeout=15)
+    while (line := lines.get(timeout=5)) is not None:
+        seen.append(line)
+    return code
+
+
+def test_sigint_is_forwarded_death_reported_stubborn_terminated(ros_popen):
+    commands = {'polite': _child(POLITE), 'stubborn': _child(STUBBORN),
+                'crash': _child(CRASH)}
+    process, lines = _harness(ros_popen, commands)
+    seen: list[str] = []
+    _until(lines, seen, r'^\[crash\] bad parameter$')
+    report = _until(lines, seen, r'^\[bringup\] crash exited with code 3')
+    assert 'still running' in report and 'polite' in report and 'stubborn' in report
+    # the others keep running: both print 'ready' and are still alive
+    _until(lines, seen, r'^\[polite\] ready$')
+    _until(lines, seen, r'^\[stubborn\] ready$')
+    time.sleep(0.2)
+    assert process.poll() is None
+    process.send_signal(signal.SIGINT)
+    assert _rest(process, lines, seen) == 1, 'a node died: exit status 1'
+    text = '\n'.join(seen)
+    assert '[polite] polite got SIGINT' in text
+    assert '[bringup] polite exited with code 0' in text
+    assert re.search(r'\[bringup\] stubborn still running: sending SIGTERM', text)
+    assert '[bringup] stubborn killed by SIGTERM' in text
+    assert seen[-1] == '[bringup] all nodes stopped; exit status 1'
+
+
+def test_clean_stop_by_sigterm_exits_143(ros_popen):
+    process, lines = _harness(ros_popen, {'polite': _child(POLITE)}, grace=5.0)
+    seen: list[str] = []
+    _until(lines, seen, r'^\[polite\] ready$')
+    process.send_signal(signal.SIGTERM)
+    assert _rest(process, lines, seen) == 128 + signal.SIGTERM
+    assert '[polite] polite got SIGINT' in seen, 'SIGTERM is forwarded as SIGINT first'
+    assert not any('sending SIGTERM' in line for line in seen)
+
+
+def test_children_die_with_a_killed_supervisor(ros_popen):
+    process, lines = _harness(ros_popen, {'stubborn': _child(STUBBORN)})
+    seen: list[str] = []
+    line = _until(lines, seen, r'^\[bringup\] started stubborn \(pid \d+\)')
+    pid = int(re.search(r'pid (\d+)', line).group(1))
+    _until(lines, seen, r'^\[stubborn\] ready$')
+    process.kill()
+    process.wait(timeout=10)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        try:  # reaped by init; a zombie still answers kill(pid, 0)
+            with open(f'/proc/{pid}/stat') as stat:
+                if stat.read().split(')')[-1].split()[0] == 'Z':
+                    break
+        except FileNotFoundError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        pytest.fail('the child outlived its SIGKILL-ed supervisor')
+
+
+def test_exit_status_without_signals(capsys):
+    ok = {'a': _child('pass'), 'b': _child('print("hello")')}
+    assert bringup.supervise(ok, install_signal_handlers=False) == 0
+    out = capsys.readouterr().out
+    assert '[b] hello' in out and '[bringup] b exited with code 0' in out
+    failing = {'a': _child('pass'), 'b': _child('import sys; sys.exit(3)')}
+    assert bringup.supervise(failing, install_signal_handlers=False) == 1
+    missing = {'a': ['/nonexistent/node_executable']}
+    assert bringup.supervise(missing, install_signal_handlers=False) == 1
+    assert 'a failed to start' in capsys.readouterr().out
+
+
+def test_effective_parameters_and_node_commands(tmp_path, monkeypatch):
+    override = tmp_path / 'override.yaml'
+    override.write_text('mpc:\n  ros__parameters:\n    control_horizon: 7\n')
+    values = params.load_parameters([override])
+    path = bringup.write_effective_parameters(values, tmp_path)
+    document = yaml.safe_load(path.read_text())
+    assert document['mpc']['ros__parameters']['control_horizon'] == 7
+    assert params.load_parameters([path]) == values
+    commands = bringup.node_commands(path)
+    assert list(commands) == list(bringup.NODES)
+    for argv in commands.values():
+        assert argv[-3:] == ['--ros-args', '--params-file', str(path)]
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
+    monkeypatch.delenv('RMW_IMPLEMENTATION', raising=False)
+    env = bringup.child_environment()
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET', 'a user setting wins'
+    assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
+    monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    assert bringup.child_environment()['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+
+
+def test_bad_parameters_exit_2(tmp_path, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('mpc:\n  ros__parameters:\n    control_horizon: -1\n')
+    assert bringup.main(['--params', str(bad)]) == 2
+    assert 'control_horizon' in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------- send-keypoints
+KEYPOINT_FILE = """frame_id: panda_link0
+keypoints:
+  - {position: [0.40, 0.0, 0.40], orientation: [1.0, 0.0, 0.0, 0.0], duration: 1.0}
+  - {position: [0.45, 0.1, 0.40], orientation: [1.0, 0.0, 0.0, 0.0]}
+"""
+PATH_SAMPLES = 56  # 55 * 0.009 s = 0.495 s
+
+
+class PlannerStub:
+    """
+    A planner and an arm in a private Context: the TCP sits on the goal from the start,
+    an old path is latched; a keypoint request is answered by a new path.
+    """
+
+    def __init__(self, goal=(0.45, 0.1, 0.40)) -> None:
+        import rclpy
+        from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from sclerp_mpc_ros.nodes import topics
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('planner_stub', context=self.context,
+                                      start_parameter_services=False)
+        self.requests: list = []
+        self.path_sent_at: float | None = None
+        self.path = self.node.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
+        self.ee = self.node.create_publisher(PoseStamped, topics.EE_POSE, topics.CONTROL_QOS)
+        old = PoseArray()
+        old.header.stamp.sec = 1  # long ago: not the answer to a request
+        old.poses = [Pose() for _ in range(3)]
+        self.path.publish(old)
+        self.pose = PoseStamped()
+        self.pose.pose.position.x, self.pose.pose.position.y, self.pose.pose.position.z = goal
+        self.pose.pose.orientation.x = 1.0
+        self.pose.pose.orientation.w = 0.0
+
+        def on_request(message):
+            self.requests.append(message)
+            answer = PoseArray()
+            answer.header.frame_id = message.header.frame_id
+            answer.header.stamp = self.node.get_clock().now().to_msg()
+            answer.poses = [message.poses[-1]] * PATH_SAMPLES
+            self.path.publish(answer)
+            self.path_sent_at = time.monotonic()
+        self.node.create_subscription(PoseArray, topics.KEYPOINTS, on_request,
+                                      topics.EVENT_QOS)
+        self.node.create_timer(0.005, lambda: self.ee.publish(self.pose))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def planner_stub():
+    stub = PlannerStub()
+    yield stub
+    stub.close()
+
+
+def _send(ros_popen, *args):
+    from conftest import python_module
+    return ros_popen(python_module('sclerp_mpc_ros.tools.send_keypoints', *args),
+                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_send_keypoints_waits_for_the_new_path_and_the_goal(tmp_path, ros_popen,
+                                                            planner_stub):
+    keypoints = tmp_path / 'keypoints.yaml'
+    keypoints.write_text(KEYPOINT_FILE)
+    process = _send(ros_popen, keypoints, '--wait', '--timeout', '20')
+    out, err = process.communicate(timeout=30)
+    ended = time.monotonic()
+    assert process.returncode == 0, (out, err)
+    assert 'durations of keypoints [0] are not sent' in err
+    assert 'sent 2 keypoints in panda_link0' in out and 'reached:' in out
+    (request,) = planner_stub.requests
+    assert request.header.frame_id == 'panda_link0'
+    last = request.poses[-1]
+    assert (last.position.x, last.position.y, last.position.z) == pytest.approx(
+        (0.45, 0.1, 0.40))
+    assert (last.orientation.x, last.orientation.w) == pytest.approx((1.0, 0.0))
+    # on the goal from the start, but reached only after the new path's duration + 0.2 s
+    assert ended - planner_stub.path_sent_at >= (PATH_SAMPLES - 1) * 0.009 + 0.2
+
+
+def test_send_keypoints_without_planner_times_out(tmp_path, ros_popen):
+    keypoints = tmp_path / 'keypoints.yaml'
+    keypoints.write_text(KEYPOINT_FILE)
+    began = time.monotonic()
+    process = _send(ros_popen, keypoints, '--timeout', '1')
+    _, err = process.communicate(timeout=20)
+    assert process.returncode == 1
+    assert 'no subscriber on /sclerp/keypoints' in err
+    assert time.monotonic() - began < 10
+
+
+def test_send_keypoints_rejects_bad_files(tmp_path, capsys):
+    from sclerp_mpc_ros.tools import send_keypoints
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('frame_id: world\nkeypoints:\n  - {position: [0, 0, 0], '
+                   'orientation: [0, 0, 0, 1]}\n')
+    assert send_keypoints.main([str(bad)]) == 2
+    assert 'base frame' in capsys.readouterr().err
+    bad.write_text('frame_id: panda_link0\nkeypoints:\n  - {position: [0, 0], '
+                   'orientation: [0, 0, 0, 1]}\n')
+    assert send_keypoints.main([str(bad)]) == 2
+    bad.write_text('frame_id: panda_link0\nkeypoints: []\n')
+    assert send_keypoints.main([str(bad)]) == 2
+    assert 'no keypoints' in capsys.readouterr().err
+    assert send_keypoints.main([str(tmp_path / 'missing.yaml')]) == 2

@@ -1,0 +1,217 @@
+"""
+``sclerp-mpc record``: a recorder subprocess against an in-process publisher.
+
+The publisher (its own rclpy Context) sends JointState at about 500 Hz with a sequence
+number in ``position[0]`` and a latched PoseArray; the recorder is stopped by SIGINT,
+SIGTERM or SIGKILL and the bag is read back with rosbags.
+"""
+from __future__ import annotations
+
+import queue
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import python_module
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.tools import bag, record
+
+RATE_HZ = 500.0
+RECORD_S = 1.5
+
+
+class Publisher:
+    """JointState at RATE_HZ from a thread and one latched path, in a private Context."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.signals import SignalHandlerOptions
+        from geometry_msgs.msg import Pose, PoseArray
+        from sensor_msgs.msg import JointState
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('test_record_publisher', context=self.context,
+                                      start_parameter_services=False)
+        self.joint_states = self.node.create_publisher(JointState, topics.JOINT_STATES,
+                                                       topics.CONTROL_QOS)
+        self.path = self.node.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
+        path = PoseArray()
+        path.header.frame_id = 'panda_link0'
+        path.poses = [Pose() for _ in range(3)]
+        path.poses[2].position.x = 0.5
+        self.path.publish(path)
+        self._message = JointState()
+        self._message.name = ['joint']
+        self.sent: list[tuple[int, int]] = []  # (sequence number, wall time ns)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        period, began, sequence = 1.0 / RATE_HZ, time.monotonic(), 0
+        while not self._stop.is_set():
+            now = time.time_ns()
+            self._message.header.stamp.sec, self._message.header.stamp.nanosec = divmod(
+                now, 10**9)
+            self._message.position = [float(sequence)]
+            self.joint_states.publish(self._message)
+            self.sent.append((sequence, now))
+            sequence += 1
+            delay = began + sequence * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    def sequence(self) -> int:
+        return self.sent[-1][0] if self.sent else -1
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def publisher():
+    source = Publisher()
+    yield source
+    source.close()
+
+
+def _lines(process) -> queue.Queue:
+    lines: queue.Queue = queue.Queue()
+
+    def read():
+        for line in process.stdout:
+            lines.put(line.rstrip('\n'))
+        lines.put(None)
+    threading.Thread(target=read, daemon=True).start()
+    return lines
+
+
+def _wait_for(lines: queue.Queue, text: str, timeout: float, seen: list[str]) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
+        except queue.Empty:
+            break
+        if line is None:
+            break
+        seen.append(line)
+        if text in line:
+            return
+    pytest.fail(f'no line with {text!r} within {timeout} s; output: {seen}')
+
+
+def _drain(lines: queue.Queue, seen: list[str]) -> None:
+    while (line := lines.get(timeout=5)) is not None:
+        seen.append(line)
+
+
+def _start_recording(ros_popen, publisher, path, *options):
+    """Start the recorder and return (process, lines, output, first sequence recorded)."""
+    process = ros_popen(python_module('sclerp_mpc_ros.tools.record', path, '--topics',
+                                      topics.JOINT_STATES, topics.PATH,
+                                      '--flush-period', '0.25', *options),
+                        stdout=subprocess.PIPE, text=True)
+    lines, seen = _lines(process), []
+    _wait_for(lines, f'first message on {topics.JOINT_STATES}', 20.0, seen)
+    return process, lines, seen, publisher.sequence() + 1
+
+
+def _sequences(path) -> np.ndarray:
+    data = bag.read_bag(path)
+    return data.topics[topics.JOINT_STATES].fields['position'][:, 0].astype(int)
+
+
+@pytest.mark.parametrize('stop, storage', [(signal.SIGINT, 'sqlite3'),
+                                           (signal.SIGTERM, 'sqlite3'),
+                                           (signal.SIGINT, 'mcap')])
+def test_stop_by_signal_closes_a_complete_bag(tmp_path, ros_popen, publisher, stop, storage):
+    path = tmp_path / 'bag'
+    process, lines, seen, first = _start_recording(ros_popen, publisher, path,
+                                                   '--storage', storage)
+    time.sleep(RECORD_S)
+    last = publisher.sequence()
+    process.send_signal(stop)
+    assert process.wait(timeout=15) == 0
+    _wait_for(lines, f'stopped by {signal.Signals(stop).name}', 5.0, seen)
+
+    metadata = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert metadata['version'] == 9
+    assert metadata['storage_identifier'] == storage
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in metadata['topics_with_message_count']}
+    assert counts[topics.PATH] == 1, 'the latched path reaches a late recorder'
+    for entry in metadata['topics_with_message_count']:
+        meta = entry['topic_metadata']
+        assert meta['type_description_hash'].startswith('RIHS01_')
+        assert meta['offered_qos_profiles'][0]['reliability'] in ('reliable', 'best_effort')
+    path_qos = next(t['topic_metadata']['offered_qos_profiles'][0]
+                    for t in metadata['topics_with_message_count']
+                    if t['topic_metadata']['name'] == topics.PATH)
+    assert path_qos['durability'] == 'transient_local'
+
+    sequences = _sequences(path)
+    assert counts[topics.JOINT_STATES] == len(sequences)
+    window = sequences[(sequences >= first) & (sequences <= last)]
+    sent = last - first + 1
+    assert sent > 0.5 * RATE_HZ * RECORD_S
+    assert len(window) > 0.8 * sent, f'recorded {len(window)} of {sent}'
+    assert np.all(np.diff(sequences) > 0), 'bag order is receive order'
+    _drain(lines, seen)
+    assert f'  {topics.JOINT_STATES}: {len(sequences)}' in seen, 'counts printed on exit'
+
+
+def test_sigkill_keeps_all_but_the_last_second(tmp_path, ros_popen, publisher):
+    path = tmp_path / 'bag'
+    process, _, _, first = _start_recording(ros_popen, publisher, path)
+    time.sleep(RECORD_S + 0.5)
+    killed_ns = time.time_ns()
+    process.kill()
+    process.wait(timeout=10)
+    # Readable as it is (metadata.yaml rewritten on every flush) ...
+    from rosbags.rosbag2 import Reader
+    with Reader(path) as reader:
+        assert reader.message_count > 0
+    # ... and completely after read_bag's recovery (hot journal rolled back).
+    sequences = _sequences(path)
+    assert (path / 'metadata.yaml').is_file()
+    expected = [seq for seq, sent_ns in publisher.sent
+                if seq >= first and sent_ns <= killed_ns - 1_000_000_000]
+    assert len(expected) > 0.5 * RATE_HZ * (RECORD_S - 0.5)
+    recorded = set(sequences.tolist())
+    kept = sum(seq in recorded for seq in expected)
+    assert kept > 0.8 * len(expected), f'{kept} of {len(expected)} before kill - 1 s'
+    assert bag.read_bag(path).topic(topics.PATH) is not None
+
+
+def test_bad_arguments_exit_2(tmp_path, capsys):
+    existing = tmp_path / 'exists'
+    existing.mkdir()
+    assert record.main([str(existing)]) == 2
+    assert 'exists' in capsys.readouterr().err
+    assert record.main([str(tmp_path / 'new'), '--topics', '/not/a/topic']) == 2
+    assert 'unknown topics' in capsys.readouterr().err
+    assert not (tmp_path / 'new').exists()
+
+
+def test_subscriber_qos_matches_the_publishers():
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    control = record.subscriber_qos(topics.CONTROL_QOS)
+    assert control.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert control.depth >= 1000
+    latched = record.subscriber_qos(topics.LATCHED_QOS)
+    assert latched.reliability == ReliabilityPolicy.RELIABLE
+    assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    qos = bag.rosbags_qos(topics.LATCHED_QOS)
+    assert (qos.reliability.name, qos.durability.name, qos.depth) == (
+        'RELIABLE', 'TRANSIENT_LOCAL', 1)

@@ -108,7 +108,7 @@ def run(report: list[str], osqp_steps: int | None = 400) -> None:
     report.append('max limit ratio: largest |twist|, |acceleration|, |jerk| over its limit, '
                   'sampled at 1 kHz inside every segment (<= 0 after subtracting 1: the limits '
                   'held; fallbacks brake within the limits). OSQP runs the first '
-                  f'{osqp_steps} steps only (it is 100x slower, see docs/mpc_math.md).')
+                  f'{osqp_steps} steps only (it is 100x slower, see docs/math.md §4).')
     report.append('')
 
 

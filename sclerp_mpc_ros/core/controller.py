@@ -12,7 +12,7 @@ gives ``e_dot = -K e`` on the reachable directions; the second term is the feed-
 desired motion ``x_d_dot = 1/2 xi_d x_d``. ``J_e^dagger`` is an SVD damped inverse of the six task
 singular values with Nakamura-Hanafusa damping. The command passes through the
 :class:`~sclerp_mpc_ros.core.joint_limits.JointVelocityShaper`, so joint velocity, acceleration
-and jerk limits hold at the control rate. Derivation: docs/controller_math.md.
+and jerk limits hold at the control rate. Derivation: docs/math.md §5.
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ limits below (shared/CONVENTIONS.md, manufacturer's control-parameters page) and
 reflex when one is exceeded; a motion must start at ``v = a = 0``. :class:`JointVelocityShaper`
 produces commands whose finite differences stay inside ``margin`` times those limits. It is used
 by the kinematic controller and by every safety stop. The derivation is in
-docs/controller_math.md.
+docs/math.md §5.
 """
 from __future__ import annotations
 
@@ -139,7 +139,7 @@ class JointVelocityShaper:
     position cap take their own admissible value; the box is applied last.
     So the commanded signal's first and second finite differences never exceed ``margin`` times
     the acceleration and jerk limits, and the braking certificate ``v + a^2/(2j) <= V``
-    keeps ``|v| <= margin V`` (docs/controller_math.md).
+    keeps ``|v| <= margin V`` (docs/math.md §5).
     Before a position limit the target is capped at the speed from which a stop at half the
     acceleration and jerk ends ``position_margin`` inside the limit (:func:`stopping_velocity`).
 

@@ -6,7 +6,7 @@ the JERK as input, discretised exactly with a zero-order hold on the jerk, and p
 (incremental) form as eq:sate1 / eq:sate2. The decision variable is ``ΔU`` (eq:delta_U), the
 change of jerk over the control horizon; after ``nc`` moves the jerk is held constant.
 
-Deviations from the paper, all from /work/shared/CONVENTIONS.md (see docs/mpc_math.md):
+Deviations from the paper, all from shared/CONVENTIONS.md (see docs/math.md §4):
 
 * the twist, acceleration and jerk are bounded exactly as linear constraints on ``ΔU`` built
   from the prediction matrices (points 1 and 2), not through ``Φ⁺``;
@@ -423,7 +423,7 @@ def twist_bound_margin(dt: float, acceleration_limit: np.ndarray,
     The QP bounds ``|v_k ± a_k dt/2| <= v_max - margin`` at every predicted sample. Inside a
     step the twist is quadratic in τ: where it is concave it lies below its tangents at both
     ends, each of which stays inside ``v_max`` over half the step, and where it is convex it
-    peaks at a sample, so the continuous-time twist stays inside ``v_max`` (docs/mpc_math.md).
+    peaks at a sample, so the continuous-time twist stays inside ``v_max`` (docs/math.md §4).
     The margin keeps every such sample state brakeable at ``j_max``: from ``v = v_max -
     |a| dt/2`` with ``a`` pointing outwards the largest jerk overshoots by ``a²/(2 j_max)``,
     which the tangent row pays for only up to ``|a| dt/2``; hence
@@ -581,7 +581,7 @@ class TwistMpc:
                 self._daqp.append(model)
         else:
             # Whitened variables w = Lᵀ z with H = L Lᵀ: without it cond(H) ~ 1e9 and ADMM
-            # neither converges nor polishes (docs/mpc_math.md, "Solvers").
+            # neither converges nor polishes (docs/math.md §4.6).
             self._white = [np.linalg.inv(np.linalg.cholesky(h)) for h in self._hessians]
             self._chol_t = [np.linalg.cholesky(h).T for h in self._hessians]
             a_mat = sparse.block_diag(

@@ -300,6 +300,10 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
     if any(path.glob('*.db3-journal')) or not (path / 'metadata.yaml').is_file():
         if any(path.glob('*.db3')):
             recover(path)
+        elif any(path.glob('*.mcap')):
+            raise BagError(f'{path}: the mcap recording was not closed (killed?): it has no '
+                           'summary nor metadata.yaml; rosbags cannot read it (the mcap '
+                           'CLI `mcap recover` may rebuild it)')
     metadata = read_metadata(path)
     store = typestore()
     wanted = None if topics is None else set(topics)

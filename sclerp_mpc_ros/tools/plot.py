@@ -7,8 +7,8 @@
 * ``acceleration.png``, ``jerk.png``: first and second finite differences of
   ``/sclerp/twist`` over its header stamps.
 
-Limits (mpc twist/acceleration/jerk limits: recorded in the bag, else ``--params``/the
-installed config) are dashed lines; samples beyond them are shaded red. Time is seconds
+Limits (the mpc twist/acceleration/jerk limits of ``--params`` if given, else those
+recorded in the bag, else the installed config) are dashed lines; samples beyond them are shaded red. Time is seconds
 from the first message of the bag; path sample ``i`` is drawn at its receive time plus
 ``i * sample_period``.
 
@@ -25,6 +25,10 @@ import numpy as np
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 AXES = ('vx', 'vy', 'vz', 'wx', 'wy', 'wz')
 POSE_AXES = ('x', 'y', 'z', 'qx', 'qy', 'qz', 'qw')
+SNAP = 0.01
+"""Relative distance to a whole number of periods under which a stamp step is snapped."""
+SHADE_TOLERANCE = 1e-4
+"""Relative excess over a limit under which a sample is not shaded (QP tolerance, rounding)."""
 UNITS = {'twist': ('m/s', 'rad/s'), 'acceleration': ('m/s²', 'rad/s²'),
          'jerk': ('m/s³', 'rad/s³')}
 
@@ -32,14 +36,24 @@ UNITS = {'twist': ('m/s', 'rad/s'), 'acceleration': ('m/s²', 'rad/s²'),
 def finite_differences(stamps_ns, twists) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """
     ``{'twist'|'acceleration'|'jerk': (times [s from the stamps' origin], values (N, 6))}``
-    from the twists and their stamps: differences divided by the actual stamp steps
-    (repeated stamps are dropped), each derivative placed at the middle of its interval.
+    from the twists and their stamps: differences divided by the stamp steps (repeated
+    stamps dropped), each derivative placed at the middle of its interval.
+
+    A step within :data:`SNAP` of a whole number of median steps is taken as exactly that:
+    the nodes stamp logical tick times whose float conversion jitters by a few hundred ns,
+    which would otherwise show as a 1e-5 excess of an acceleration held at its limit.
     """
     t = np.asarray(stamps_ns, dtype=np.int64)
     v = np.asarray(twists, dtype=float).reshape(-1, 6)
     keep = np.concatenate(([True], np.diff(t) > 0)) if len(t) else np.zeros(0, bool)
     t, v = t[keep], v[keep]
-    seconds = (t - (t[0] if len(t) else 0)) * 1e-9
+    steps = np.diff(t).astype(float)
+    if len(steps):
+        period = float(np.median(steps))
+        multiple = np.maximum(1.0, np.rint(steps / period))
+        snap = np.abs(steps - multiple * period) <= SNAP * period
+        steps = np.where(snap, multiple * period, steps)
+    seconds = np.concatenate(([0.0], np.cumsum(steps))) * 1e-9 if len(t) else np.zeros(0)
     out = {'twist': (seconds, v)}
     times, values = seconds, v
     for name in ('acceleration', 'jerk'):
@@ -55,7 +69,7 @@ def finite_differences(stamps_ns, twists) -> dict[str, tuple[np.ndarray, np.ndar
 
 
 def violation_spans(times: np.ndarray, values: np.ndarray, limit: float,
-                    tolerance: float = 1e-9) -> list[tuple[float, float]]:
+                    tolerance: float = SHADE_TOLERANCE) -> list[tuple[float, float]]:
     """Time intervals ``(first, last)`` of consecutive samples with ``|value| > limit``."""
     outside = np.abs(values) > limit * (1.0 + tolerance)
     spans, start = [], None
@@ -190,8 +204,6 @@ def plot_bag(path, out, params_files=None) -> tuple[list[Path], dict]:
     twist, reference = data.topic(topics.TWIST), data.topic(topics.REFERENCE_TWIST)
     mpc = values['mpc']
     if twist is not None or reference is not None:
-        series = []
-        derived = {}
         if twist is not None:
             stamps = bag.uniform_times(twist)
             derived = finite_differences(stamps, twist.fields['twist'])

@@ -24,6 +24,8 @@ import numpy as np
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 HOLD_S = 0.2
 """How long the TCP must stay within the goal tolerances."""
+MATCH_SETTLE_S = 0.5
+"""Wait after the first matched subscriber, for the others (e.g. a recorder) to match."""
 
 
 def keypoint_message(keypoints, stamp=None):
@@ -154,6 +156,11 @@ def command_send_keypoints(args) -> int:
                       '(is the keypoint_planner running, same ROS_DOMAIN_ID?)',
                       file=sys.stderr)
                 return EXIT_FAILED
+            executor.spin_once(timeout_sec=0.05)
+        # Other subscribers (a recorder) are discovered at about the same time: give them
+        # a moment, so that the request is in the bag too.
+        settle = min(time.monotonic() + MATCH_SETTLE_S, deadline)
+        while time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.05)
         now = node.get_clock().now()
         message = keypoint_message(keypoints, now.to_msg())

@@ -1,0 +1,60 @@
+"""
+``make bench``: run every benchmark, print the figures and write docs/benchmarks.md.
+
+Each ``bench_*.py`` module beside this file has ``run(report: list[str])`` that appends
+markdown. Speed targets are checked here, never in the tests.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib
+import os
+from pathlib import Path
+import platform
+import sys
+
+HERE = Path(__file__).resolve().parent
+MODULES = ('bench_mpc', 'bench_controller', 'bench_rates')
+
+
+def machine() -> list[str]:
+    """What the figures were measured on."""
+    import numpy
+    cpu = 'unknown'
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return [f'- date: {datetime.date.today().isoformat()}',
+            f'- machine: {os.cpu_count()} cores, {cpu}, {platform.machine()}',
+            f'- Python {platform.python_version()}, numpy {numpy.__version__}']
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks named in ``--only`` (default: all) and write the report."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--out', default=str(HERE.parent / 'docs' / 'benchmarks.md'))
+    parser.add_argument('--only', nargs='*', choices=MODULES, default=list(MODULES))
+    args = parser.parse_args(argv)
+    sys.path.insert(0, str(HERE))
+    report = ['# Benchmarks', '',
+              'Written by `make bench` (bench/run_benchmarks.py); figures from one run on the',
+              'machine below, which is shared and not real-time: read p99 and max as such.', '']
+    report += machine() + ['']
+    for name in args.only:
+        print(f'== {name}', flush=True)
+        start = len(report)
+        importlib.import_module(name).run(report)
+        report.append('')
+        print('\n'.join(report[start:]), flush=True)
+    Path(args.out).write_text('\n'.join(report) + '\n', encoding='utf-8')
+    print(f'wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -37,7 +37,7 @@ def _time(function, steps: int) -> tuple[float, float, float]:
 
 
 def _tracking(kinematics: PandaKinematics, feedforward: bool, steps: int):
-    """Closed loop (q += dq dt) on x_d(t) = exp(t xi / 2) x0; timings and final errors."""
+    """Run the closed loop (q += dq dt) on x_d(t) = exp(t xi / 2) x0; return timings, errors."""
     config = ControllerConfig(feedforward=feedforward)
     controller = KinematicController(kinematics, config)
     dt = config.period

@@ -1,4 +1,5 @@
-"""Benchmark of the twist MPC: QP solve time per solver, warm and cold, over a closed loop.
+"""
+Benchmark of the twist MPC: QP solve time per solver, warm and cold, over a closed loop.
 
 The closed loop is the caller's loop of the simulation: a piecewise-linear 6-D path through a
 few keypoints (some legs 10x over the twist limit, so twist and acceleration saturate, one leg
@@ -41,8 +42,12 @@ def build_path(cfg: MpcConfig, repeat: int = 2) -> np.ndarray:
 
 
 def closed_loop(cfg: MpcConfig, path: np.ndarray, warm: bool, steps: int | None = None) -> dict:
-    """Run the MPC along ``path``; return solve times, iterations, statuses and the worst
-    limit ratio (max over steps of |value| / limit, sampled at 1 kHz inside each segment)."""
+    """
+    Run the MPC along ``path``; return solve times, iterations, statuses and the worst ratio.
+
+    The worst limit ratio is the max over steps of |value| / limit, sampled at 1 kHz inside each
+    segment.
+    """
     mpc = TwistMpc(cfg)
     n_p, dt = cfg.prediction_horizon, cfg.period
     last = len(path) - 1
@@ -71,7 +76,8 @@ def closed_loop(cfg: MpcConfig, path: np.ndarray, warm: bool, steps: int | None 
 
 
 def run(report: list[str], osqp_steps: int | None = 400) -> None:
-    """Append a markdown section with the MPC timings to ``report``.
+    """
+    Append a markdown section with the MPC timings to ``report``.
 
     OSQP needs 1-250 ms a step here, so by default it runs only the first ``osqp_steps`` steps
     of the loop (the first two legs, saturated); ``None`` runs it over the whole loop.

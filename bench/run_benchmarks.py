@@ -19,7 +19,7 @@ MODULES = ('bench_mpc', 'bench_controller', 'bench_rates')
 
 
 def machine() -> list[str]:
-    """What the figures were measured on."""
+    """Return what the figures were measured on."""
     import numpy
     cpu = 'unknown'
     try:

@@ -18,7 +18,7 @@ DOMAIN_ID = 1 + os.getpid() % 100
 
 
 def ros_env(**extra: str) -> dict[str, str]:
-    """The environment for a subprocess that touches DDS (plus ``extra`` variables)."""
+    """Return the environment for a subprocess that touches DDS (plus ``extra``)."""
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['ROS_DOMAIN_ID'] = os.environ.get('ROS_DOMAIN_ID', str(DOMAIN_ID))
@@ -48,8 +48,11 @@ def ros_environment():
 @pytest.fixture
 def ros_popen():
     """
-    ``ros_popen(argv, **popen_kwargs)`` starts a subprocess with :func:`ros_env`; processes
-    still running at the end of the test are killed (by their pid) and reaped.
+    Start subprocesses with the :func:`ros_env` environment.
+
+    Call it as ``ros_popen(argv, **popen_kwargs)``.
+
+    Processes still running at the end of the test are killed (by their pid) and reaped.
     """
     started: list[subprocess.Popen] = []
 

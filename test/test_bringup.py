@@ -17,26 +17,27 @@ import threading
 import time
 
 import pytest
-import yaml
-
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.tools import bringup
+import yaml
 
-POLITE = ("import signal, sys, time\n"
-          "def stop(*_):\n"
-          "    print('polite got SIGINT', flush=True); sys.exit(0)\n"
-          "signal.signal(signal.SIGINT, stop)\n"
-          "print('ready', flush=True)\n"
-          "time.sleep(30)\n")
-STUBBORN = ("import signal, time\n"
-            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
-            "print('ready', flush=True)\n"
-            "time.sleep(30)\n")
+POLITE = """import signal, sys, time
+def stop(*_):
+    print('polite got SIGINT', flush=True); sys.exit(0)
+signal.signal(signal.SIGINT, stop)
+print('ready', flush=True)
+time.sleep(30)
+"""
+STUBBORN = """import signal, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+print('ready', flush=True)
+time.sleep(30)
+"""
 CRASH = "import sys; print('bad parameter', flush=True); sys.exit(3)"
-HARNESS = ("import json, sys\n"
-           "from sclerp_mpc_ros.tools.bringup import supervise\n"
-           "sys.exit(supervise(json.loads(sys.argv[1]), grace=float(sys.argv[2]), "
-           "term_grace=1.0))\n")
+HARNESS = """import json, sys
+from sclerp_mpc_ros.tools.bringup import supervise
+sys.exit(supervise(json.loads(sys.argv[1]), grace=float(sys.argv[2]), term_grace=1.0))
+"""
 
 
 def _child(code: str) -> list[str]:
@@ -57,7 +58,7 @@ def _harness(ros_popen, commands: dict, grace: float = 0.5):
 
 
 def _until(lines: queue.Queue, seen: list[str], pattern: str, timeout: float = 15.0) -> str:
-    """The first line (already seen or arriving within ``timeout``) matching ``pattern``."""
+    """Return the first line (seen, or arriving within ``timeout``) matching ``pattern``."""
     for line in seen:
         if re.search(pattern, line):
             return line
@@ -192,8 +193,10 @@ PATH_SAMPLES = 56  # 55 * 0.009 s = 0.495 s
 
 class PlannerStub:
     """
-    A planner and an arm in a private Context: the TCP sits on the goal from the start,
-    an old path is latched; a keypoint request is answered by a new path.
+    Stand in for the planner and the arm, in a private Context.
+
+    The TCP sits on the goal from the start and an old path is latched; a keypoint request
+    is answered by a new path.
     """
 
     def __init__(self, goal=(0.45, 0.1, 0.40)) -> None:

@@ -95,8 +95,8 @@ def test_integration_twist_round_trip_and_adjoint():
     xi_base = dq.adjoint(x, xi_body)
     motion = pin.Motion(dq.vec6(xi_body)[3:], dq.vec6(xi_body)[:3])
     expected = dq.to_se3(x).act(motion)
-    np.testing.assert_allclose(dq.vec6(xi_base), np.concatenate([expected.angular,
-                                                                  expected.linear]), atol=1e-12)
+    np.testing.assert_allclose(dq.vec6(xi_base),
+                               np.concatenate([expected.angular, expected.linear]), atol=1e-12)
 
 
 def test_integrate_moves_the_point_with_its_velocity():

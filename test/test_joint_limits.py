@@ -29,8 +29,9 @@ def test_panda_limits_table():
     {'velocity': np.zeros(7)}, {'jerk': np.ones(6)}, {'acceleration': np.full(7, np.nan)},
     {'position_min': PANDA_JOINT_LIMITS.position_max}])
 def test_joint_limits_validation(change):
-    values = dict(position_min=LIMITS.position_min, position_max=LIMITS.position_max,
-                  velocity=LIMITS.velocity, acceleration=LIMITS.acceleration, jerk=LIMITS.jerk)
+    values = {'position_min': LIMITS.position_min, 'position_max': LIMITS.position_max,
+              'velocity': LIMITS.velocity, 'acceleration': LIMITS.acceleration,
+              'jerk': LIMITS.jerk}
     values.update(change)
     with pytest.raises(ValueError):
         JointLimits(**values)

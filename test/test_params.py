@@ -2,9 +2,8 @@
 import math
 
 import pytest
-import yaml
-
 from sclerp_mpc_ros.core import params
+import yaml
 
 
 def test_installed_file_equals_the_schema_defaults():

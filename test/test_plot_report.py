@@ -1,5 +1,5 @@
 """
-``plot`` and ``report`` on a synthetic bag written with rosbags, whose figures are known:
+``plot`` and ``report`` on a synthetic bag written with rosbags, whose figures are known.
 
 * path received at T0, 34 samples (ends 0.297 s later) from P0 to GOAL (30 mm along y);
 * ee_pose every 1 ms (at k + 0.5 ms): P0 -> GOAL at 0.1 m/s until 0.3 s, then on GOAL, so
@@ -87,7 +87,7 @@ def twist_at(seconds: float) -> list[float]:
 
 
 def write_run(path) -> None:
-    """The synthetic bag of the module docstring, with recorded parameters."""
+    """Write the synthetic bag of the module docstring, with recorded parameters."""
     from rosbags.rosbag2 import Writer
     build = _Messages()
     kinds = dict(topics.TOPIC_TYPES)

@@ -13,13 +13,12 @@ import subprocess
 import threading
 import time
 
+from conftest import python_module
 import numpy as np
 import pytest
-import yaml
-
-from conftest import python_module
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools import bag, record
+import yaml
 
 RATE_HZ = 500.0
 RECORD_S = 1.5

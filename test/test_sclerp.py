@@ -5,7 +5,7 @@ import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.keypoints import Keypoint
-from sclerp_mpc_ros.core.sclerp import PlannerConfig, plan_path, segment_duration
+from sclerp_mpc_ros.core.sclerp import plan_path, PlannerConfig, segment_duration
 
 CONFIG = PlannerConfig(sample_period=0.009, nominal_linear_speed=0.5, nominal_angular_speed=1.0)
 

@@ -4,14 +4,13 @@ import math
 
 import numpy as np
 import pytest
-import yaml
-
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
 from sclerp_mpc_ros.core.simulation import CONTROL_COLUMNS, MPC_COLUMNS, simulate
 from sclerp_mpc_ros.tools.cli import main, PATH_COLUMNS
 from sclerp_mpc_ros.tools.outputs import read_csv
+import yaml
 
 DEFAULT_KEYPOINTS = params.default_config_path().parent / 'keypoints_default.yaml'
 READY_TCP = [0.30689, 0.0, 0.48688]

@@ -1,12 +1,12 @@
-"""
+r"""
 Inner kinematic control law of the Panda (eq:pose_error, eq:inner_control_law).
 
 The error is the paper's ``e = 1 - x_d* x`` (eq:pose_error) with its own Jacobian
 ``J_e = -H+8(x_d*) J`` (shared/CONVENTIONS.md, point 3: the paper's ``H-8(x_d) C8 J`` is the
 Jacobian of ``1 - x* x_d``). The law
 
-.. math:: \\dot q = -J_e^{\\dagger} \\big(K\\,\\mathrm{vec}_8(e)
-          + \\tfrac12 \\mathrm{vec}_8(x_d^* \\xi_d x)\\big)
+.. math:: \dot q = -J_e^{\dagger} \big(K\,\mathrm{vec}_8(e)
+          + \tfrac12 \mathrm{vec}_8(x_d^* \xi_d x)\big)
 
 gives ``e_dot = -K e`` on the reachable directions; the second term is the feed-forward of the
 desired motion ``x_d_dot = 1/2 xi_d x_d``. ``J_e^dagger`` is an SVD damped inverse of the six task
@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core.joint_limits import JointLimits, JointVelocityShaper, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.dual_quaternion import hamilton_minus, hamilton_plus
+from sclerp_mpc_ros.core.joint_limits import JointLimits, JointVelocityShaper, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 
 TASK_RANK = 6
@@ -60,6 +60,7 @@ class ControllerConfig:
         Fraction of the shaper's acceleration bounds that the error feedback may ask for to
         stop on the goal (square-root law, eq:feedback_sqrt); large values give back the
         purely linear law ``K e``.
+
     """
 
     period: float = 0.001
@@ -103,6 +104,7 @@ class ControllerOutput:
         The shaper altered the law's velocity (a joint limit was active).
     velocity_reference : np.ndarray, shape (7,)
         The law's velocity before shaping [rad/s].
+
     """
 
     velocity_command: np.ndarray
@@ -131,6 +133,7 @@ def validate_unit_pose(name: str, value) -> np.ndarray:
     ValueError
         If the shape is wrong, an entry is not finite, or ``| |r|^2 - 1 |`` or ``|r . d|``
         exceeds :data:`UNIT_TOLERANCE`.
+
     """
     x = _finite_vector(name, value, 8)
     r, d = x[:4], x[4:]
@@ -151,10 +154,10 @@ def _translation(x: np.ndarray) -> tuple[float, float, float]:
 
 
 def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarray:
-    """
+    r"""
     Jacobian of the error ``e = 1 - x_d* x`` (eq:pose_error) for a fixed ``x_d``.
 
-    .. math:: \\mathrm{vec}_8(\\dot e) = -H^+_8(x_d^*) J \\dot q = J_e \\dot q
+    .. math:: \mathrm{vec}_8(\dot e) = -H^+_8(x_d^*) J \dot q = J_e \dot q
 
     Parameters
     ----------
@@ -162,6 +165,7 @@ def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarr
         Desired pose.
     pose_jacobian : np.ndarray, shape (8, 7)
         ``J`` with ``vec8(x_dot) = J q_dot`` (:meth:`PandaKinematics.pose_jacobian`).
+
     """
     jacobian = hamilton_plus(dq.conj(x_desired)) @ pose_jacobian
     jacobian *= -1.0
@@ -169,11 +173,11 @@ def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarr
 
 
 def damping_factor(min_singular_value: float, damping: float, threshold: float) -> float:
-    """
+    r"""
     Squared damping ``lambda^2`` of the inverse (Nakamura-Hanafusa style).
 
-    .. math:: \\lambda^2 = \\lambda_{max}^2 (1 - (\\sigma_{min}/\\epsilon)^2)
-              \\text{ if } \\sigma_{min} < \\epsilon, \\text{ else } 0
+    .. math:: \lambda^2 = \lambda_{max}^2 (1 - (\sigma_{min}/\epsilon)^2)
+              \text{ if } \sigma_{min} < \epsilon, \text{ else } 0
     """
     if min_singular_value >= threshold:
         return 0.0
@@ -191,6 +195,7 @@ class KinematicController:
         Kinematics of the controlled frame.
     config : ControllerConfig
         Gains, damping, limits.
+
     """
 
     def __init__(self, kinematics: PandaKinematics, config: ControllerConfig | None = None
@@ -219,17 +224,17 @@ class KinematicController:
 
     @property
     def config(self) -> ControllerConfig:
-        """The configuration."""
+        """Return the configuration."""
         return self._config
 
     @property
     def kinematics(self) -> PandaKinematics:
-        """The kinematics model."""
+        """Return the kinematics model."""
         return self._kinematics
 
     @property
     def shaper(self) -> JointVelocityShaper:
-        """The joint-velocity shaper (its state is the last command)."""
+        """Return the joint-velocity shaper, whose state is the last command."""
         return self._shaper
 
     def reset(self, q, velocity=None) -> None:
@@ -248,6 +253,7 @@ class KinematicController:
         ------
         ValueError
             If ``q`` or ``velocity`` is not a finite (7,) vector.
+
         """
         _finite_vector('q', q, 7)
         if velocity is not None:
@@ -257,12 +263,13 @@ class KinematicController:
 
     def velocity_reference(self, q, x_desired, twist_desired):
         """
-        The law's joint velocity before shaping, with its intermediate values.
+        Return the law's joint velocity before shaping, with its intermediate values.
 
         Returns
         -------
         tuple
             ``(q_dot [rad/s] (7,), pose (8,), error (8,), min_singular_value)``.
+
         """
         q = _finite_vector('q', q, 7)
         x_d = validate_unit_pose('x_desired', x_desired)
@@ -288,6 +295,7 @@ class KinematicController:
         ValueError
             If an input has the wrong shape, is not finite or ``x_desired`` is not unit; checked
             before any arithmetic or state change.
+
         """
         q = _finite_vector('q', q, 7)
         x_d = validate_unit_pose('x_desired', x_desired)
@@ -300,7 +308,7 @@ class KinematicController:
 
     def _feedback_scale(self, displacement: np.ndarray) -> float:
         """
-        Common factor c in (0, 1] of the error feedback ``K c dq`` (eq:feedback_sqrt).
+        Compute the common factor c in (0, 1] of the error feedback ``K c dq`` (eq:feedback_sqrt).
 
         Per joint the feedback speed ``K |dq_i|`` is limited by the speed ``sqrt(2 a_i
         (|dq_i| - a_i / (2 K^2)))`` from which the joint can still stop within ``|dq_i|`` at

@@ -1,16 +1,16 @@
-"""
+r"""
 The desired motion between two MPC ticks: the MPC's own continuous-time solution.
 
 Over ``[t_i, t_i + dt]`` the MPC applies a constant jerk ``j`` from twist ``v_i`` and
 acceleration ``a_i`` (jerk-input double integrator, eq:state space), so inside the step
 
-.. math:: v(\\tau) = v_i + a_i \\tau + \\tfrac12 j \\tau^2,\\quad a(\\tau) = a_i + j \\tau,
+.. math:: v(\tau) = v_i + a_i \tau + \tfrac12 j \tau^2,\quad a(\tau) = a_i + j \tau,
 
 and the desired pose is integrated with the step-mean twist (eq:error)
 
-.. math:: x_d(\\tau) = \\exp\\big(\\tfrac{\\tau}{2} \\bar\\xi(\\tau)\\big)\\, x_d[i],\\quad
-          \\bar v(\\tau) = \\tfrac1\\tau \\int_0^\\tau v = v_i + \\tfrac12 a_i \\tau
-          + \\tfrac16 j \\tau^2 .
+.. math:: x_d(\tau) = \exp\big(\tfrac{\tau}{2} \bar\xi(\tau)\big)\, x_d[i],\quad
+          \bar v(\tau) = \tfrac1\tau \int_0^\tau v = v_i + \tfrac12 a_i \tau
+          + \tfrac16 j \tau^2 .
 
 The MPC's next desired pose ``x_d[i+1]`` is this same expression at ``tau = dt``, so the
 1 kHz controller that follows :meth:`MotionSegment.sample` never sees a jump at a tick.
@@ -39,6 +39,7 @@ class MotionSegment:
     twist, acceleration, jerk
         ``v_i``, ``a_i`` and the constant jerk over the step, 6-vectors
         ``[vx, vy, vz, wx, wy, wz]`` [m/s, rad/s and their derivatives].
+
     """
 
     start_time: float
@@ -49,7 +50,7 @@ class MotionSegment:
 
     @classmethod
     def at_rest(cls, start_time: float, pose: np.ndarray) -> 'MotionSegment':
-        """A segment that holds ``pose`` with zero twist, acceleration and jerk."""
+        """Return a segment that holds ``pose`` with zero twist, acceleration and jerk."""
         zero = np.zeros(6)
         return cls(start_time, np.asarray(pose, dtype=float), zero, zero, zero)
 

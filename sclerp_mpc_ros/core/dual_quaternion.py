@@ -80,7 +80,11 @@ def _rotvec_of_unit_quat(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _unit_quat_of_rotvec(w: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``cos(theta/2) + sin(theta/2) l`` of a rotation vector ``w = theta l``."""
+    """
+    Return the unit quaternion ``cos(theta/2) + sin(theta/2) l`` of a rotation vector.
+
+    The rotation vector is ``w = theta l``.
+    """
     theta2 = np.sum(w * w, axis=-1)
     theta = np.sqrt(theta2)
     small = theta < _SMALL_ANGLE
@@ -122,6 +126,7 @@ def normalize(x: np.ndarray) -> np.ndarray:
     ------
     ValueError
         If the primary part is (numerically) zero: such an 8-vector is no pose.
+
     """
     x = np.asarray(x, dtype=float)
     r, d = x[..., :4], x[..., 4:]
@@ -135,7 +140,7 @@ def normalize(x: np.ndarray) -> np.ndarray:
 
 
 def shortest(x: np.ndarray) -> np.ndarray:
-    """The representative of the pose ``x ~ -x`` whose primary real part is >= 0."""
+    """Return the representative of the pose ``x ~ -x`` whose primary real part is >= 0."""
     sign = np.where(x[..., :1] < 0.0, -1.0, 1.0)
     return x * sign
 
@@ -169,11 +174,11 @@ def pure(primary: np.ndarray, dual: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------ screw maps
 def log(x: np.ndarray) -> np.ndarray:
-    """
+    r"""
     Screw logarithm of a unit dual quaternion, a pure dual quaternion.
 
-    .. math:: \\log x = \\tfrac12 (\\theta l + \\varepsilon (d l + \\theta m))
-              = \\tfrac12 (\\omega + \\varepsilon v),\\quad v = V(\\omega)^{-1} p
+    .. math:: \log x = \tfrac12 (\theta l + \varepsilon (d l + \theta m))
+              = \tfrac12 (\omega + \varepsilon v),\quad v = V(\omega)^{-1} p
 
     with ``V`` the left Jacobian of SO(3), ``V^{-1} = I - 1/2 [w]x + c2 [w]x^2`` and
     ``c2 = (1 - (theta/2) cot(theta/2)) / theta^2`` (series ``1/12 + theta^2/720`` near 0).
@@ -197,11 +202,11 @@ def log(x: np.ndarray) -> np.ndarray:
 
 
 def exp(h: np.ndarray) -> np.ndarray:
-    """
+    r"""
     Screw exponential of a pure dual quaternion ``h = 1/2 (omega + eps v)``, a unit pose.
 
-    .. math:: r = \\cos\\tfrac{\\theta}{2} + \\sin\\tfrac{\\theta}{2} l,\\quad
-              p = V(\\omega) v,\\quad x = r + \\varepsilon \\tfrac12 p r
+    .. math:: r = \cos\tfrac{\theta}{2} + \sin\tfrac{\theta}{2} l,\quad
+              p = V(\omega) v,\quad x = r + \varepsilon \tfrac12 p r
 
     with ``V = I + (1 - cos theta)/theta^2 [w]x + (theta - sin theta)/theta^3 [w]x^2``
     (Taylor series near theta = 0). The inverse of :func:`log` on pure dual quaternions.
@@ -229,10 +234,10 @@ def power(x: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
 
 
 def sclerp(xa: np.ndarray, xb: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
-    """
+    r"""
     Screw linear interpolation (eq:sclerp_equation, eq:x_d).
 
-    .. math:: \\mathrm{ScLERP}(x_a, x_b; \\tau) = x_a (x_a^* x_b)^{\\tau}
+    .. math:: \mathrm{ScLERP}(x_a, x_b; \tau) = x_a (x_a^* x_b)^{\tau}
 
     The sign rule is applied to the relative pose ``xa* xb``, so antipodal representatives of
     ``xb`` give the same (shorter) screw motion. ``tau`` may be an array of samples.

@@ -50,6 +50,7 @@ class FakeArmConfig:
         Limits the commands are checked against (manufacturer values by default).
     tolerance : float
         A value counts as a violation above ``tolerance`` times its limit (>= 1).
+
     """
 
     period: float = 0.001
@@ -85,6 +86,7 @@ class FakePanda:
     ----------
     config : FakeArmConfig, optional
         Period, initial positions, reflex behaviour, limits.
+
     """
 
     def __init__(self, config: FakeArmConfig | None = None) -> None:
@@ -103,7 +105,7 @@ class FakePanda:
     # ------------------------------------------------------------------ state
     @property
     def config(self) -> FakeArmConfig:
-        """The configuration."""
+        """Return the configuration."""
         return self._config
 
     @property
@@ -149,6 +151,7 @@ class FakePanda:
         ------
         ValueError
             If ``q`` is not a finite (7,) vector inside the position limits.
+
         """
         if q is None:
             q = self._config.initial_positions
@@ -183,6 +186,7 @@ class FakePanda:
             Periods of the commanded signal since the previous command (its stamps' spacing;
             more than 1 when samples were lost): the finite differences are taken over it,
             ``a = dv / (periods dt)``, ``j = da / ((periods + periods_prev) dt / 2)``.
+
         """
         self._steps += 1
         if self.stopped:

@@ -52,6 +52,7 @@ class JointLimits:
     ValueError
         If a vector is not of shape (7,), not finite, a rate bound is not positive or a
         position range is empty.
+
     """
 
     position_min: np.ndarray
@@ -70,7 +71,11 @@ class JointLimits:
                              f'{self.position_max}')
 
     def scaled(self, factor: float) -> 'JointLimits':
-        """The same position range with velocity, acceleration and jerk bounds times factor."""
+        """
+        Return limits with velocity, acceleration and jerk bounds times ``factor``.
+
+        The position range stays the same.
+        """
         if not (np.isfinite(factor) and factor > 0.0):
             raise ValueError(f'factor must be finite and > 0, got {factor}')
         return JointLimits(self.position_min, self.position_max, factor * self.velocity,
@@ -102,14 +107,14 @@ def _braking_acceleration(gap: np.ndarray, jerk: np.ndarray, dt: float) -> np.nd
 
 def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,
                       jerk: np.ndarray) -> np.ndarray:
-    """
+    r"""
     Largest speed [rad/s] from which a jerk-limited stop, starting at zero acceleration, fits.
 
     The stop ramps the deceleration up at jerk ``j`` to at most ``A``, holds it and ramps it
     down; its velocity profile is point-symmetric, so its length is ``v T / 2``:
 
-    .. math:: d = v^{3/2} / \\sqrt{j} \\quad (v \\le A^2/j), \\qquad
-              d = \\frac{v^2}{2A} + \\frac{v A}{2 j} \\quad \\text{otherwise},
+    .. math:: d = v^{3/2} / \sqrt{j} \quad (v \le A^2/j), \qquad
+              d = \frac{v^2}{2A} + \frac{v A}{2 j} \quad \text{otherwise},
 
     inverted here for ``v``. ``distance`` [rad] <= 0 gives 0.
     """
@@ -121,7 +126,7 @@ def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,
 
 
 class JointVelocityShaper:
-    """
+    r"""
     Follows a target joint velocity at period dt within velocity, acceleration and jerk limits.
 
     The target is scaled by one common factor into the velocity bound. Per joint the new
@@ -129,7 +134,7 @@ class JointVelocityShaper:
     ``|a[k] - a[k-1]| <= j dt``, ``|a[k]| <= A`` and, on the side of the target ``v_t``, below the
     *braking acceleration*
 
-    .. math:: a^* = \\mathrm{sign}(e)\\, j (\\sqrt{dt^2 + 2|e|/j} - dt),\\quad e = v_t - v[k-1],
+    .. math:: a^* = \mathrm{sign}(e)\, j (\sqrt{dt^2 + 2|e|/j} - dt),\quad e = v_t - v[k-1],
 
     the largest one from which the acceleration can still be ramped to zero at jerk ``j`` without
     passing ``v_t`` (the discrete form of ``|a| <= sqrt(2 j |e|)``). The step is synchronised
@@ -153,6 +158,7 @@ class JointVelocityShaper:
         Safety factor in (0, 1] on velocity, acceleration and jerk.
     position_margin : float
         Distance [rad] from each position limit at which the shaper brings the joint to rest.
+
     """
 
     # Fraction of the acceleration and jerk bounds that the position-limit stop profile uses;
@@ -201,7 +207,7 @@ class JointVelocityShaper:
 
     @property
     def limits(self) -> JointLimits:
-        """The manufacturer limits the shaper was built with (before ``margin``)."""
+        """Return the manufacturer limits the shaper was built with (before ``margin``)."""
         return self._limits
 
     @property
@@ -255,6 +261,7 @@ class JointVelocityShaper:
             A state between ``margin`` times the limit and the limit is accepted; the next
             steps bring it back inside the margin at the jerk bound (a positive acceleration
             of a velocity already at the limit can still carry it over by ``a^2 / (2 j)``).
+
         """
         v = self._state_vector('velocity', velocity, self._limits.velocity)
         a = self._state_vector('acceleration', acceleration, self._limits.acceleration)
@@ -283,6 +290,7 @@ class JointVelocityShaper:
         ------
         ValueError
             If an input is not a finite (7,) vector (checked before any state change).
+
         """
         target = np.asarray(target_velocity, dtype=float)
         q = np.asarray(q, dtype=float)

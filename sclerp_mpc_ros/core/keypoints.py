@@ -20,9 +20,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yaml
-
 from sclerp_mpc_ros.core import dual_quaternion as dq
+import yaml
 
 QUATERNION_NORM_TOLERANCE = 1e-2
 """A quaternion whose norm is off by more than this is rejected; less is normalised."""
@@ -78,6 +77,7 @@ def make_keypoint(position, orientation_xyzw, duration=None,
     KeypointError
         Non-finite values, a zero quaternion, a quaternion norm off by more than
         ``QUATERNION_NORM_TOLERANCE``, or a non-positive / non-finite duration.
+
     """
     p = _finite_vector(position, 3, f'{name} position')
     q = _finite_vector(orientation_xyzw, 4, f'{name} orientation')
@@ -111,6 +111,7 @@ def parse_keypoints(data, expected_frame: str | None = None) -> KeypointList:
         Mapping with ``frame_id`` (str) and ``keypoints`` (list of mappings).
     expected_frame
         When given, ``frame_id`` must equal it (the planner's ``base_frame``).
+
     """
     if not isinstance(data, Mapping):
         raise KeypointError(f'a keypoint file must be a mapping, got {type(data).__name__}')

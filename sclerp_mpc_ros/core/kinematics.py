@@ -38,6 +38,7 @@ def panda_urdf_path() -> Path:
     ------
     FileNotFoundError
         If no candidate location holds the file; the message lists the places searched.
+
     """
     candidates = []
     for key in ('purelib', 'platlib'):
@@ -91,6 +92,7 @@ class PandaKinematics:
         If ``tcp_frame`` is not a frame of the model (the message lists the valid ones).
     FileNotFoundError
         If the URDF cannot be found.
+
     """
 
     def __init__(self, tcp_frame: str = 'panda_hand_tcp', urdf_path=None) -> None:
@@ -118,7 +120,7 @@ class PandaKinematics:
     # ------------------------------------------------------------------ model
     @property
     def model(self) -> 'pin.Model':
-        """The reduced Pinocchio model (seven arm joints)."""
+        """Return the reduced Pinocchio model of the seven arm joints."""
         return self._model
 
     @property
@@ -133,7 +135,7 @@ class PandaKinematics:
 
     @property
     def urdf_path(self) -> Path:
-        """The URDF the model was built from."""
+        """Return the URDF the model was built from."""
         return self._urdf_path
 
     @property
@@ -145,13 +147,14 @@ class PandaKinematics:
     # --------------------------------------------------------------- queries
     def fk(self, q) -> np.ndarray:
         """
-        Unit dual quaternion of ``T_base_tcp`` at configuration ``q`` [rad].
+        Return the unit dual quaternion of ``T_base_tcp`` at configuration ``q`` [rad].
 
         Returns
         -------
         np.ndarray, shape (8,)
             ``vec8(x)``, ``x = r + eps 1/2 p r``, base ``panda_link0``, ``p`` in m. The sign of
             ``r`` is Eigen's (``x`` and ``-x`` are the same pose).
+
         """
         q = _joint_vector(q)
         pin.forwardKinematics(self._model, self._data, q)
@@ -168,16 +171,17 @@ class PandaKinematics:
         J6 : np.ndarray, shape (6, 7)
             Pinocchio's ``LOCAL_WORLD_ALIGNED`` frame Jacobian: rows 0-2 the TCP point's
             velocity [m/s per rad/s], rows 3-5 the angular velocity [1], base-frame axes.
+
         """
         return self._twist_jacobian(_joint_vector(q))
 
     def pose_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """
+        r"""
         Pose and dual-quaternion (pose) Jacobian: ``vec8(x_dot) = J q_dot``.
 
-        .. math:: J = \\tfrac12 H^-_8(x) M(p) J_6,\\qquad
-                  M(p) [\\dot p; \\omega] = \\mathrm{vec}_8(\\omega + \\varepsilon
-                  (\\dot p + p \\times \\omega))
+        .. math:: J = \tfrac12 H^-_8(x) M(p) J_6,\qquad
+                  M(p) [\dot p; \omega] = \mathrm{vec}_8(\omega + \varepsilon
+                  (\dot p + p \times \omega))
 
         from ``x_dot = 1/2 xi x`` with the integration twist ``xi`` (shared/CONVENTIONS.md).
 
@@ -187,6 +191,7 @@ class PandaKinematics:
             ``fk(q)``.
         J : np.ndarray, shape (8, 7)
             Pose Jacobian [1/rad, and m/rad in the dual part].
+
         """
         return self._pose_jacobian(_joint_vector(q))
 

@@ -100,7 +100,7 @@ class RunData:
 
 
 def run_metrics(data: RunData) -> dict:
-    """The ``metrics.json`` figures of a run (see the README for the keys)."""
+    """Compute the ``metrics.json`` figures of a run (see the README for the keys)."""
     position_error, orientation_error = pose_errors(data.tcp_poses, data.goal)
     start = int(np.searchsorted(data.times, data.path_end_time))
     settled = settle_index(position_error, orientation_error, start=0)

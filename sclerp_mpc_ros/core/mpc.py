@@ -1,4 +1,5 @@
-"""Jerk-input twist MPC with a pose correction (paper eq:state space ... eq:constraints).
+"""
+Jerk-input twist MPC with a pose correction (paper eq:state space ... eq:constraints).
 
 The model is the paper's double integrator (eq:state space) on the 6-vector twist
 ``[vx, vy, vz, wx, wy, wz]`` (end-effector point velocity and angular velocity, base axes) with
@@ -75,7 +76,8 @@ def _vector6(name: str, value, positive: bool = True) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MpcConfig:
-    """Parameters of :class:`TwistMpc`; all 6-vectors are per axis ``[vx..wz]``.
+    """
+    Parameters of :class:`TwistMpc`; all 6-vectors are per axis ``[vx..wz]``.
 
     The limits are per-axis symmetric box bounds (the paper's eq:constraints); the default
     limits are the Franka Panda magnitudes divided by √3, which guarantees the magnitudes.
@@ -104,6 +106,7 @@ class MpcConfig:
         'daqp' (dual active set, exact) or 'osqp' (ADMM + polish, verified).
     time_budget : float or None
         [s]; a QP solve slower than this is discarded for the braking fallback.
+
     """
 
     period: float = 0.009
@@ -193,7 +196,8 @@ def _finite6(name: str, value) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MpcResult:
-    """Output of one :meth:`TwistMpc.step` from t_i to t_{i+1}.
+    """
+    Output of one :meth:`TwistMpc.step` from t_i to t_{i+1}.
 
     Attributes
     ----------
@@ -209,6 +213,7 @@ class MpcResult:
         Solver iterations (summed over the 6 axis problems for DAQP).
     solve_time : float
         Wall time of the QP solve [s].
+
     """
 
     twist: np.ndarray
@@ -223,9 +228,10 @@ class MpcResult:
 # Model and prediction matrices (one place for each)
 # --------------------------------------------------------------------------------------------
 
-def double_integrator(dt: float, n_axes: int = N_AXES) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray]:
-    """Return the exact ZOH discretisation of eq:state space with jerk input.
+def double_integrator(dt: float,
+                      n_axes: int = N_AXES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Return the exact ZOH discretisation of eq:state space with jerk input.
 
     State ``x_m = [ξ; ξ̇]`` (twist, acceleration), input the jerk.
 
@@ -240,6 +246,7 @@ def double_integrator(dt: float, n_axes: int = N_AXES) -> tuple[np.ndarray, np.n
     -------
     tuple of np.ndarray
         ``A = [[I, dt I], [0, I]]``, ``B = [[dt²/2 I], [dt I]]``, ``C_m = [I, 0]``.
+
     """
     eye = np.eye(n_axes)
     zero = np.zeros((n_axes, n_axes))
@@ -250,7 +257,8 @@ def double_integrator(dt: float, n_axes: int = N_AXES) -> tuple[np.ndarray, np.n
 
 
 def triple_integrator(dt: float, n_axes: int = N_AXES) -> tuple[np.ndarray, np.ndarray]:
-    """Return the exact ZOH model of ``[d; ξ; ξ̇]`` with jerk input (d = ∫ξ, the displacement).
+    """
+    Return the exact ZOH model of ``[d; ξ; ξ̇]`` with jerk input (d = ∫ξ, the displacement).
 
     Parameters
     ----------
@@ -263,6 +271,7 @@ def triple_integrator(dt: float, n_axes: int = N_AXES) -> tuple[np.ndarray, np.n
     -------
     tuple of np.ndarray
         ``A`` (3n, 3n) and ``B`` (3n, n): per step ``d += dt v + dt²/2 a + dt³/6 j``.
+
     """
     eye = np.eye(n_axes)
     zero = np.zeros((n_axes, n_axes))
@@ -275,7 +284,8 @@ def triple_integrator(dt: float, n_axes: int = N_AXES) -> tuple[np.ndarray, np.n
 
 def augment_velocity_form(a_m: np.ndarray, b_m: np.ndarray,
                           c_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the incremental model of eq:sate1 / eq:sate2.
+    """
+    Return the incremental model of eq:sate1 / eq:sate2.
 
     State ``ξ_aug = [Δx_m; y]`` with ``y = C_m x_m``, input ``Δu``.
 
@@ -288,6 +298,7 @@ def augment_velocity_form(a_m: np.ndarray, b_m: np.ndarray,
     -------
     tuple of np.ndarray
         ``A = [[A_m, 0], [C_m A_m, I]]``, ``B = [[B_m], [C_m B_m]]``, ``C = [0, I]``.
+
     """
     n_x, n_y = a_m.shape[0], c_m.shape[0]
     a_aug = np.block([[a_m, np.zeros((n_x, n_y))], [c_m @ a_m, np.eye(n_y)]])
@@ -298,7 +309,8 @@ def augment_velocity_form(a_m: np.ndarray, b_m: np.ndarray,
 
 def prediction_matrices(a: np.ndarray, b: np.ndarray, c: np.ndarray, n_pred: int,
                         n_ctrl: int) -> tuple[np.ndarray, np.ndarray]:
-    """Return F and Φ of eq:1_1_7, ``Y = F ξ[i] + Φ ΔU``.
+    """
+    Return F and Φ of eq:1_1_7, ``Y = F ξ[i] + Φ ΔU``.
 
     Parameters
     ----------
@@ -314,6 +326,7 @@ def prediction_matrices(a: np.ndarray, b: np.ndarray, c: np.ndarray, n_pred: int
     tuple of np.ndarray
         F (np·ny, nξ) with block rows ``C A^k`` and Φ (np·ny, nc·nu), block ``(k, m)`` equal
         to ``C A^(k-m) B`` for k >= m.
+
     """
     n_y, n_u = c.shape[0], b.shape[1]
     f_mat = np.zeros((n_pred * n_y, a.shape[0]))
@@ -332,7 +345,8 @@ def prediction_matrices(a: np.ndarray, b: np.ndarray, c: np.ndarray, n_pred: int
 
 def incremental_state(a_m: np.ndarray, b_m: np.ndarray, c_m: np.ndarray, x_m: np.ndarray,
                       u_prev: np.ndarray) -> np.ndarray:
-    """Return ``ξ_aug[i] = [x_m[i] - x_m[i-1]; C_m x_m[i]]`` from the state and last input.
+    """
+    Return ``ξ_aug[i] = [x_m[i] - x_m[i-1]; C_m x_m[i]]`` from the state and last input.
 
     The previous state is recovered exactly, ``x_m[i-1] = A_m⁻¹ (x_m[i] - B_m u[i-1])``.
     """
@@ -354,7 +368,8 @@ def _output_maps(a_m: np.ndarray, b_m: np.ndarray, c_out: np.ndarray, n_pred: in
 
 
 def jerk_prediction(n_pred: int, n_ctrl: int) -> tuple[np.ndarray, np.ndarray]:
-    """Return (g, L) with jerk ``u[i+k] = g[k] u[i-1] + (L ΔU)[k]``, k = 0 .. np-1, one axis.
+    """
+    Return (g, L) with jerk ``u[i+k] = g[k] u[i-1] + (L ΔU)[k]``, k = 0 .. np-1, one axis.
 
     ``u = u[i-1] + cumsum(ΔU)``; after nc moves the jerk stays at ``u[i+nc-1]``.
     """
@@ -373,7 +388,8 @@ def _tau_columns(tau):
 
 def segment_at(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.ndarray,
                tau) -> tuple[np.ndarray, np.ndarray]:
-    """Return twist and acceleration at ``tau`` after a sample, the jerk being constant.
+    """
+    Return twist and acceleration at ``tau`` after a sample, the jerk being constant.
 
     Parameters
     ----------
@@ -386,6 +402,7 @@ def segment_at(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.ndarray,
     -------
     tuple of np.ndarray
         ``v = v0 + a0 τ + ½ j τ²`` and ``a = a0 + j τ``.
+
     """
     t = _tau_columns(tau)
     v0, a0, j = (np.asarray(x, dtype=float) for x in (twist0, acceleration0, jerk))
@@ -394,7 +411,8 @@ def segment_at(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.ndarray,
 
 def segment_mean_twist(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.ndarray,
                        tau) -> np.ndarray:
-    """Return the mean twist over [0, tau], ``(1/τ)∫v = v0 + a0 τ/2 + j τ²/6`` (v0 at τ = 0).
+    """
+    Return the mean twist over [0, tau], ``(1/τ)∫v = v0 + a0 τ/2 + j τ²/6`` (v0 at τ = 0).
 
     ``tau`` times the mean is the exact displacement of each component over [0, tau].
     """
@@ -418,7 +436,8 @@ def segment_peak(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.ndarray
 
 def twist_bound_margin(dt: float, acceleration_limit: np.ndarray,
                        jerk_limit: np.ndarray) -> np.ndarray:
-    """Return the (6,) tightening of the twist bound in the QP's tangent rows.
+    """
+    Return the (6,) tightening of the twist bound in the QP's tangent rows.
 
     The QP bounds ``|v_k ± a_k dt/2| <= v_max - margin`` at every predicted sample. Inside a
     step the twist is quadratic in τ: where it is concave it lies below its tangents at both
@@ -473,7 +492,8 @@ def _brake_axis(v: float, a: float, v_max: float, a_max: float, j_max: float,
 
 
 def braking_jerk(state: MotionState, config: MpcConfig) -> np.ndarray:
-    """Return a (6,) jerk for one step that brings the twist towards rest within the limits.
+    """
+    Return a (6,) jerk for one step that brings the twist towards rest within the limits.
 
     Per axis: a two-step dead-beat to ``v = a = 0`` when that stays inside the limits, else a
     deceleration along ``a = -min(a_max, sqrt(j_max |v|))``. Jerk, acceleration (at the step end;
@@ -492,6 +512,7 @@ def braking_jerk(state: MotionState, config: MpcConfig) -> np.ndarray:
     -------
     np.ndarray
         (6,) jerk to apply over [t_i, t_{i+1}].
+
     """
     return np.array([
         _brake_axis(float(state.twist[k]), float(state.acceleration[k]),
@@ -505,7 +526,8 @@ def braking_jerk(state: MotionState, config: MpcConfig) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 class TwistMpc:
-    """Jerk-input MPC on the 6-vector twist with a pose-correction term.
+    """
+    Jerk-input MPC on the 6-vector twist with a pose-correction term.
 
     Per axis the QP in the scaled variable ``z = ΔU / j_max`` (``nc`` entries) is::
 
@@ -596,12 +618,14 @@ class TwistMpc:
     # -- state ---------------------------------------------------------------------------
 
     def reset(self, state: MotionState | None = None) -> None:
-        """Set the state at t_i (rest by default) and forget the warm start.
+        """
+        Set the state at t_i (rest by default) and forget the warm start.
 
         Raises
         ------
         ValueError
             If the state is not a MotionState within the configured limits.
+
         """
         if state is None:
             zero = np.zeros(N_AXES)
@@ -685,7 +709,8 @@ class TwistMpc:
 
     def _polish(self, z: np.ndarray, y: np.ndarray, f: np.ndarray, lower: np.ndarray,
                 upper: np.ndarray) -> np.ndarray:
-        """Solve the KKT system on the active set guessed from an ADMM iterate, per axis.
+        """
+        Solve the KKT system on the active set guessed from an ADMM iterate, per axis.
 
         OSQP's own polish often fails on this ill-conditioned QP (cond(H) ~ 1e9); the result
         is verified against every constraint by the caller either way.
@@ -708,7 +733,8 @@ class TwistMpc:
 
     def step(self, twist_reference: np.ndarray, displacement_reference: np.ndarray,
              warm_start: bool = True) -> MpcResult:
-        """Advance from t_i to t_{i+1}; return the twist and acceleration at t_{i+1}.
+        """
+        Advance from t_i to t_{i+1}; return the twist and acceleration at t_{i+1}.
 
         Parameters
         ----------
@@ -724,6 +750,7 @@ class TwistMpc:
         -------
         MpcResult
             The step; on any fallback the braking jerk of :func:`braking_jerk` is applied.
+
         """
         shape = (self._n_p, N_AXES)
         try:

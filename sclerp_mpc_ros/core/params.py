@@ -191,7 +191,7 @@ def validate_cascade(values: Mapping[str, Mapping]) -> None:
 
 
 def default_config_path() -> Path:
-    """The installed ``config/sclerp_mpc.yaml`` (share directory, else the source tree)."""
+    """Return the installed ``config/sclerp_mpc.yaml`` (share directory, else the source tree)."""
     candidates = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -231,7 +231,7 @@ def read_parameter_file(path: str | Path) -> dict[str, dict]:
 
 def load_parameters(overrides: list[str | Path] = ()) -> dict[str, dict]:
     """
-    The effective parameters: the installed file, then each override file merged over it.
+    Load the effective parameters: the installed file, then each override file merged over it.
 
     Returns ``{node: {name: value}}`` for every node of :data:`SCHEMA`, validated.
     """

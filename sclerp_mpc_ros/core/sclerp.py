@@ -1,10 +1,10 @@
-"""
+r"""
 ScLERP keypoint planner: keypoints -> path samples with their C0 reference twists.
 
 Between consecutive poses ``x_a`` and ``x_b`` the path is the single screw motion
 (eq:sclerp_equation, eq:x_d)
 
-.. math:: x(\\tau) = x_a (x_a^* x_b)^{\\tau},\\qquad \\tau = (t - t_a) / T,
+.. math:: x(\tau) = x_a (x_a^* x_b)^{\tau},\qquad \tau = (t - t_a) / T,
 
 sampled every ``sample_period`` (the MPC period). Each segment lasts a whole number of
 samples, so every keypoint is a sample and each segment has one constant reference twist
@@ -40,6 +40,7 @@ class PlannerConfig:
         TCP speed [m/s] that sets the duration of a segment without one.
     nominal_angular_speed
         Rotation speed [rad/s] that sets the duration of a segment without one.
+
     """
 
     sample_period: float = 0.009
@@ -72,6 +73,7 @@ class SampledPath:
         [m/s, rad/s]: what the MPC tracks and bounds.
     keypoint_indices
         Sample index of each keypoint that was kept (zero-length segments are dropped).
+
     """
 
     times: np.ndarray
@@ -92,7 +94,7 @@ class SampledPath:
 
     @property
     def goal(self) -> np.ndarray:
-        """The last pose of the path (the last keypoint, or the start pose)."""
+        """Return the last pose of the path (the last keypoint, or the start pose)."""
         return self.poses[-1]
 
     def window(self, index: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -104,6 +106,7 @@ class SampledPath:
         tuple
             (horizon, 8) poses and (horizon, 6) twists; past the end of the path the pose
             is the goal and the twist is zero.
+
         """
         rows = np.arange(index + 1, index + 1 + horizon)
         past_end = rows >= len(self.times)
@@ -115,7 +118,7 @@ class SampledPath:
 
 def segment_duration(xa: np.ndarray, xb: np.ndarray, config: PlannerConfig) -> float:
     """
-    Default duration ``max(|p_b - p_a| / v_nom, theta / w_nom)`` of a segment [s].
+    Return the default duration ``max(|p_b - p_a| / v_nom, theta / w_nom)`` of a segment [s].
 
     ``theta`` is the angle of the relative rotation. This timing is invariant under any
     change of the base frame and under rotations of the TCP frame about the TCP point (it

@@ -35,7 +35,7 @@ def localhost_discovery_default() -> None:
 
 
 def now_seconds(node: Node) -> float:
-    """The node clock [s]."""
+    """Return the node clock [s]."""
     return node.get_clock().now().nanoseconds * 1e-9
 
 

@@ -12,10 +12,9 @@ from collections.abc import Sequence
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Pose, Transform, Twist
 import numpy as np
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
-
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 
 def to_time(seconds: float) -> Time:
@@ -36,7 +35,11 @@ def pose_arrays(pose: Pose) -> tuple[list[float], list[float]]:
 
 
 def pose_to_dq(pose: Pose) -> np.ndarray:
-    """Unit dual quaternion of a pose (normalised; callers validate first where it matters)."""
+    """
+    Return the unit dual quaternion of a pose.
+
+    The result is normalised; callers validate first where it matters.
+    """
     position, quaternion = pose_arrays(pose)
     return dq.normalize(dq.from_position_quaternion_xyzw(position, quaternion))
 
@@ -61,7 +64,7 @@ def fill_transform(transform: Transform, x: np.ndarray) -> Transform:
 
 
 def transform_to_dq(transform: Transform) -> np.ndarray:
-    """Unit dual quaternion of a geometry_msgs/Transform."""
+    """Return the unit dual quaternion of a geometry_msgs/Transform."""
     t, r = transform.translation, transform.rotation
     return dq.normalize(dq.from_position_quaternion_xyzw([t.x, t.y, t.z],
                                                          [r.x, r.y, r.z, r.w]))
@@ -84,12 +87,13 @@ def twist_to_array(twist: Twist) -> np.ndarray:
 def joint_values(names: Sequence[str], values: Sequence[float],
                  wanted: Sequence[str]) -> np.ndarray:
     """
-    The values of the ``wanted`` joints, matched by name (never by position).
+    Return the values of the ``wanted`` joints, matched by name (never by position).
 
     Raises
     ------
     ValueError
         Lengths differ, a wanted joint is missing, or a value is not finite.
+
     """
     if len(names) != len(values):
         raise ValueError(f'{len(names)} joint names but {len(values)} values')
@@ -133,13 +137,14 @@ def segment_to_trajectory(segment: MotionSegment, period: float, frame_id: str,
 
 def trajectory_to_segment(message: MultiDOFJointTrajectory) -> MotionSegment:
     """
-    The :class:`MotionSegment` of a message made by :func:`segment_to_trajectory`.
+    Return the :class:`MotionSegment` of a message made by :func:`segment_to_trajectory`.
 
     Raises
     ------
     ValueError
         Not two points with one transform, velocity and acceleration each, non-finite
         values, or a non-positive step.
+
     """
     points = message.points
     if len(points) != 2 or any(len(p.transforms) != 1 or len(p.velocities) != 1

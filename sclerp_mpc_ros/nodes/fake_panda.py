@@ -13,8 +13,6 @@ inside its limits instead of integrating it forever.
 from __future__ import annotations
 
 import numpy as np
-from sensor_msgs.msg import JointState
-
 from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
@@ -22,6 +20,7 @@ from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import from_time, joint_values, to_time
+from sensor_msgs.msg import JointState
 
 COMMAND_TIMEOUT = 0.02
 """A command older than this [s] is stale: ramp to rest."""

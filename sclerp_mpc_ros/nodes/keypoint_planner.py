@@ -40,7 +40,7 @@ class KeypointPlannerNode(CascadeNode):
         self.rejections = 0
 
     def on_parameters_changed(self) -> None:
-        """New nominal speeds apply to the next request."""
+        """Apply new nominal speeds from the next request on."""
         self._config = planner_config(self.values)
 
     def _on_desired_pose(self, message: PoseStamped) -> None:

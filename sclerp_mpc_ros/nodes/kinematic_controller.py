@@ -11,9 +11,6 @@ from __future__ import annotations
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import MultiDOFJointTrajectory
-
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
@@ -21,6 +18,8 @@ from sclerp_mpc_ros.core.params import controller_config
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, trajectory_to_segment
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 TRAJECTORY_TIMEOUT = 0.03
 """A desired segment older than this [s] (about 3 MPC periods) is stale: brake."""
@@ -58,7 +57,7 @@ class KinematicControllerNode(CascadeNode):
         self.create_timer(0.1, self._check_stop_deadline)
 
     def on_parameters_changed(self) -> None:
-        """A new gain or feed-forward switch: same shaper state, no jump in the command."""
+        """Apply a new gain or feed-forward switch: same shaper state, no jump in the command."""
         shaper = self._controller.shaper
         velocity, acceleration = shaper.velocity.copy(), shaper.acceleration.copy()
         self._controller = KinematicController(self._kinematics,

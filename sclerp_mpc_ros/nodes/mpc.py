@@ -14,8 +14,6 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
-from trajectory_msgs.msg import MultiDOFJointTrajectory
-
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
@@ -25,7 +23,8 @@ from sclerp_mpc_ros.core.sclerp import path_from_poses, SampledPath
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_arrays, pose_to_dq
-from sclerp_mpc_ros.nodes.conversions import segment_to_trajectory, to_time
+from sclerp_mpc_ros.nodes.conversions import from_time, segment_to_trajectory, to_time
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 MAX_CATCH_UP = 5
 """Steps solved in one callback at most; further behind, the grid restarts at now."""
@@ -45,6 +44,7 @@ class MpcNode(CascadeNode):
         self._path_tick = 0
         self.fallbacks = 0
         self.steps = 0
+        self._start_time = self.get_clock().now().nanoseconds * 1e-9
         frame = self.values['base_frame']
         self._trajectory_pub = self.create_publisher(
             MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY, topics.CONTROL_QOS)
@@ -75,6 +75,9 @@ class MpcNode(CascadeNode):
         self.get_logger().info('desired pose seeded from the measured TCP pose')
 
     def _on_path(self, message: PoseArray) -> None:
+        if from_time(message.header.stamp) < self._start_time:
+            self.get_logger().info('path planned before this node started ignored')
+            return
         if message.header.frame_id != self.values['base_frame']:
             self.get_logger().error(f'path in frame {message.header.frame_id!r} refused')
             return

@@ -37,14 +37,14 @@ class BagError(ValueError):
 
 @lru_cache(maxsize=1)
 def typestore():
-    """The ROS 2 Jazzy message definitions of ``rosbags`` (msgdef, RIHS01 hash, CDR)."""
+    """Return the ROS 2 Jazzy types of ``rosbags`` (msgdef, RIHS01 hash, CDR)."""
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 
 
 # ------------------------------------------------------------------------------------ QoS
 def rosbags_qos(profile):
-    """The ``rosbags.interfaces.Qos`` of an rclpy ``QoSProfile`` (for offered_qos_profiles)."""
+    """Convert an rclpy ``QoSProfile`` to ``rosbags.interfaces.Qos`` (offered profiles)."""
     from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                     QosReliability, QosTime)
 
@@ -111,7 +111,7 @@ def write_metadata(path: str | Path, document: dict) -> None:
 
 
 def read_metadata(path: str | Path) -> dict:
-    """The ``rosbag2_bagfile_information`` mapping of a bag folder."""
+    """Return the ``rosbag2_bagfile_information`` mapping of a bag folder."""
     try:
         data = yaml.safe_load((Path(path) / 'metadata.yaml').read_text(encoding='utf-8'))
         return data['rosbag2_bagfile_information']
@@ -208,7 +208,7 @@ class Bag:
     start_ns: int
 
     def topic(self, name: str) -> Topic | None:
-        """The topic, or None when the bag has no message on it."""
+        """Return the topic, or None when the bag has no message on it."""
         topic = self.topics.get(name)
         return topic if topic is not None and len(topic) else None
 
@@ -219,7 +219,7 @@ class Bag:
 
     def parameters(self) -> dict[str, dict] | None:
         """
-        The run's parameters ``{node: {name: value}}`` recorded by ``sclerp-mpc record``.
+        Return the run's parameters ``{node: {name: value}}`` stored by the recorder.
 
         Validated against the schema (missing ones take defaults); None when the bag has
         none or they are invalid.
@@ -284,6 +284,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
 
     Parameters
     ----------
+    path
+        The bag folder.
     topics
         Topics to read (default: all in the bag).
     decode
@@ -291,7 +293,9 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
         the others get receive times only, which is much faster for 1 kHz streams.
     decode_types
         Message types deserialised whatever their topic (e.g. every DiagnosticArray).
+
     """
+    import apsw
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
     path = Path(path)
@@ -327,8 +331,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
                     raw[connection.topic].append(
                         store.deserialize_cdr(data, connection.msgtype))
             start = reader.start_time if reader.message_count else 0
-    except (ReaderError, KeyError, ValueError) as error:
-        raise BagError(f'{path}: cannot read bag ({error})') from None
+    except (ReaderError, KeyError, ValueError, OSError, apsw.Error) as error:
+        raise BagError(f'{path}: cannot read bag ({error!r})') from None
     result = {name: _decode(name, types[name], receive[name], raw[name]) for name in types}
     for name in wanted or ():
         result.setdefault(name, Topic(name=name, msgtype='',
@@ -339,8 +343,10 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
 # --------------------------------------------------------------------------------- rates
 def period_statistics(receive_ns) -> dict[str, float]:
     """
-    Rate and jitter of a stream: ``rate_hz`` (messages per second over the span), ``count``
-    and the ``p50``/``p99``/``max`` of consecutive receive-time differences in microseconds.
+    Rate and jitter of a stream.
+
+    ``rate_hz`` (messages per second over the span), ``count`` and the ``p50``/``p99``/
+    ``max`` of consecutive receive-time differences in microseconds.
     """
     from sclerp_mpc_ros.core.metrics import percentiles_us
     stamps = np.asarray(receive_ns, dtype=np.int64)
@@ -362,14 +368,14 @@ def uniform_times(topic: Topic) -> np.ndarray:
 
 
 def parameter_document_text(values: Mapping[str, Mapping]) -> str:
-    """The text stored under :data:`PARAMETERS_KEY`: the ROS parameter document as JSON."""
+    """Serialise ``values`` for :data:`PARAMETERS_KEY`: the ROS parameter document as JSON."""
     from sclerp_mpc_ros.core import params
     return json.dumps(params.to_parameter_document(values), separators=(',', ':'))
 
 
 def run_parameters(data: Bag, files: Iterable[str | Path] | None = None) -> tuple[dict, str]:
     """
-    The parameters a bag's run used and where they came from.
+    Return the parameters a bag's run used and where they came from.
 
     ``files`` given: the installed config merged with them (the user says what ran);
     else the parameters recorded in the bag; else the installed config alone.
@@ -386,8 +392,9 @@ def run_parameters(data: Bag, files: Iterable[str | Path] | None = None) -> tupl
 
 def diagnostic_values(data: Bag, key: str, since_ns: int = 0) -> np.ndarray:
     """
-    Every numeric value of ``key`` in the (decoded) DiagnosticArray messages of the bag
-    received at or after ``since_ns``, topic by topic in receive order.
+    Collect the numeric values of ``key`` in the bag's (decoded) DiagnosticArray messages.
+
+    Only messages received at or after ``since_ns`` count; topic by topic, receive order.
     """
     values = []
     for topic in data.topics.values():

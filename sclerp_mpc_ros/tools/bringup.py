@@ -33,8 +33,10 @@ PR_SET_PDEATHSIG = 1
 
 def child_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """
-    The nodes' environment: DDS on this machine unless the user set a discovery range,
-    Fast DDS unless the user chose another RMW, unbuffered Python output.
+    Return the nodes' environment.
+
+    DDS on this machine unless the user set a discovery range, Fast DDS unless the user
+    chose another RMW, unbuffered Python output.
     """
     env = dict(os.environ if base is None else base)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -45,9 +47,11 @@ def child_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
 
 def node_executable(name: str) -> list[str]:
     """
-    How to start node ``name``: its console script next to ``sys.executable`` (venv/bin),
-    else the ament layout ``<prefix>/lib/sclerp_mpc_ros/<name>``, else the interpreter
-    running the node module's ``main``.
+    Return how to start node ``name``.
+
+    Its console script next to ``sys.executable`` (venv/bin), else the ament layout
+    ``<prefix>/lib/sclerp_mpc_ros/<name>``, else the interpreter running the node
+    module's ``main``.
     """
     for candidate in (Path(sys.executable).parent / name,
                       Path(sys.prefix) / 'lib' / PACKAGE / name):
@@ -73,7 +77,7 @@ def write_effective_parameters(values: Mapping[str, Mapping], folder: str | Path
 
 
 def _death_signal_setter():
-    """A preexec function making the child receive SIGTERM if the supervisor dies."""
+    """Return a preexec function making the child receive SIGTERM if the supervisor dies."""
     try:
         import ctypes
         prctl = ctypes.CDLL(None, use_errno=True).prctl

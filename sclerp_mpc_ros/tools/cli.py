@@ -61,7 +61,7 @@ def command_simulate(args) -> int:
 
 
 def summary(metrics: dict) -> str:
-    """A few lines a person reads after a run."""
+    """Return a few lines a person reads after a run."""
     settle = metrics['settle_time_s']
     lines = [
         f"reached: {metrics['reached']}"
@@ -112,7 +112,7 @@ def command_plan(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every sub-command."""
+    """Build the argument parser of every sub-command."""
     parser = argparse.ArgumentParser(prog='sclerp-mpc', description=__doc__.split('\n\n')[0])
     sub = parser.add_subparsers(dest='command', required=True)
 
@@ -131,6 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument('--params', action='append', help='parameter YAML (repeatable)')
     plan.add_argument('--out', required=True, help='path CSV to write')
     plan.set_defaults(run=command_plan)
+
+    from sclerp_mpc_ros.tools import bringup, plot, record, report, send_keypoints
+    for module in (bringup, send_keypoints, record, plot, report):
+        module.register(sub)
     return parser
 
 

@@ -8,9 +8,9 @@
   ``/sclerp/twist`` over its header stamps.
 
 Limits (the mpc twist/acceleration/jerk limits of ``--params`` if given, else those
-recorded in the bag, else the installed config) are dashed lines; samples beyond them are shaded red. Time is seconds
-from the first message of the bag; path sample ``i`` is drawn at its receive time plus
-``i * sample_period``.
+recorded in the bag, else the installed config) are dashed lines; samples beyond them are
+shaded red. Time is seconds from the first message of the bag; path sample ``i`` is drawn
+at its receive time plus ``i * sample_period``.
 
 Exit status: 0 figures written, 2 bad input (unreadable bag, nothing to plot).
 """
@@ -35,9 +35,11 @@ UNITS = {'twist': ('m/s', 'rad/s'), 'acceleration': ('m/s²', 'rad/s²'),
 
 def finite_differences(stamps_ns, twists) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """
-    ``{'twist'|'acceleration'|'jerk': (times [s from the stamps' origin], values (N, 6))}``
-    from the twists and their stamps: differences divided by the stamp steps (repeated
-    stamps dropped), each derivative placed at the middle of its interval.
+    Differentiate stamped twists: ``{'twist'|'acceleration'|'jerk': (times, values)}``.
+
+    Times are seconds from the first stamp, values (N, 6). Differences are divided by the
+    stamp steps (repeated stamps dropped), each derivative placed at the middle of its
+    interval.
 
     A step within :data:`SNAP` of a whole number of median steps is taken as exactly that:
     the nodes stamp logical tick times whose float conversion jitters by a few hundred ns,
@@ -93,7 +95,7 @@ def _continuous(quaternions: np.ndarray) -> np.ndarray:
 
 
 def _align(reference_t, reference_q, times, quaternions) -> np.ndarray:
-    """A continuous series flipped as a whole into the hemisphere of the reference."""
+    """Make a series continuous and flip it as a whole into the reference's hemisphere."""
     q = _continuous(quaternions)
     if len(q) and len(reference_q):
         index = min(np.searchsorted(reference_t, times[0]), len(reference_q) - 1)
@@ -185,9 +187,11 @@ def _limited_figure(name, series, limit, out: Path, summary: dict) -> Path:
 
 def plot_bag(path, out, params_files=None) -> tuple[list[Path], dict]:
     """
-    Write the figures of a bag into ``out``; returns the files and a summary
-    ``{'twist'|'acceleration'|'jerk': {'max_ratio': [6], 'violation_spans': [6]}}`` of what
-    was drawn (the largest ``|value| / limit`` and the number of shaded spans per axis).
+    Write the figures of a bag into ``out``; return the files and a summary.
+
+    The summary is ``{'twist'|'acceleration'|'jerk': {'max_ratio': [6],
+    'violation_spans': [6]}}``: per axis, the largest ``|value| / limit`` drawn and the
+    number of shaded spans.
     """
     from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools import bag

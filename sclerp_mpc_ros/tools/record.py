@@ -29,8 +29,10 @@ SUBSCRIBER_DEPTH = 1000
 
 def subscriber_qos(offered):
     """
-    The recorder's QoS for a publisher offering ``offered``: the same reliability and
-    durability (a transient-local subscriber gets the latched path), a deep history.
+    Return the recorder's QoS for a publisher offering ``offered``.
+
+    The same reliability and durability (a transient-local subscriber gets the latched
+    path), a deep history.
     """
     from rclpy.qos import HistoryPolicy, QoSProfile
     return QoSProfile(history=HistoryPolicy.KEEP_LAST,
@@ -39,7 +41,7 @@ def subscriber_qos(offered):
 
 
 def message_class(msgtype: str):
-    """The Python class of ``pkg/msg/Type`` (type support of the raw subscription)."""
+    """Import the Python class of ``pkg/msg/Type`` (type support of a raw subscription)."""
     package, _, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
@@ -131,6 +133,8 @@ class BagWriterThread(threading.Thread):
                             print(f'first message on {connection.topic} after '
                                   f'{time.monotonic() - began:.2f} s', flush=True)
                         writer.write(connection, stamp, data)
+                    if time.monotonic() >= next_flush:
+                        break  # a busy queue does not postpone the flush
                     try:
                         item = self.inbox.get_nowait()
                     except queue.Empty:
@@ -243,7 +247,9 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
 
 def _executor(context):
     """
-    EventsExecutor (C++ event queue, several times less CPU per message at 1 kHz) when
+    Return an executor for the recorder's node.
+
+    The EventsExecutor (C++ event queue, less than half the CPU per message at 1 kHz) when
     available, else the SingleThreadedExecutor; both are driven by ``spin_once(timeout)``.
     """
     try:

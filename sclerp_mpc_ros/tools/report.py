@@ -38,8 +38,9 @@ class BagRun:
 
 def uniform_twists(stamps_ns: np.ndarray, twists: np.ndarray) -> tuple[np.ndarray, float, int]:
     """
-    Twists on a uniform grid at the median stamp period, for the finite differences of
-    :func:`~sclerp_mpc_ros.core.metrics.derivative_ratios`.
+    Put twists on a uniform grid at the median stamp period.
+
+    For the finite differences of :func:`~sclerp_mpc_ros.core.metrics.derivative_ratios`.
 
     Samples are kept as they are; a gap of ``k`` periods (best-effort losses) gets ``k - 1``
     linearly interpolated samples, so a lost message does not double a difference. Returns
@@ -72,7 +73,7 @@ def _poses(topic, index):
 
 
 def bag_run(data, params_files=None) -> BagRun:
-    """The :class:`BagRun` of a read bag; ``ValueError`` when something needed is missing."""
+    """Extract the :class:`BagRun` of a read bag; ValueError when something is missing."""
     from sclerp_mpc_ros.core import dual_quaternion as dq
     from sclerp_mpc_ros.core.metrics import RunData
     from sclerp_mpc_ros.nodes import topics

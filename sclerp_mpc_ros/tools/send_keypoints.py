@@ -29,7 +29,7 @@ MATCH_SETTLE_S = 0.5
 
 
 def keypoint_message(keypoints, stamp=None):
-    """The ``PoseArray`` of a validated :class:`~sclerp_mpc_ros.core.keypoints.KeypointList`."""
+    """Build the ``PoseArray`` of a :class:`~sclerp_mpc_ros.core.keypoints.KeypointList`."""
     from geometry_msgs.msg import Pose, PoseArray
 
     from sclerp_mpc_ros.core import dual_quaternion as dq

@@ -15,7 +15,7 @@ VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 EXES := keypoint_planner mpc kinematic_controller fake_panda sclerp-mpc
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo simulate test bench clean
 
 setup: $(STAMP)
 
@@ -33,7 +33,10 @@ $(STAMP): requirements/requirements.txt setup.py setup.cfg package.xml
 	touch $(STAMP)
 
 demo: setup
-	$(VENV)/bin/sclerp-mpc simulate config/keypoints_default.yaml --out out/demo
+	$(VENV)/bin/sclerp-mpc demo config/keypoints_default.yaml --out out/demo
+
+simulate: setup
+	$(VENV)/bin/sclerp-mpc simulate config/keypoints_default.yaml --out out/simulate
 
 test: setup
 	$(VPY) -m pytest -q test

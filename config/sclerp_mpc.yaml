@@ -21,7 +21,7 @@ mpc:
     jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]  # per-axis |jerk| bound in m/s^3, rad/s^3 (magnitude / sqrt(3))
     twist_weight: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # Q: weight of twist tracking (eq:cost)
     pose_weight: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0]  # weight of the pose-correction term (pose error to the path)
-    jerk_rate_weight: [1.0e-08, 1.0e-08, 1.0e-08, 1.0e-08, 1.0e-08, 1.0e-08]  # R: weight of the jerk increments
+    jerk_rate_weight: [1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05]  # R: weight of the jerk increments
     solver: daqp  # QP solver
 
 kinematic_controller:

@@ -193,10 +193,10 @@ PATH_SAMPLES = 56  # 55 * 0.009 s = 0.495 s
 
 class PlannerStub:
     """
-    Stand in for the planner and the arm, in a private Context.
+    Stand in for the planner, the MPC and the arm, in a private Context.
 
-    The TCP sits on the goal from the start and an old path is latched; a keypoint request
-    is answered by a new path.
+    The TCP (and the MPC's desired pose) sits on the goal from the start and an old path is
+    latched; a keypoint request is answered by a new path.
     """
 
     def __init__(self, goal=(0.45, 0.1, 0.40)) -> None:
@@ -216,6 +216,8 @@ class PlannerStub:
         self.path_sent_at: float | None = None
         self.path = self.node.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
         self.ee = self.node.create_publisher(PoseStamped, topics.EE_POSE, topics.CONTROL_QOS)
+        self.desired = self.node.create_publisher(PoseStamped, topics.DESIRED_POSE,
+                                                  topics.CONTROL_QOS)
         old = PoseArray()
         old.header.stamp.sec = 1  # long ago: not the answer to a request
         old.poses = [Pose() for _ in range(3)]
@@ -236,6 +238,7 @@ class PlannerStub:
         self.node.create_subscription(PoseArray, topics.KEYPOINTS, on_request,
                                       topics.EVENT_QOS)
         self.node.create_timer(0.005, lambda: self.ee.publish(self.pose))
+        self.node.create_timer(0.009, lambda: self.desired.publish(self.pose))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()

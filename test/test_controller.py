@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core.controller import (ControllerConfig, damping_factor, error_jacobian,
-                                            KinematicController, TASK_RANK)
+from sclerp_mpc_ros.core.controller import (ControllerConfig, ControllerStatus, damping_factor,
+                                            error_jacobian, KinematicController, TASK_RANK)
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
@@ -260,7 +260,114 @@ def test_bad_input_raises_before_state_change(kinematics, field, value):
 
 @pytest.mark.parametrize('kwargs', [{'gain': 0.0}, {'period': -1.0}, {'damping': np.nan},
                                     {'singular_value_threshold': 0.0}, {'feedforward': 1},
-                                    {'feedback_deceleration_fraction': 0.0}])
+                                    {'feedback_deceleration_fraction': 0.0},
+                                    {'singularity_halt': -0.01}, {'singularity_slowdown': np.inf},
+                                    {'singularity_halt': 0.05, 'singularity_slowdown': 0.05},
+                                    {'singularity_halt': 0.06, 'singularity_slowdown': 0.05}])
 def test_bad_config_raises(kwargs):
     with pytest.raises(ValueError):
         ControllerConfig(**kwargs)
+
+
+# ------------------------------------------------------------------------ safety
+def assert_shaped(commands):
+    """Velocity, acceleration and jerk of the finite differences within the Panda limits."""
+    commands = np.vstack([np.zeros(7), commands])
+    acceleration = np.diff(commands, axis=0) / DT
+    jerk = np.diff(acceleration, axis=0) / DT
+    limits = PANDA_JOINT_LIMITS
+    assert np.all(np.abs(commands) <= limits.velocity * (1 + 1e-9))
+    assert np.all(np.abs(acceleration) <= limits.acceleration * (1 + 1e-9))
+    assert np.all(np.abs(jerk) <= limits.jerk * (1 + 1e-6))
+
+
+def run_line(kinematics, controller, q, start, velocity, steps, pull_steps):
+    """
+    Run the closed loop (q += q_dot dt) on a desired pose moving along a line, then held.
+
+    The desired pose moves ``velocity`` [m/s] from ``start`` for ``pull_steps`` steps and then
+    stays where it is; returns q and the per-step (command, sigma_6, status).
+    """
+    xi = dq.twist_to_dq(np.r_[velocity, 0.0, 0.0, 0.0], dq.translation(start))
+    commands, sigmas, statuses = [], [], []
+    for i in range(steps):
+        moving = i < pull_steps
+        x_d = dq.mul(dq.exp(0.5 * min(i, pull_steps) * DT * xi), start)
+        twist = np.r_[velocity, 0.0, 0.0, 0.0] if moving else np.zeros(6)
+        out = controller.step(q, x_d, twist)
+        assert np.isfinite(out.velocity_command).all()
+        q = q + out.velocity_command * DT
+        commands.append(out.velocity_command)
+        sigmas.append(out.min_singular_value)
+        statuses.append(out.status)
+    return q, np.array(commands), np.array(sigmas), statuses
+
+
+def test_singular_value_derivative_probe_sees_approach_and_leaving(kinematics):
+    """Stretching the elbow from the ready pose lowers sigma_6; folding it raises sigma_6."""
+    controller = KinematicController(kinematics, ControllerConfig())
+    config = controller.config
+    q = np.array([0.0, 0.5, 0.0, -0.9, 0.0, 1.4, 0.785])
+    x = kinematics.fk(q)
+    stretch = np.zeros(7)
+    stretch[3] = 1.0
+    sigma = controller.velocity_reference(q, x, np.zeros(6))[3]   # also sets J_e's H+ factor
+    assert config.singularity_halt < sigma < config.singularity_slowdown
+    expected = (sigma - config.singularity_halt) / (
+        config.singularity_slowdown - config.singularity_halt)
+    assert controller._singularity_scale(q, stretch, sigma) == pytest.approx(expected)
+    assert controller._singularity_scale(q, -stretch, sigma) == 1.0
+
+
+def test_pulling_into_the_elbow_singularity_slows_down_halts_then_leaves(kinematics):
+    """Drive the desired pose on a straight line away from the base (as MoveIt Servo's tests)."""
+    config = ControllerConfig()
+    controller = KinematicController(kinematics, config)
+    q0 = READY_POSE.copy()
+    start = kinematics.fk(q0)
+    # 0.2 m/s along +x for 3 s: 0.6 m, far beyond the reach (the arm stretches at ~0.72 m).
+    q, commands, sigmas, statuses = run_line(kinematics, controller, q0, start,
+                                             np.array([0.2, 0.0, 0.0]), 4000, 3000)
+    reference = KinematicController(kinematics, ControllerConfig(singularity_halt=0.0,
+                                                                 singularity_slowdown=1e-9))
+    unsafe_sigmas = run_line(kinematics, reference, q0, start, np.array([0.2, 0.0, 0.0]),
+                             4000, 3000)[2]
+    assert unsafe_sigmas.min() < 0.2 * config.singularity_halt   # without it: into the singularity
+    assert sigmas.min() > config.singularity_halt - 2e-3
+    first_slow = statuses.index(ControllerStatus.SINGULARITY_SLOWDOWN)
+    first_halt = statuses.index(ControllerStatus.SINGULARITY_HALT)
+    assert 0 < first_slow < first_halt
+    assert set(statuses[-500:]) == {ControllerStatus.SINGULARITY_HALT}
+    np.testing.assert_allclose(commands[-1], 0.0, atol=1e-9)       # at rest
+    assert_shaped(commands)
+    # Pull back out toward the base: leaving is allowed, the arm moves and the status is OK.
+    x_halted = kinematics.fk(q)
+    q_out, back, sigmas_out, statuses_out = run_line(
+        kinematics, controller, q, x_halted, np.array([-0.1, 0.0, 0.0]), 2000, 1500)
+    assert np.abs(back).max() > 0.1
+    assert np.all(np.diff(sigmas_out[:300]) > -1e-9)           # moving away from it
+    assert set(statuses_out[-300:]) == {ControllerStatus.OK}
+    assert sigmas_out[-1] > config.singularity_slowdown
+    assert_shaped(back)                                        # resumes from rest, shaped
+
+
+def test_joint_driven_into_its_limit_reports_joint_bound(kinematics):
+    """A desired pose only reachable past q1's upper limit: JOINT_BOUND and q1 stays inside."""
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = READY_POSE.copy()
+    q[0] = 2.6
+    beyond = q.copy()
+    beyond[0] = 3.3
+    x_d = kinematics.fk(beyond)
+    upper = PANDA_JOINT_LIMITS.position_max[0]
+    statuses, commands = [], []
+    for _ in range(2000):
+        out = controller.step(q, x_d, np.zeros(6))
+        q = q + out.velocity_command * DT
+        statuses.append(out.status)
+        commands.append(out.velocity_command)
+        assert q[0] <= upper
+    assert ControllerStatus.JOINT_BOUND in statuses
+    assert statuses[-1] == ControllerStatus.JOINT_BOUND
+    assert abs(commands[-1][0]) < 1e-6
+    assert_shaped(np.array(commands))

@@ -68,7 +68,9 @@ class Cascade:
         return False
 
     def send(self, poses, frame='panda_link0'):
-        assert self.wait_for(lambda: self.keypoints.get_subscription_count() > 0, 10.0)
+        planner = self.nodes[3]
+        assert self.wait_for(lambda: self.keypoints.get_subscription_count() > 0
+                             and planner._desired_pose is not None, 10.0), 'cascade not up'
         message = PoseArray()
         message.header.frame_id = frame
         message.poses = [fill_pose(Pose(), x) for x in poses]

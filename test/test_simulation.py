@@ -51,12 +51,15 @@ def test_the_run_is_deterministic(default_run):
     np.testing.assert_array_equal(again.control_rows, default_run.control_rows)
 
 
-def test_desired_pose_ends_exactly_on_the_last_keypoint(default_run):
-    last = default_run.mpc_rows[-1]
-    desired = dq.from_position_quaternion_xyzw(last[13:16], last[16:20])
-    error_p = np.linalg.norm(dq.translation(desired) - dq.translation(default_run.path.goal))
-    assert error_p < 1e-6
-    assert dq.rotation_angle(dq.mul(dq.conj(default_run.path.goal), desired)) < 1e-6
+def test_desired_pose_converges_onto_the_last_keypoint(default_run):
+    goal = default_run.path.goal
+    rows = default_run.mpc_rows[-30:]
+    desired = dq.from_position_quaternion_xyzw(rows[:, 13:16], rows[:, 16:20])
+    error_p = np.linalg.norm(dq.translation(desired) - dq.translation(goal), axis=-1)
+    error_r = dq.rotation_angle(dq.mul(dq.conj(goal), desired))
+    # no steady offset (a twist-only MPC stops short): on it and still converging
+    assert error_p[-1] < 1e-5 and error_r[-1] < 1e-5
+    assert error_p[-1] <= error_p[0] and error_r[-1] <= error_r[0]
 
 
 def test_infeasible_translation_is_limited_and_still_reaches_the_goal():

@@ -13,10 +13,16 @@ desired motion ``x_d_dot = 1/2 xi_d x_d``. ``J_e^dagger`` is an SVD damped inver
 singular values with Nakamura-Hanafusa damping. The command passes through the
 :class:`~sclerp_mpc_ros.core.joint_limits.JointVelocityShaper`, so joint velocity, acceleration
 and jerk limits hold at the control rate. Derivation: docs/math.md §5.
+
+Safety (docs/safety_core.md): approaching a singularity (the smallest task singular value
+``sigma_6`` of ``J_e`` falling below ``singularity_slowdown``) the law's velocity is scaled down
+by one common factor, to zero at ``singularity_halt``; moving away is never scaled. The status of
+each step is a :class:`ControllerStatus`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import enum
 
 import numpy as np
 
@@ -30,6 +36,26 @@ TASK_RANK = 6
 
 UNIT_TOLERANCE = 1e-6
 """Tolerance on ``|r|^2 - 1`` and ``r . d`` for a desired pose to count as a unit DQ."""
+
+SINGULARITY_PROBE_STEP = 1e-4
+"""Joint-space step [rad] along the law's velocity direction that probes ``d sigma_6``."""
+
+
+class ControllerStatus(enum.IntEnum):
+    """
+    Safety status of one controller step.
+
+    When several apply, the first of SINGULARITY_HALT, JOINT_BOUND, SINGULARITY_SLOWDOWN, OK
+    is reported (a halt stops the whole arm; a joint bound holds some joints).
+    """
+
+    OK = 0
+    SINGULARITY_SLOWDOWN = 1
+    """Approaching a singularity: the law's velocity is scaled by ``0 < s < 1``."""
+    SINGULARITY_HALT = 2
+    """Approaching a singularity at ``sigma_6 <= singularity_halt``: the target is zero."""
+    JOINT_BOUND = 3
+    """The shaper's position cap reduced some joint's target (decelerating before a limit)."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +86,12 @@ class ControllerConfig:
         Fraction of the shaper's acceleration bounds that the error feedback may ask for to
         stop on the goal (square-root law, eq:feedback_sqrt); large values give back the
         purely linear law ``K e``.
+    singularity_slowdown : float
+        ``sigma_slow`` [1/rad]: below it, a motion that decreases ``sigma_6`` is scaled by
+        ``s = clip((sigma_6 - sigma_halt) / (sigma_slow - sigma_halt), 0, 1)``.
+    singularity_halt : float
+        ``sigma_halt`` [1/rad], ``0 <= sigma_halt < sigma_slow``: a motion that decreases
+        ``sigma_6`` is stopped (shaped ramp to zero) at or below it.
 
     """
 
@@ -72,6 +104,8 @@ class ControllerConfig:
     shaper_margin: float = 0.95
     position_margin: float = 0.02
     feedback_deceleration_fraction: float = 0.8
+    singularity_slowdown: float = 0.05
+    singularity_halt: float = 0.03
 
     def __post_init__(self) -> None:
         for name in ('period', 'gain', 'damping', 'singular_value_threshold',
@@ -79,6 +113,14 @@ class ControllerConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
+        halt, slow = self.singularity_halt, self.singularity_slowdown
+        for name, value in (('singularity_halt', halt), ('singularity_slowdown', slow)):
+            if isinstance(value, bool) or not (isinstance(value, (int, float))
+                                               and np.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be a finite number >= 0, got {value!r}')
+        if not halt < slow:
+            raise ValueError(f'singularity_halt ({halt!r}) must be < singularity_slowdown '
+                             f'({slow!r})')
         if not isinstance(self.feedforward, bool):
             raise ValueError(f'feedforward must be a bool, got {self.feedforward!r}')
         if not isinstance(self.joint_limits, JointLimits):
@@ -103,7 +145,12 @@ class ControllerOutput:
     limited : bool
         The shaper altered the law's velocity (a joint limit was active).
     velocity_reference : np.ndarray, shape (7,)
-        The law's velocity before shaping [rad/s].
+        The law's velocity before the singularity scaling and the shaping [rad/s].
+    status : ControllerStatus
+        Safety status of the step (see :class:`ControllerStatus` for the priority).
+    singularity_scale : float
+        Factor ``s`` in [0, 1] applied to ``velocity_reference`` before shaping (1 unless
+        approaching a singularity).
 
     """
 
@@ -113,6 +160,8 @@ class ControllerOutput:
     min_singular_value: float
     limited: bool
     velocity_reference: np.ndarray
+    status: ControllerStatus = ControllerStatus.OK
+    singularity_scale: float = 1.0
 
 
 def _finite_vector(name: str, value, size: int) -> np.ndarray:
@@ -221,6 +270,9 @@ class KinematicController:
                                        * config.shaper_margin
                                        * np.asarray(config.joint_limits.acceleration))
         self._linear_distance = self._feedback_deceleration / (self._gain * self._gain)
+        self._sigma_slow = float(config.singularity_slowdown)
+        self._sigma_halt = float(config.singularity_halt)
+        self._h_plus = np.zeros((8, 8))
 
     @property
     def config(self) -> ControllerConfig:
@@ -301,10 +353,43 @@ class KinematicController:
         x_d = validate_unit_pose('x_desired', x_desired)
         twist = _finite_vector('twist_desired', twist_desired, 6)
         reference, x, error, sigma_min = self._law(q, x_d, twist)
-        command = self._shaper._step(reference, q)
+        scale = 1.0
+        status = ControllerStatus.OK
+        if sigma_min < self._sigma_slow:
+            scale = self._singularity_scale(q, reference, sigma_min)
+            if scale <= 0.0:
+                status = ControllerStatus.SINGULARITY_HALT
+            elif scale < 1.0:
+                status = ControllerStatus.SINGULARITY_SLOWDOWN
+        target = reference * scale if scale < 1.0 else reference
+        command = self._shaper._step(target, q)
+        if status != ControllerStatus.SINGULARITY_HALT and self._shaper.at_position_bound:
+            status = ControllerStatus.JOINT_BOUND
         return ControllerOutput(velocity_command=command, pose=x, error=error,
                                 min_singular_value=sigma_min, limited=self._shaper.limited,
-                                velocity_reference=reference)
+                                velocity_reference=reference, status=status,
+                                singularity_scale=scale)
+
+    def _singularity_scale(self, q: np.ndarray, reference: np.ndarray, sigma: float) -> float:
+        """
+        Return the factor ``s`` of the law's velocity near a singularity (``sigma < sigma_slow``).
+
+        ``s = clip((sigma - sigma_halt) / (sigma_slow - sigma_halt), 0, 1)`` if the motion
+        along ``reference`` decreases ``sigma_6``, else 1 (leaving is allowed). The rate is the
+        forward difference of ``sigma_6`` over :data:`SINGULARITY_PROBE_STEP` rad along the
+        direction of ``reference``: one extra pose Jacobian and singular-value decomposition.
+        """
+        speed = float(np.linalg.norm(reference))
+        if speed < 1e-12:
+            return 1.0
+        probe = q + (SINGULARITY_PROBE_STEP / speed) * reference
+        jacobian = self._kinematics._pose_jacobian(probe)[1]
+        # the sign of x and of J_e does not change singular values
+        probed = np.linalg.svd(self._h_plus @ jacobian, compute_uv=False)[TASK_RANK - 1]
+        if probed >= sigma:
+            return 1.0
+        ratio = (sigma - self._sigma_halt) / (self._sigma_slow - self._sigma_halt)
+        return min(1.0, max(0.0, ratio))
 
     def _feedback_scale(self, displacement: np.ndarray) -> float:
         """
@@ -332,6 +417,7 @@ class KinematicController:
             x = -x
             jacobian *= -1.0
         h_plus = hamilton_plus(dq.conj(x_d))       # vec8(x_d* y) = h_plus vec8(y)
+        self._h_plus = h_plus
         product = h_plus @ x                            # vec8(x_d* x)
         error = -product
         error[0] += 1.0                                 # e = 1 - x_d* x

@@ -21,6 +21,8 @@ Quaternions in ``[x, y, z, w]`` order exist only at the ROS and Pinocchio bounda
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # Below this rotation angle [rad] the screw maps switch to their Taylor series.
@@ -34,8 +36,26 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
 # --------------------------------------------------------------------------- quaternions
+def _bilinear_matrix(product, n: int, m: int) -> np.ndarray:
+    """
+    Return ``T`` with ``product(a, b) == T @ outer(a, b).ravel()`` for 1-D ``a``, ``b``.
+
+    Built from the batched ``product`` on basis vectors, so the single-element fast path of
+    :func:`quat_mul`, :func:`mul` and :func:`_cross` is the same maths, not a second copy.
+    """
+    a = np.repeat(np.eye(n), m, axis=0)
+    b = np.tile(np.eye(m), (n, 1))
+    return np.asarray(product(a, b)).T.copy()
+
+
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of quaternions ``[w, x, y, z]`` (broadcast over leading axes)."""
+    if a.ndim == 1 and b.ndim == 1:
+        return _QUAT_PRODUCT @ np.outer(a, b).ravel()
+    return _quat_mul(a, b)
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack((
@@ -53,6 +73,12 @@ def quat_conj(q: np.ndarray) -> np.ndarray:
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product on the last axis (faster than ``np.cross`` for small arrays)."""
+    if a.ndim == 1 and b.ndim == 1:
+        return _CROSS_PRODUCT @ np.outer(a, b).ravel()
+    return _batched_cross(a, b)
+
+
+def _batched_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack((
         a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
         a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
@@ -60,23 +86,61 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ), axis=-1)
 
 
+def _norm_squared(v: np.ndarray):
+    """Squared norm on the last axis: a float for one vector, an array for a stack."""
+    return float(v @ v) if v.ndim == 1 else np.sum(v * v, axis=-1)
+
+
+def _scale(c, v: np.ndarray) -> np.ndarray:
+    """``c v`` for a float or a per-row array of factors."""
+    return c * v if np.ndim(c) == 0 else c[..., None] * v
+
+
+def _coefficient(theta, series, exact):
+    """
+    Evaluate a screw-map coefficient of the angle theta [rad].
+
+    ``series(theta)`` (a Taylor polynomial) below ``_SMALL_ANGLE``, ``exact(theta, xp)``
+    above, with ``xp`` the ``math`` module for a float and ``numpy`` for an array: each
+    formula is written once and serves a single pose (fast, on the 1 kHz path) and a stack.
+    """
+    if np.ndim(theta) == 0:
+        theta = float(theta)
+        return series(theta) if theta < _SMALL_ANGLE else exact(theta, math)
+    small = theta < _SMALL_ANGLE
+    return np.where(small, series(theta), exact(np.where(small, 1.0, theta), np))
+
+
+def _rotvec_factor_series(t):
+    return 2.0 * (1.0 + t * t / 24.0 + 7.0 * t ** 4 / 5760.0)
+
+
+def _rotvec_factor_exact(t, xp):
+    return t / xp.sin(0.5 * t)
+
+
 def _rotvec_of_unit_quat(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
-    Rotation vector ``theta l`` of a unit quaternion with ``r_w >= 0``, and theta.
+    Return the rotation vector ``theta l`` of a unit quaternion with ``r_w >= 0``, and theta.
 
-    ``theta = 2 atan2(|r_v|, r_w)`` in [0, pi]; ``theta l = (theta / |r_v|) r_v`` with the
-    series ``theta / s = (2 / c)(1 - s^2 / (3 c^2))`` for a small ``s = |r_v|``.
+    ``theta = 2 atan2(|r_v|, r_w)`` in [0, pi]; ``theta l = (theta / sin(theta/2)) r_v``
+    with the series ``2 (1 + theta^2/24 + 7 theta^4/5760)`` for a small angle.
     """
-    c = r[..., 0]
     v = r[..., 1:]
-    s = np.sqrt(np.sum(v * v, axis=-1))
-    theta = 2.0 * np.arctan2(s, c)
-    small = theta < _SMALL_ANGLE
-    safe_s = np.where(small, 1.0, s)
-    safe_c = np.where(small, c, 1.0)
-    factor = np.where(small, (2.0 / safe_c) * (1.0 - s * s / (3.0 * safe_c * safe_c)),
-                      theta / safe_s)
-    return factor[..., None] * v, theta
+    if r.ndim == 1:
+        theta = 2.0 * math.atan2(math.sqrt(float(v @ v)), float(r[0]))
+    else:
+        theta = 2.0 * np.arctan2(np.sqrt(np.sum(v * v, axis=-1)), r[..., 0])
+    factor = _coefficient(theta, _rotvec_factor_series, _rotvec_factor_exact)
+    return _scale(factor, v), theta
+
+
+def _half_sinc_series(t):
+    return 0.5 - t * t / 48.0 + t ** 4 / 3840.0
+
+
+def _half_sinc_exact(t, xp):
+    return xp.sin(0.5 * t) / t
 
 
 def _unit_quat_of_rotvec(w: np.ndarray) -> np.ndarray:
@@ -85,21 +149,36 @@ def _unit_quat_of_rotvec(w: np.ndarray) -> np.ndarray:
 
     The rotation vector is ``w = theta l``.
     """
-    theta2 = np.sum(w * w, axis=-1)
+    theta2 = _norm_squared(w)
+    if np.ndim(theta2) == 0:
+        theta = math.sqrt(theta2)
+        half_sinc = _coefficient(theta, _half_sinc_series, _half_sinc_exact)
+        out = np.empty(4)
+        out[0] = math.cos(0.5 * theta)
+        out[1:] = half_sinc * w
+        return out
     theta = np.sqrt(theta2)
-    small = theta < _SMALL_ANGLE
-    safe = np.where(small, 1.0, theta)
-    half_sinc = np.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0,
-                         np.sin(0.5 * theta) / safe)
+    half_sinc = _coefficient(theta, _half_sinc_series, _half_sinc_exact)
     return np.concatenate((np.cos(0.5 * theta)[..., None], half_sinc[..., None] * w), axis=-1)
 
 
 # ---------------------------------------------------------------------- dual quaternions
 def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dual-quaternion product ``a b = ra rb + eps (ra db + da rb)``."""
+    if a.ndim == 1 and b.ndim == 1:
+        return _DQ_PRODUCT @ np.outer(a, b).ravel()
+    return _mul(a, b)
+
+
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ra, da = a[..., :4], a[..., 4:]
     rb, db = b[..., :4], b[..., 4:]
     return np.concatenate((quat_mul(ra, rb), quat_mul(ra, db) + quat_mul(da, rb)), axis=-1)
+
+
+_QUAT_PRODUCT = _bilinear_matrix(_quat_mul, 4, 4)
+_CROSS_PRODUCT = _bilinear_matrix(_batched_cross, 3, 3)
+_DQ_PRODUCT = _bilinear_matrix(_mul, 8, 8)
 
 
 def conj(x: np.ndarray) -> np.ndarray:
@@ -173,6 +252,14 @@ def pure(primary: np.ndarray, dual: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------ screw maps
+def _log_c2_series(t):
+    return 1.0 / 12.0 + t * t / 720.0 + t ** 4 / 30240.0
+
+
+def _log_c2_exact(t, xp):
+    return (1.0 - 0.5 * t / xp.tan(0.5 * t)) / (t * t)
+
+
 def log(x: np.ndarray) -> np.ndarray:
     r"""
     Screw logarithm of a unit dual quaternion, a pure dual quaternion.
@@ -185,20 +272,28 @@ def log(x: np.ndarray) -> np.ndarray:
     The sign rule ``r_w >= 0`` is applied first, so theta is in [0, pi]. Never NaN.
     """
     x = shortest(np.asarray(x, dtype=float))
-    r = x[..., :4]
-    w, theta = _rotvec_of_unit_quat(r)
+    w, theta = _rotvec_of_unit_quat(x[..., :4])
     p = translation(x)
-    small = theta < _SMALL_ANGLE
-    t2 = theta * theta
-    c = r[..., 0]
-    s = np.sqrt(np.sum(r[..., 1:] ** 2, axis=-1))
-    safe_s = np.where(small, 1.0, s)
-    safe_t2 = np.where(small, 1.0, t2)
-    c2 = np.where(small, 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0,
-                  (1.0 - 0.5 * theta * c / safe_s) / safe_t2)
+    c2 = _coefficient(theta, _log_c2_series, _log_c2_exact)
     wxp = _cross(w, p)
-    v = p - 0.5 * wxp + c2[..., None] * _cross(w, wxp)
+    v = p - 0.5 * wxp + _scale(c2, _cross(w, wxp))
     return pure(0.5 * w, 0.5 * v)
+
+
+def _exp_a1_series(t):
+    return 0.5 - t * t / 24.0 + t ** 4 / 720.0
+
+
+def _exp_a1_exact(t, xp):
+    return (1.0 - xp.cos(t)) / (t * t)
+
+
+def _exp_a2_series(t):
+    return 1.0 / 6.0 - t * t / 120.0 + t ** 4 / 5040.0
+
+
+def _exp_a2_exact(t, xp):
+    return (t - xp.sin(t)) / (t * t * t)
 
 
 def exp(h: np.ndarray) -> np.ndarray:
@@ -214,16 +309,12 @@ def exp(h: np.ndarray) -> np.ndarray:
     h = np.asarray(h, dtype=float)
     w = 2.0 * h[..., 1:4]
     v = 2.0 * h[..., 5:8]
-    t2 = np.sum(w * w, axis=-1)
-    theta = np.sqrt(t2)
-    small = theta < _SMALL_ANGLE
-    safe_t = np.where(small, 1.0, theta)
-    a1 = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0,
-                  (1.0 - np.cos(theta)) / (safe_t * safe_t))
-    a2 = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
-                  (theta - np.sin(theta)) / (safe_t * safe_t * safe_t))
+    t2 = _norm_squared(w)
+    theta = math.sqrt(t2) if np.ndim(t2) == 0 else np.sqrt(t2)
+    a1 = _coefficient(theta, _exp_a1_series, _exp_a1_exact)
+    a2 = _coefficient(theta, _exp_a2_series, _exp_a2_exact)
     wxv = _cross(w, v)
-    p = v + a1[..., None] * wxv + a2[..., None] * _cross(w, wxv)
+    p = v + _scale(a1, wxv) + _scale(a2, _cross(w, wxv))
     return from_rotation_translation(_unit_quat_of_rotvec(w), p)
 
 

@@ -98,11 +98,12 @@ def _braking_acceleration(gap: np.ndarray, jerk: np.ndarray, dt: float) -> np.nd
 
     Solves ``a dt + a^2 / (2 j) = gap`` (velocity gained in this step plus the velocity gained
     while the acceleration is ramped down to zero at jerk ``j``), i.e.
-    ``a = j (sqrt(dt^2 + 2 gap / j) - dt)``; zero for ``gap <= 0``. Units: gap [rad/s],
+    ``a = j (sqrt(dt^2 + 2 gap / j) - dt) = 2 gap / (sqrt(dt^2 + 2 gap / j) + dt)`` (the
+    second form keeps its precision for a tiny gap); zero for ``gap <= 0``. Units: gap [rad/s],
     jerk [rad/s^3], result [rad/s^2].
     """
     gap = np.maximum(gap, 0.0)
-    return jerk * (np.sqrt(dt * dt + 2.0 * gap / jerk) - dt)
+    return 2.0 * gap / (np.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
 
 
 def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,

@@ -44,7 +44,7 @@ _DEFAULT_ACCELERATION_LIMIT = np.array([13.0, 13.0, 13.0, 25.0, 25.0, 25.0]) / n
 _DEFAULT_JERK_LIMIT = np.array([6500.0, 6500.0, 6500.0, 12500.0, 12500.0, 12500.0]) / np.sqrt(3.0)
 _DEFAULT_TWIST_WEIGHT = np.full(6, 1.0)
 _DEFAULT_POSE_WEIGHT = np.full(6, 1.0e4)
-_DEFAULT_JERK_RATE_WEIGHT = np.full(6, 1.0e-8)
+_DEFAULT_JERK_RATE_WEIGHT = np.full(6, 1.0e-5)
 
 
 class MpcStatus(enum.IntEnum):
@@ -612,7 +612,7 @@ class TwistMpc:
             self._osqp = osqp.OSQP()
             self._osqp.setup(sparse.eye(N_AXES * n_c, format='csc'), np.zeros(N_AXES * n_c),
                              a_mat, -np.ones(N_AXES * m), np.ones(N_AXES * m), verbose=False,
-                             polishing=True, eps_abs=1e-4, eps_rel=1e-4, max_iter=10000,
+                             polishing=True, eps_abs=1e-6, eps_rel=1e-6, max_iter=10000,
                              polish_refine_iter=10, warm_starting=True, adaptive_rho=True)
 
     # -- state ---------------------------------------------------------------------------

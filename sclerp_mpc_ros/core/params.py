@@ -130,7 +130,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('pose_weight', [1.0e4] * 6,
                       'weight of the pose-correction term (pose error to the path)', 0.0,
                       1e12, 6),
-        ParameterSpec('jerk_rate_weight', [1e-8] * 6, 'R: weight of the jerk increments',
+        ParameterSpec('jerk_rate_weight', [1e-5] * 6, 'R: weight of the jerk increments',
                       0.0, 1e6, 6, exclusive_minimum=True),
         ParameterSpec('solver', 'daqp', 'QP solver', choices=('daqp', 'osqp')),
     ),

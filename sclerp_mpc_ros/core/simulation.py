@@ -9,14 +9,14 @@ at every control period, and the fake arm integrates the joint velocity commands
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import time
 
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params as parameters
-from sclerp_mpc_ros.core.controller import KinematicController
+from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.keypoints import KeypointList
@@ -25,6 +25,7 @@ from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANC
 from sclerp_mpc_ros.core.metrics import run_metrics
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.sclerp import plan_path, SampledPath
+from sclerp_mpc_ros.core.workspace import check_reachable
 
 SETTLE_HOLD = 0.2
 """The run ends once the TCP has stayed on the goal this long [s] after the path ended."""
@@ -40,12 +41,18 @@ CONTROL_COLUMNS = (('t',) + tuple(f'q{k}' for k in range(1, 8))
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Logs (rows of :data:`MPC_COLUMNS` and :data:`CONTROL_COLUMNS`), the path, the metrics."""
+    """
+    Logs (rows of :data:`MPC_COLUMNS` and :data:`CONTROL_COLUMNS`), the path, the metrics.
+
+    ``controller_status_counts`` maps each :class:`ControllerStatus` name to its number of
+    control periods in the run.
+    """
 
     path: SampledPath
     mpc_rows: np.ndarray
     control_rows: np.ndarray
     metrics: dict
+    controller_status_counts: dict = field(default_factory=dict)
 
 
 def _pose_columns(x: np.ndarray) -> np.ndarray:
@@ -74,11 +81,13 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     controller.reset(arm.q)
     start = kinematics.fk(arm.q)
     path = plan_path(start, keypoints.keypoints, planner_config)
+    check_reachable(path.poses)
 
     horizon = mpc_config.prediction_horizon
     desired = MotionSegment.at_rest(0.0, start)
     mpc_rows, control_rows, twists = [], [], []
     solve_times, step_times = [], []
+    status_counts = dict.fromkeys((status.name for status in ControllerStatus), 0)
     goal = path.goal
     settled_since = None
     ticks = int(np.ceil(time_limit / mpc_config.period))
@@ -96,6 +105,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
             began = time.perf_counter()
             output = controller.step(arm.q, pose_d, twist_d)
             step_times.append(time.perf_counter() - began)
+            status_counts[output.status.name] += 1
             control_rows.append(np.concatenate(([t_tick + tau], arm.q,
                                                 output.velocity_command,
                                                 _pose_columns(output.pose))))
@@ -133,4 +143,4 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
         joint_limit_violations=sum(arm.violations.values()),
         mpc_solve_times=np.array(solve_times), controller_step_times=np.array(step_times))
     return SimulationResult(path=path, mpc_rows=np.array(mpc_rows), control_rows=control,
-                            metrics=run_metrics(data))
+                            metrics=run_metrics(data), controller_status_counts=status_counts)

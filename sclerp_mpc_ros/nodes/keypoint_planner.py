@@ -1,19 +1,19 @@
 """
 keypoint_planner: keypoints on /sclerp/keypoints -> ScLERP path on /sclerp/path.
 
-The path starts at the current desired pose of the MPC (/sclerp/desired_pose), so that a
-request during a motion replans from where the reference is, or at the measured TCP pose
-(/sclerp/ee_pose) before the MPC has published. A request that fails validation is refused
-with a log line naming the value; the current motion goes on.
+The path starts at the current desired pose of the MPC (/sclerp/desired_pose, 111 Hz), so
+that a request during a motion replans from where the reference is; the MPC publishes it from
+the moment it has seeded itself on the measured TCP pose. A request that fails validation
+(values, frame, reach of every path sample) is refused with a log line naming the value; the
+current motion goes on.
 """
 from __future__ import annotations
 
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
-import numpy as np
-
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
 from sclerp_mpc_ros.core.params import planner_config
 from sclerp_mpc_ros.core.sclerp import plan_path
+from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, pose_arrays, pose_to_dq
@@ -27,14 +27,11 @@ class KeypointPlannerNode(CascadeNode):
                          dynamic=frozenset({'nominal_linear_speed', 'nominal_angular_speed'}),
                          **kwargs)
         self._config = planner_config(self.values)
-        self._desired_pose: np.ndarray | None = None
-        self._measured_pose: np.ndarray | None = None
+        self._desired_pose: PoseStamped | None = None  # converted when a request comes
         self._publisher = self.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
         self.create_subscription(PoseArray, topics.KEYPOINTS, self._on_keypoints,
                                  topics.EVENT_QOS)
         self.create_subscription(PoseStamped, topics.DESIRED_POSE, self._on_desired_pose,
-                                 topics.CONTROL_QOS)
-        self.create_subscription(PoseStamped, topics.EE_POSE, self._on_measured_pose,
                                  topics.CONTROL_QOS)
         self.requests = 0
         self.rejections = 0
@@ -44,10 +41,7 @@ class KeypointPlannerNode(CascadeNode):
         self._config = planner_config(self.values)
 
     def _on_desired_pose(self, message: PoseStamped) -> None:
-        self._desired_pose = pose_to_dq(message.pose)
-
-    def _on_measured_pose(self, message: PoseStamped) -> None:
-        self._measured_pose = pose_to_dq(message.pose)
+        self._desired_pose = message
 
     def plan(self, message: PoseArray):
         """
@@ -60,10 +54,10 @@ class KeypointPlannerNode(CascadeNode):
         if message.header.frame_id != base_frame:
             raise KeypointError(
                 f'frame_id {message.header.frame_id!r} is not the base frame {base_frame!r}')
-        start = self._desired_pose if self._desired_pose is not None else self._measured_pose
-        if start is None:
-            raise KeypointError('no current pose yet (neither /sclerp/desired_pose nor '
-                                '/sclerp/ee_pose has been received)')
+        if self._desired_pose is None:
+            raise KeypointError('no current desired pose yet (/sclerp/desired_pose): '
+                                'is the mpc running?')
+        start = pose_to_dq(self._desired_pose.pose)
         keypoints = []
         for index, pose in enumerate(message.poses):
             position, quaternion = pose_arrays(pose)
@@ -71,7 +65,12 @@ class KeypointPlannerNode(CascadeNode):
             if warning:
                 self.get_logger().warning(warning)
             keypoints.append(keypoint)
-        return plan_path(start, keypoints, self._config)
+        path = plan_path(start, keypoints, self._config)
+        try:
+            check_reachable(path.poses)
+        except UnreachableError as error:
+            raise KeypointError(str(error)) from None
+        return path
 
     def _on_keypoints(self, message: PoseArray) -> None:
         self.requests += 1

@@ -61,17 +61,19 @@ class MpcNode(CascadeNode):
         for message in (self._twist_msg, self._reference_msg, self._pose_msg):
             message.header.frame_id = frame
         self.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
-        self.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee_pose,
-                                 topics.CONTROL_QOS)
+        self._seed_subscription = self.create_subscription(
+            PoseStamped, topics.EE_POSE, self._on_ee_pose, topics.CONTROL_QOS)
         self.create_timer(self._config.period, self._on_timer)
 
     # ------------------------------------------------------------------------ inputs
     def _on_ee_pose(self, message: PoseStamped) -> None:
+        """Seed the desired pose once from the measured TCP, then stop listening (1 kHz)."""
         if self._segment is not None:
             return
         now = self.get_clock().now().nanoseconds
         self._segment = MotionSegment.at_rest(now * 1e-9, pose_to_dq(message.pose))
         self._next_tick_ns = now
+        self.destroy_subscription(self._seed_subscription)
         self.get_logger().info('desired pose seeded from the measured TCP pose')
 
     def _on_path(self, message: PoseArray) -> None:

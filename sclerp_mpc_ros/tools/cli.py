@@ -49,8 +49,12 @@ def command_simulate(args) -> int:
     from sclerp_mpc_ros.core.simulation import CONTROL_COLUMNS, MPC_COLUMNS, simulate
     values, keypoints = _load(args)
     out = Path(args.out)
+    from sclerp_mpc_ros.core.workspace import UnreachableError
+    try:
+        result = simulate(keypoints, values, args.time_limit)
+    except UnreachableError as error:
+        raise BadInput(str(error)) from None
     out.mkdir(parents=True, exist_ok=True)
-    result = simulate(keypoints, values, args.time_limit)
     outputs.write_yaml(out / 'params.yaml', parameters.to_parameter_document(values))
     outputs.write_csv(out / 'mpc.csv', MPC_COLUMNS, result.mpc_rows)
     outputs.write_csv(out / 'control.csv', CONTROL_COLUMNS, result.control_rows)
@@ -101,8 +105,13 @@ def command_plan(args) -> int:
     from sclerp_mpc_ros.core.sclerp import plan_path
     values, keypoints = _load(args)
     start = _start_pose(args.start)
+    from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
     path = plan_path(start, keypoints.keypoints,
                      parameters.planner_config(values['keypoint_planner']))
+    try:
+        check_reachable(path.poses)
+    except UnreachableError as error:
+        raise BadInput(str(error)) from None
     position, quaternion = dq.to_position_quaternion_xyzw(path.poses)
     rows = np.column_stack((path.times, position, quaternion, path.twists))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -132,8 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument('--out', required=True, help='path CSV to write')
     plan.set_defaults(run=command_plan)
 
-    from sclerp_mpc_ros.tools import bringup, plot, record, report, send_keypoints
-    for module in (bringup, send_keypoints, record, plot, report):
+    from sclerp_mpc_ros.tools import bringup, demo, plot, record, report, send_keypoints
+    for module in (bringup, send_keypoints, record, plot, report, demo):
         module.register(sub)
     return parser
 

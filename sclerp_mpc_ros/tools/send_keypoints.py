@@ -150,13 +150,20 @@ def command_send_keypoints(args) -> int:
             node.create_subscription(PoseStamped, topics.EE_POSE, on_pose, topics.CONTROL_QOS)
             node.create_subscription(PoseArray, topics.PATH, on_path, topics.LATCHED_QOS)
 
-        while publisher.get_subscription_count() == 0:
+        # The planner plans from the MPC's desired pose: wait until the cascade is up.
+        ready = []
+        readiness = node.create_subscription(PoseStamped, topics.DESIRED_POSE,
+                                             lambda _: ready.append(True), topics.CONTROL_QOS)
+        while publisher.get_subscription_count() == 0 or not ready:
             if time.monotonic() >= deadline:
-                print(f'error: no subscriber on {topics.KEYPOINTS} within {args.timeout:g} s '
-                      '(is the keypoint_planner running, same ROS_DOMAIN_ID?)',
-                      file=sys.stderr)
+                missing = (f'no subscriber on {topics.KEYPOINTS} (is the keypoint_planner '
+                           'running, same ROS_DOMAIN_ID?)'
+                           if publisher.get_subscription_count() == 0 else
+                           f'no {topics.DESIRED_POSE} (is the mpc running and seeded?)')
+                print(f'error: {missing} within {args.timeout:g} s', file=sys.stderr)
                 return EXIT_FAILED
             executor.spin_once(timeout_sec=0.05)
+        node.destroy_subscription(readiness)
         # Other subscribers (a recorder) are discovered at about the same time: give them
         # a moment, so that the request is in the bag too.
         settle = min(time.monotonic() + MATCH_SETTLE_S, deadline)

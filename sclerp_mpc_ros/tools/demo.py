@@ -1,0 +1,106 @@
+"""
+``sclerp-mpc demo``: the whole pipeline over DDS, recorded, plotted and reported.
+
+Bringup (the four nodes as processes) and the recorder start; the keypoint file is sent and the
+command waits until the arm has settled on the last keypoint; then the recorder and the nodes are
+stopped with SIGINT (the controller brakes and sends zero last), and the bag is plotted and
+reported. Everything goes into ``--out``: ``bag/``, ``figures/``, ``metrics.json``, the logs.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+from sclerp_mpc_ros.core import params as parameters
+from sclerp_mpc_ros.tools.bringup import child_environment
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+STOP_TIMEOUT = 15.0
+"""Seconds a stopped process may take before it is killed."""
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, '-m', 'sclerp_mpc_ros.tools.cli', *args]
+
+
+def _stop(process: subprocess.Popen, name: str) -> int:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            print(f'[demo] {name} did not stop in {STOP_TIMEOUT} s: killed', file=sys.stderr)
+            process.kill()
+            process.wait()
+    return process.returncode
+
+
+def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float) -> int:
+    """Run the demo into ``out``; return 0 when the arm reached the goal and the tools ran."""
+    out.mkdir(parents=True, exist_ok=True)
+    bag, figures = out / 'bag', out / 'figures'
+    if bag.exists():
+        shutil.rmtree(bag)
+    values = parameters.load_parameters(params_files)
+    effective = out / 'params.yaml'
+    from sclerp_mpc_ros.tools.outputs import write_yaml
+    write_yaml(effective, parameters.to_parameter_document(values))
+    env = child_environment()
+    print(f'[demo] ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
+          f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}', flush=True)
+    with open(out / 'bringup.log', 'w') as bringup_log, \
+            open(out / 'record.log', 'w') as record_log:
+        bringup = subprocess.Popen(_cli('bringup', '--params', str(effective)), env=env,
+                                   stdout=bringup_log, stderr=subprocess.STDOUT)
+        recorder = subprocess.Popen(_cli('record', str(bag), '--params', str(effective)),
+                                    env=env, stdout=record_log, stderr=subprocess.STDOUT)
+        try:
+            time.sleep(1.0)
+            sent = subprocess.run(_cli('send-keypoints', keypoints, '--wait', '--timeout',
+                                       str(timeout), '--params', str(effective)), env=env)
+            time.sleep(0.5)  # the settled arm, recorded
+        finally:
+            record_status = _stop(recorder, 'record')
+            bringup_status = _stop(bringup, 'bringup')
+    print(f'[demo] send-keypoints exit {sent.returncode}, record exit {record_status}, '
+          f'bringup exit {bringup_status} (130: stopped by SIGINT, as intended)')
+    plotted = subprocess.run(_cli('plot', str(bag), '--out', str(figures)), env=env)
+    reported = subprocess.run(_cli('report', str(bag), '--json', str(out / 'metrics.json')),
+                              env=env)
+    print(f'[demo] bag: {bag}\n[demo] figures: {figures}\n[demo] metrics: '
+          f'{out / "metrics.json"}\n[demo] logs: {out / "bringup.log"}, {out / "record.log"}')
+    ok = (sent.returncode == 0 and record_status == 0 and plotted.returncode == 0
+          and reported.returncode == 0)
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def command_demo(args) -> int:
+    """Run the demo with the command-line arguments."""
+    if not os.path.isfile(args.keypoints):
+        print(f'error: no keypoint file {args.keypoints}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return run_demo(args.keypoints, Path(args.out), args.params or [], args.timeout)
+    except parameters.ParameterError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def register(subparsers) -> None:
+    """Add ``demo`` to the sub-commands of ``sclerp-mpc``."""
+    default_keypoints = parameters.default_config_path().parent / 'keypoints_default.yaml'
+    parser = subparsers.add_parser('demo', help='bringup + record + send + plot + report',
+                                   description=__doc__.split('\n\n')[1])
+    parser.add_argument('keypoints', nargs='?', default=str(default_keypoints),
+                        help='keypoint YAML file (default: the installed demo motion)')
+    parser.add_argument('--out', default='out/demo', help='output folder')
+    parser.add_argument('--params', action='append', metavar='FILE',
+                        help='parameter YAML merged over the installed config (repeatable)')
+    parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
+                        help='longest wait for the arm to settle [s]')
+    parser.set_defaults(run=command_demo)

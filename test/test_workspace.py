@@ -1,0 +1,100 @@
+"""Tests of the reach check (core/workspace.py) and of the safe stop inside the reach sphere."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
+from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.sclerp import plan_path
+from sclerp_mpc_ros.core.simulation import simulate
+from sclerp_mpc_ros.core.workspace import (check_reachable, link_offset_bound,
+                                           MAX_SHOULDER_DISTANCE, REACH_RADIUS,
+                                           SHOULDER_POINT, shoulder_point, UnreachableError)
+
+CONFIG = Path(__file__).resolve().parent.parent / 'config'
+
+
+@pytest.fixture(scope='module')
+def kinematics():
+    return PandaKinematics()
+
+
+def test_far_keypoint_is_rejected_with_its_index_and_position(kinematics):
+    ready = kinematics.fk(READY_POSE)
+    far = dq.from_position_quaternion_xyzw(np.array([2.0, 0.0, 0.333]),
+                                           np.array([1.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(UnreachableError, match=r'sample 2 at position \[2\.000, 0\.000, 0\.333\]'):
+        check_reachable(np.stack([ready, ready, far, far]))
+    assert issubclass(UnreachableError, ValueError)
+
+
+def test_ready_pose_and_default_path_are_accepted(kinematics):
+    check_reachable(kinematics.fk(READY_POSE), kinematics)
+    keypoints = load_keypoints(CONFIG / 'keypoints_default.yaml')
+    values = params.load_parameters()
+    path = plan_path(kinematics.fk(READY_POSE), keypoints.keypoints,
+                     params.planner_config(values['keypoint_planner']))
+    assert len(path.poses) > 10
+    check_reachable(path.poses, kinematics)
+
+
+def test_no_false_rejection_of_reachable_configurations(kinematics):
+    rng = np.random.default_rng(7)
+    low, high = kinematics.position_limits
+    poses = np.array([kinematics.fk(rng.uniform(low, high)) for _ in range(3000)])
+    check_reachable(poses)
+    # the stretched maximiser of the documented radius is accepted too
+    stretched = np.array([-0.829, -1.033, -2.469, -0.467, 0.0, 2.957, -0.988])
+    distance = np.linalg.norm(dq.translation(kinematics.fk(stretched)) - SHOULDER_POINT)
+    assert distance == pytest.approx(MAX_SHOULDER_DISTANCE, abs=1e-3)
+    check_reachable(kinematics.fk(stretched))
+
+
+def test_radius_is_below_the_guaranteed_link_offset_bound(kinematics):
+    np.testing.assert_allclose(shoulder_point(kinematics), SHOULDER_POINT, atol=1e-12)
+    bound = link_offset_bound(kinematics)
+    assert bound == pytest.approx(1.0897, abs=1e-3)
+    assert MAX_SHOULDER_DISTANCE < REACH_RADIUS < bound
+
+
+def test_screw_path_leaving_the_sphere_is_rejected(kinematics):
+    """Two reachable keypoints whose samples leave the reach sphere (and the bad input)."""
+    poses = np.array([dq.from_position_quaternion_xyzw(np.array([x, 0.0, 0.333]),
+                                                       np.array([1.0, 0.0, 0.0, 0.0]))
+                      for x in (0.5, 0.9, 1.2, 0.9, 0.5)])
+    with pytest.raises(UnreachableError, match='sample 2 '):
+        check_reachable(poses)
+    with pytest.raises(ValueError):
+        check_reachable(np.zeros((3, 7)))
+    with pytest.raises(ValueError):
+        check_reachable(np.full((2, 8), np.nan))
+
+
+@pytest.mark.parametrize('position', [[0.3, 0.0, -0.3], [-0.15, 0.0, 0.1]])
+def test_unreachable_keypoint_inside_the_sphere_ends_in_a_safe_stop(kinematics, position):
+    """Below the base / behind it near the base: no NaN, no violation, the arm ends at rest."""
+    document = {'frame_id': 'panda_link0', 'keypoints': [
+        {'position': position, 'orientation': [1.0, 0.0, 0.0, 0.0], 'duration': 1.0}]}
+    keypoints = parse_keypoints(document)
+    check_reachable(keypoints.keypoints[0].pose)        # inside the sphere: not rejected
+    result = simulate(keypoints, params.load_parameters(), time_limit=3.0)
+    assert np.isfinite(result.control_rows).all()
+    assert np.isfinite(result.mpc_rows).all()
+    assert result.metrics['joint_limit_violations'] == 0
+    final = result.control_rows[-50:, 8:15]
+    np.testing.assert_allclose(final, 0.0, atol=1e-3)
+    low, high = kinematics.position_limits
+    q = result.control_rows[:, 1:8]
+    assert np.all(q >= low) and np.all(q <= high)
+
+
+def test_simulation_counts_the_controller_statuses():
+    document = {'frame_id': 'panda_link0', 'keypoints': [
+        {'position': [0.3, 0.0, -0.3], 'orientation': [1.0, 0.0, 0.0, 0.0], 'duration': 1.0}]}
+    result = simulate(parse_keypoints(document), params.load_parameters(), time_limit=1.0)
+    counts = result.controller_status_counts
+    assert set(counts) == {'OK', 'SINGULARITY_SLOWDOWN', 'SINGULARITY_HALT', 'JOINT_BOUND'}
+    assert sum(counts.values()) == len(result.control_rows)
+    assert counts['OK'] > 0

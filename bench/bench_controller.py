@@ -1,6 +1,9 @@
 """
 Timing of the 1 kHz kinematic-controller path: FK + pose Jacobian + law + shaper.
 
+The node-callback row times what ``kinematic_controller`` does per joint state besides the
+publishes: joint matching, ``MotionSegment.sample``, ``controller.step`` and ``fill_pose``.
+
 ``run(report)`` appends markdown lines (used by ``make bench``); ``python bench_controller.py``
 prints them. The closed loop tracks a constant screw motion from the ready pose, so the timed
 inputs are those of normal operation.
@@ -10,12 +13,14 @@ from __future__ import annotations
 import sys
 import time
 
+from geometry_msgs.msg import Pose
 import numpy as np
-
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
+from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper, PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics, READY_POSE
+from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values
 
 STEPS = 6000
 TWIST = np.array([0.03, -0.02, 0.01, 0.05, -0.03, 0.1])
@@ -63,6 +68,47 @@ def _tracking(kinematics: PandaKinematics, feedforward: bool, steps: int):
     return (_stats(samples), max(position_error[tail:]), max(rotation_error[tail:]))
 
 
+def _callback(kinematics: PandaKinematics, steps: int):
+    """
+    Time the node-callback equivalent and its pieces on a moving MPC segment.
+
+    Returns ``(rows, callback_stats)``: per-piece rows and the whole callback's statistics.
+    """
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = READY_POSE.copy()
+    x0 = kinematics.fk(q)
+    segment = MotionSegment(0.0, x0, TWIST.copy(), np.array([0.1, 0.2, -0.1, 0.3, 0.1, -0.2]),
+                            np.array([1.0, -2.0, 3.0, -1.0, 2.0, 1.0]))
+    names = list(PANDA_JOINT_NAMES)
+    state = {'q': q}
+    pose = Pose()
+
+    def callback():
+        measured = joint_values(names, state['q'].tolist(), PANDA_JOINT_NAMES)
+        tau = 0.001 * (len(samples) % 10)
+        pose_d, twist_d, _ = segment.sample(tau)
+        output = controller.step(measured, pose_d, twist_d)
+        fill_pose(pose, output.pose)
+        state['q'] = measured + output.velocity_command * controller.config.period
+
+    samples: list[float] = []
+    clock = time.perf_counter
+    for _ in range(steps):
+        start = clock()
+        callback()
+        samples.append(clock() - start)
+    x_d, twist_d, _ = segment.sample(0.005)
+    h = dq.log(dq.mul(dq.conj(x0), x_d))
+    rows = [
+        ('MotionSegment.sample', _time(lambda: segment.sample(0.005), steps)),
+        ('fill_pose', _time(lambda: fill_pose(pose, x_d), steps)),
+        ('dq.exp', _time(lambda: dq.exp(h), steps)),
+        ('dq.log', _time(lambda: dq.log(x_d), steps)),
+        ('dq.integrate', _time(lambda: dq.integrate(x0, twist_d, 0.005), steps)),
+    ]
+    return rows, _stats(samples)
+
+
 def run(report: list[str]) -> None:
     """Append the controller timings and tracking errors to ``report`` (markdown lines)."""
     kinematics = PandaKinematics()
@@ -79,6 +125,9 @@ def run(report: list[str]) -> None:
         results[feedforward] = _tracking(kinematics, feedforward, STEPS)
     rows.append(('controller.step, feed-forward (FK + J + law + shaper)', results[True][0]))
     rows.append(('controller.step, no feed-forward', results[False][0]))
+    piece_rows, callback_stats = _callback(kinematics, STEPS)
+    rows.extend(piece_rows)
+    rows.append(('node callback (joint_values + sample + step + fill_pose)', callback_stats))
     report.append('## Kinematic controller (1 kHz path)')
     report.append('')
     version = '.'.join(map(str, sys.version_info[:3]))

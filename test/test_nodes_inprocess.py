@@ -1,94 +1,19 @@
 """The four nodes in one process, over real DDS, in a MultiThreadedExecutor of their own."""
 import os
-import threading
-import time
 
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
 import numpy as np
 import pytest
 import rclpy
-
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
-
-from sclerp_mpc_ros.core import dual_quaternion as dq
+from ros_cascade import Cascade, offset_goal
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.nodes.conversions import fill_pose, pose_to_dq, twist_to_array
-from sclerp_mpc_ros.nodes.executors import MultiThreadedExecutor
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
 from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 
 LIMITS = params.load_parameters()['mpc']
-
-
-class Cascade:
-    """The four nodes and a probe node spinning in a daemon thread of their own context."""
-
-    def __init__(self, overrides=None):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=int(os.environ['ROS_DOMAIN_ID']),
-                   signal_handler_options=SignalHandlerOptions.NO)
-        overrides = overrides or {}
-        self.nodes = [cls(context=self.context,
-                          parameter_overrides=overrides.get(cls, []))
-                      for cls in (FakePandaNode, KinematicControllerNode, MpcNode,
-                                  KeypointPlannerNode)]
-        self.probe = rclpy.create_node('probe', context=self.context)
-        self.twists, self.ee = [], []
-        self.lock = threading.Lock()
-        self.probe.create_subscription(TwistStamped, topics.TWIST, self._on_twist,
-                                       topics.CONTROL_QOS)
-        self.probe.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee,
-                                       topics.CONTROL_QOS)
-        self.keypoints = self.probe.create_publisher(PoseArray, topics.KEYPOINTS,
-                                                     topics.EVENT_QOS)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
-        for node in self.nodes + [self.probe]:
-            self.executor.add_node(node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
-
-    def _on_twist(self, message):
-        with self.lock:
-            self.twists.append(twist_to_array(message.twist))
-
-    def _on_ee(self, message):
-        with self.lock:
-            self.ee.append(pose_to_dq(message.pose))
-
-    def wait_for(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            time.sleep(0.01)
-        return False
-
-    def send(self, poses, frame='panda_link0'):
-        planner = self.nodes[3]
-        assert self.wait_for(lambda: self.keypoints.get_subscription_count() > 0
-                             and planner._desired_pose is not None, 10.0), 'cascade not up'
-        message = PoseArray()
-        message.header.frame_id = frame
-        message.poses = [fill_pose(Pose(), x) for x in poses]
-        self.keypoints.publish(message)
-
-    def on_goal(self, goal, tol_p=1e-3, tol_r=5e-3):
-        with self.lock:
-            if not self.ee:
-                return False
-            x = self.ee[-1]
-        return (np.linalg.norm(dq.translation(x) - dq.translation(goal)) <= tol_p
-                and dq.rotation_angle(dq.mul(dq.conj(goal), x)) <= tol_r)
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=2.0)
-        for node in self.nodes + [self.probe]:
-            node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture
@@ -98,32 +23,49 @@ def cascade():
     running.close()
 
 
-def twist_inside_limits(twists):
-    limit = np.array(LIMITS['twist_limit'])
-    return np.all(np.abs(np.array(twists)) <= limit * (1 + 1e-9))
+def twist_inside_limits(twists, stamps):
+    """Every twist inside the bound, and its finite differences over the 9 ms samples too."""
+    twists = np.array(twists)
+    assert np.all(np.abs(twists) <= np.array(LIMITS['twist_limit']) * (1 + 1e-9))
+    periods = np.diff(stamps)
+    regular = np.abs(periods - 0.009) < 1e-6   # consecutive MPC steps, no lost sample
+    acceleration = np.diff(twists, axis=0) / 0.009
+    assert np.all(np.abs(acceleration[regular]) <=
+                  np.array(LIMITS['acceleration_limit']) * (1 + 1e-6))
+    return True
 
 
 def test_keypoints_in_arm_on_goal_twists_inside_limits(cascade):
-    assert cascade.wait_for(lambda: len(cascade.ee) > 10, 10.0), 'no /sclerp/ee_pose'
-    start = cascade.ee[-1]
-    turn = np.array([np.cos(0.3), 0.0, 0.0, np.sin(0.3)])   # 0.6 rad about base z
-    goal = dq.from_rotation_translation(dq.quat_mul(turn, dq.rotation(start)),
-                                        dq.translation(start) + [0.12, -0.1, -0.08])
+    start = cascade.wait_until_up()
+    goal = offset_goal(start, [0.12, -0.1, -0.08], turn=0.6)
     cascade.send([goal])
     assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'arm did not reach the goal'
     assert len(cascade.twists) > 50
-    assert twist_inside_limits(cascade.twists)
-    fake = cascade.nodes[0]
+    assert twist_inside_limits(cascade.twists, cascade.twist_stamps)
+    fake = cascade.nodes[FakePandaNode]
     assert fake.arm.total_violations == 0, (fake.arm.violations, fake.missed_commands)
 
 
+def test_replanning_mid_motion_stays_inside_the_limits(cascade):
+    start = cascade.wait_until_up()
+    first = offset_goal(start, [0.15, 0.15, -0.1], turn=0.8)
+    second = offset_goal(start, [0.1, -0.2, 0.05], turn=-0.5)
+    cascade.send([first])
+    planner = cascade.nodes[KeypointPlannerNode]
+    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.15, 10.0)
+    cascade.send([second])          # while moving fast toward the first goal
+    assert cascade.wait_for(lambda: planner.requests == 2, 5.0)
+    assert cascade.wait_for(lambda: cascade.on_goal(second), 20.0), 'did not reach the second'
+    assert twist_inside_limits(cascade.twists, cascade.twist_stamps)
+    assert cascade.nodes[FakePandaNode].arm.total_violations == 0
+
+
 def test_bad_keypoints_are_refused_and_change_nothing(cascade):
-    assert cascade.wait_for(lambda: len(cascade.ee) > 10, 10.0)
-    planner = cascade.nodes[3]
-    start = cascade.ee[-1]
+    start = cascade.wait_until_up()
+    planner = cascade.nodes[KeypointPlannerNode]
     cascade.send([start], frame='world')
     assert cascade.wait_for(lambda: planner.rejections == 1, 5.0)
-    time.sleep(0.3)
+    cascade.wait_for(lambda: False, 0.3)
     assert cascade.on_goal(start, tol_p=1e-6, tol_r=1e-6)
 
 
@@ -138,6 +80,9 @@ def test_invalid_parameters_are_refused_at_start_and_at_run_time():
         with pytest.raises((params.ParameterError, ValueError)):
             MpcNode(context=context, parameter_overrides=[
                 Parameter('twist_limit', value=[1.0, 1.0, 1.0, 1.0, 1.0, -1.0])])
+        with pytest.raises((params.ParameterError, ValueError)):
+            KinematicControllerNode(context=context,
+                                    parameter_overrides=[Parameter('gain', value='high')])
         controller = KinematicControllerNode(context=context)
         result = controller.set_parameters([Parameter('gain', value=-3.0)])[0]
         assert not result.successful and 'gain' in result.reason

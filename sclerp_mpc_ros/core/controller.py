@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import enum
+import math
 
 import numpy as np
 
@@ -168,7 +169,9 @@ def _finite_vector(name: str, value, size: int) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (size,):
         raise ValueError(f'{name} must have shape ({size},), got {array.shape}')
-    if not np.isfinite(array).all():
+    # a finite sum of squares proves every entry finite (one dot product instead of two
+    # calls); only on overflow or a non-finite entry is the entrywise test needed
+    if not math.isfinite(array @ array) and not np.isfinite(array).all():
         raise ValueError(f'{name} must be finite, got {array}')
     return array
 
@@ -192,14 +195,6 @@ def validate_unit_pose(name: str, value) -> np.ndarray:
         raise ValueError(f'{name} is not a unit dual quaternion (| |r|^2 - 1 | = {norm_error:.3g},'
                          f' |r . d| = {dual_error:.3g}): {x}')
     return x
-
-
-def _translation(x: np.ndarray) -> tuple[float, float, float]:
-    """``dq.translation`` of one pose in scalar arithmetic: vector part of ``2 d r*`` [m]."""
-    rw, rx, ry, rz, dw, dx, dy, dz = x.tolist()
-    return (2.0 * (rw * dx - dw * rx - (dy * rz - dz * ry)),
-            2.0 * (rw * dy - dw * ry - (dz * rx - dx * rz)),
-            2.0 * (rw * dz - dw * rz - (dx * ry - dy * rx)))
 
 
 def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarray:
@@ -263,7 +258,6 @@ class KinematicController:
         self._damping = float(config.damping)
         self._threshold = float(config.singular_value_threshold)
         self._feedforward = config.feedforward
-        self._xi = np.zeros(8)
         self._rhs = np.zeros((8, 2))
         # Deceleration [rad/s^2] per joint that the error feedback may ask for (sqrt law).
         self._feedback_deceleration = (config.feedback_deceleration_fraction
@@ -412,7 +406,7 @@ class KinematicController:
     def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
         """eq:inner_control_law on validated inputs."""
         x, jacobian = self._kinematics._pose_jacobian(q)
-        if x[0] * x_d[0] + x[1] * x_d[1] + x[2] * x_d[2] + x[3] * x_d[3] < 0.0:
+        if x[:4] @ x_d[:4] < 0.0:
             # x ~ -x: take the representative next to x_d, so that e is small near the goal.
             x = -x
             jacobian *= -1.0
@@ -428,13 +422,7 @@ class KinematicController:
         rhs[:, 1] = 0.0
         if self._feedforward:
             # 1/2 vec8(x_d* xi_d x) with xi_d = omega + eps (p_dot + p_d x omega)
-            xi = self._xi
-            p = _translation(x_d)
-            w = twist[3:]
-            xi[1:4] = w
-            xi[5] = twist[0] + p[1] * w[2] - p[2] * w[1]
-            xi[6] = twist[1] + p[2] * w[0] - p[0] * w[2]
-            xi[7] = twist[2] + p[0] * w[1] - p[1] * w[0]
+            xi = dq.twist_to_dq(twist, dq.translation(x_d))
             rhs[:, 1] = 0.5 * (h_plus @ (hamilton_minus(x) @ xi))
         u, s, vt = np.linalg.svd(jacobian_e, full_matrices=False)
         s = s[:TASK_RANK]

@@ -35,6 +35,60 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 """The identity pose ``1``."""
 
 
+# ------------------------------------------------------------------------- components
+def _split(x: np.ndarray):
+    """
+    Components of ``x`` on its last axis: Python floats for one element, arrays for a stack.
+
+    The ``_*_parts`` functions below take and return such tuples, so each formula is written
+    once and runs in scalar arithmetic for a single pose (the 1 kHz path) and vectorised for
+    a stack.
+    """
+    return x.tolist() if x.ndim == 1 else tuple(np.moveaxis(x, -1, 0))
+
+
+def _join(parts, batched: bool) -> np.ndarray:
+    """Inverse of :func:`_split`: stack components (broadcast if ``batched``) on a last axis."""
+    if not batched:
+        return np.array(parts, dtype=float)
+    return np.stack(np.broadcast_arrays(*parts), axis=-1)
+
+
+def _xp(value):
+    """``math`` for a scalar, ``numpy`` for an array."""
+    return math if isinstance(value, float) else np
+
+
+def _quat_mul_parts(a, b):
+    """Hamilton product of quaternion components ``(w, x, y, z)``."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _cross_parts(a, b):
+    """Cross product of 3-vector components."""
+    return (a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0])
+
+
+def _translation_parts(x):
+    """Position ``p = 2 d r*`` of pose components (8)."""
+    rw, rx, ry, rz, dw, dx, dy, dz = x
+    _, px, py, pz = _quat_mul_parts((dw, dx, dy, dz), (rw, -rx, -ry, -rz))
+    return (2.0 * px, 2.0 * py, 2.0 * pz)
+
+
+def _pose_parts(r, p):
+    """Pose components ``r + eps 1/2 p r`` of a unit quaternion and a position."""
+    dw, dx, dy, dz = _quat_mul_parts((0.0, p[0], p[1], p[2]), r)
+    return (r[0], r[1], r[2], r[3], 0.5 * dw, 0.5 * dx, 0.5 * dy, 0.5 * dz)
+
+
 # --------------------------------------------------------------------------- quaternions
 def _bilinear_matrix(product, n: int, m: int) -> np.ndarray:
     """
@@ -56,14 +110,8 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack((
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ), axis=-1)
+    parts = [a[..., k] for k in range(4)], [b[..., k] for k in range(4)]
+    return np.stack(np.broadcast_arrays(*_quat_mul_parts(*parts)), axis=-1)
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
@@ -79,21 +127,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _batched_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.stack((
-        a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-        a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-        a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-    ), axis=-1)
-
-
-def _norm_squared(v: np.ndarray):
-    """Squared norm on the last axis: a float for one vector, an array for a stack."""
-    return float(v @ v) if v.ndim == 1 else np.sum(v * v, axis=-1)
-
-
-def _scale(c, v: np.ndarray) -> np.ndarray:
-    """``c v`` for a float or a per-row array of factors."""
-    return c * v if np.ndim(c) == 0 else c[..., None] * v
+    parts = [a[..., k] for k in range(3)], [b[..., k] for k in range(3)]
+    return np.stack(np.broadcast_arrays(*_cross_parts(*parts)), axis=-1)
 
 
 def _coefficient(theta, series, exact):
@@ -104,7 +139,7 @@ def _coefficient(theta, series, exact):
     above, with ``xp`` the ``math`` module for a float and ``numpy`` for an array: each
     formula is written once and serves a single pose (fast, on the 1 kHz path) and a stack.
     """
-    if np.ndim(theta) == 0:
+    if isinstance(theta, float) or np.ndim(theta) == 0:
         theta = float(theta)
         return series(theta) if theta < _SMALL_ANGLE else exact(theta, math)
     small = theta < _SMALL_ANGLE
@@ -119,20 +154,26 @@ def _rotvec_factor_exact(t, xp):
     return t / xp.sin(0.5 * t)
 
 
-def _rotvec_of_unit_quat(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _rotvec_parts(r):
     """
-    Return the rotation vector ``theta l`` of a unit quaternion with ``r_w >= 0``, and theta.
+    Return the rotation vector ``theta l`` of unit quaternion components with ``r_w >= 0``.
 
-    ``theta = 2 atan2(|r_v|, r_w)`` in [0, pi]; ``theta l = (theta / sin(theta/2)) r_v``
-    with the series ``2 (1 + theta^2/24 + 7 theta^4/5760)`` for a small angle.
+    Also returns theta. ``theta = 2 atan2(|r_v|, r_w)`` in [0, pi];
+    ``theta l = (theta / sin(theta/2)) r_v`` with the series
+    ``2 (1 + theta^2/24 + 7 theta^4/5760)`` for a small angle.
     """
-    v = r[..., 1:]
-    if r.ndim == 1:
-        theta = 2.0 * math.atan2(math.sqrt(float(v @ v)), float(r[0]))
-    else:
-        theta = 2.0 * np.arctan2(np.sqrt(np.sum(v * v, axis=-1)), r[..., 0])
+    rw, rx, ry, rz = r
+    xp = _xp(rw)
+    atan2 = math.atan2 if xp is math else np.arctan2
+    theta = 2.0 * atan2(xp.sqrt(rx * rx + ry * ry + rz * rz), rw)
     factor = _coefficient(theta, _rotvec_factor_series, _rotvec_factor_exact)
-    return _scale(factor, v), theta
+    return (factor * rx, factor * ry, factor * rz), theta
+
+
+def _rotvec_of_unit_quat(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the rotation vector of a unit quaternion with ``r_w >= 0``, and theta."""
+    w, theta = _rotvec_parts(_split(r))
+    return _join(w, r.ndim > 1), theta
 
 
 def _half_sinc_series(t):
@@ -143,23 +184,14 @@ def _half_sinc_exact(t, xp):
     return xp.sin(0.5 * t) / t
 
 
-def _unit_quat_of_rotvec(w: np.ndarray) -> np.ndarray:
+def _unit_quat_parts(w, theta):
     """
     Return the unit quaternion ``cos(theta/2) + sin(theta/2) l`` of a rotation vector.
 
-    The rotation vector is ``w = theta l``.
+    The rotation vector is ``w = theta l`` (components), ``theta = |w|``.
     """
-    theta2 = _norm_squared(w)
-    if np.ndim(theta2) == 0:
-        theta = math.sqrt(theta2)
-        half_sinc = _coefficient(theta, _half_sinc_series, _half_sinc_exact)
-        out = np.empty(4)
-        out[0] = math.cos(0.5 * theta)
-        out[1:] = half_sinc * w
-        return out
-    theta = np.sqrt(theta2)
     half_sinc = _coefficient(theta, _half_sinc_series, _half_sinc_exact)
-    return np.concatenate((np.cos(0.5 * theta)[..., None], half_sinc[..., None] * w), axis=-1)
+    return (_xp(theta).cos(0.5 * theta), half_sinc * w[0], half_sinc * w[1], half_sinc * w[2])
 
 
 # ---------------------------------------------------------------------- dual quaternions
@@ -220,8 +252,9 @@ def normalize(x: np.ndarray) -> np.ndarray:
 
 def shortest(x: np.ndarray) -> np.ndarray:
     """Return the representative of the pose ``x ~ -x`` whose primary real part is >= 0."""
-    sign = np.where(x[..., :1] < 0.0, -1.0, 1.0)
-    return x * sign
+    if x.ndim == 1:
+        return x * (-1.0 if x[0] < 0.0 else 1.0)
+    return x * np.where(x[..., :1] < 0.0, -1.0, 1.0)
 
 
 def from_rotation_translation(r: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -237,7 +270,7 @@ def rotation(x: np.ndarray) -> np.ndarray:
 
 def translation(x: np.ndarray) -> np.ndarray:
     """Position ``p = 2 d r*`` of the pose [m], a 3-vector."""
-    return 2.0 * quat_mul(x[..., 4:], quat_conj(x[..., :4]))[..., 1:]
+    return _join(_translation_parts(_split(x)), x.ndim > 1)
 
 
 def vec6(h: np.ndarray) -> np.ndarray:
@@ -272,12 +305,18 @@ def log(x: np.ndarray) -> np.ndarray:
     The sign rule ``r_w >= 0`` is applied first, so theta is in [0, pi]. Never NaN.
     """
     x = shortest(np.asarray(x, dtype=float))
-    w, theta = _rotvec_of_unit_quat(x[..., :4])
-    p = translation(x)
+    return _join(_log_parts(_split(x)), x.ndim > 1)
+
+
+def _log_parts(x):
+    """:func:`log` of pose components with ``r_w >= 0``."""
+    w, theta = _rotvec_parts(x[:4])
+    p = _translation_parts(x)
     c2 = _coefficient(theta, _log_c2_series, _log_c2_exact)
-    wxp = _cross(w, p)
-    v = p - 0.5 * wxp + _scale(c2, _cross(w, wxp))
-    return pure(0.5 * w, 0.5 * v)
+    wxp = _cross_parts(w, p)
+    wxwxp = _cross_parts(w, wxp)
+    v = [p[k] - 0.5 * wxp[k] + c2 * wxwxp[k] for k in range(3)]
+    return (0.0, 0.5 * w[0], 0.5 * w[1], 0.5 * w[2], 0.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2])
 
 
 def _exp_a1_series(t):
@@ -307,15 +346,20 @@ def exp(h: np.ndarray) -> np.ndarray:
     (Taylor series near theta = 0). The inverse of :func:`log` on pure dual quaternions.
     """
     h = np.asarray(h, dtype=float)
-    w = 2.0 * h[..., 1:4]
-    v = 2.0 * h[..., 5:8]
-    t2 = _norm_squared(w)
-    theta = math.sqrt(t2) if np.ndim(t2) == 0 else np.sqrt(t2)
+    return _join(_exp_parts(_split(h)), h.ndim > 1)
+
+
+def _exp_parts(h):
+    """:func:`exp` of pure dual-quaternion components (8)."""
+    w = (2.0 * h[1], 2.0 * h[2], 2.0 * h[3])
+    v = (2.0 * h[5], 2.0 * h[6], 2.0 * h[7])
+    theta = _xp(w[0]).sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     a1 = _coefficient(theta, _exp_a1_series, _exp_a1_exact)
     a2 = _coefficient(theta, _exp_a2_series, _exp_a2_exact)
-    wxv = _cross(w, v)
-    p = v + _scale(a1, wxv) + _scale(a2, _cross(w, wxv))
-    return from_rotation_translation(_unit_quat_of_rotvec(w), p)
+    wxv = _cross_parts(w, v)
+    wxwxv = _cross_parts(w, wxv)
+    p = [v[k] + a1 * wxv[k] + a2 * wxwxv[k] for k in range(3)]
+    return _pose_parts(_unit_quat_parts(w, theta), p)
 
 
 def power(x: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
@@ -394,8 +438,16 @@ def twist_to_dq(twist: np.ndarray, p: np.ndarray) -> np.ndarray:
     ``twist = [vx, vy, vz, wx, wy, wz]``: the velocity of the point ``p`` [m/s] and the angular
     velocity [rad/s], both in base-frame axes (geometry_msgs/Twist order).
     """
-    v, w = twist[..., :3], twist[..., 3:]
-    return pure(w, v + _cross(p, w))
+    twist = np.asarray(twist, dtype=float)
+    p = np.asarray(p, dtype=float)
+    return _join(_twist_parts(_split(twist), _split(p)), twist.ndim > 1 or p.ndim > 1)
+
+
+def _twist_parts(twist, p):
+    """:func:`twist_to_dq` of components: ``[p_dot; omega]`` (6) and the point ``p`` (3)."""
+    vx, vy, vz, wx, wy, wz = twist
+    pxw = _cross_parts(p, (wx, wy, wz))
+    return (0.0, wx, wy, wz, 0.0, vx + pxw[0], vy + pxw[1], vz + pxw[2])
 
 
 def dq_to_twist(xi: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -410,8 +462,14 @@ def integrate(x: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
 
     ``twist`` is the 6-vector ``[p_dot; omega]`` at the pose's own point ``p(x)``.
     """
-    xi = twist_to_dq(twist, translation(x))
-    return mul(exp(0.5 * dt * xi), x)
+    x = np.asarray(x, dtype=float)
+    twist = np.asarray(twist, dtype=float)
+    if x.ndim > 1 or twist.ndim > 1:
+        xi = twist_to_dq(twist, translation(x))
+        return mul(exp(0.5 * dt * xi), x)
+    half = 0.5 * dt
+    xi = _twist_parts(twist.tolist(), _translation_parts(x.tolist()))
+    return mul(np.array(_exp_parts([half * c for c in xi])), x)
 
 
 def reference_twist(x_prev: np.ndarray, x_next: np.ndarray, dt: float) -> np.ndarray:
@@ -448,9 +506,11 @@ def from_position_quaternion_xyzw(position, quaternion_xyzw) -> np.ndarray:
 
 def to_position_quaternion_xyzw(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position [m] and quaternion in ROS order ``[x, y, z, w]`` (``w >= 0``) of a pose."""
-    x = shortest(x)
-    r = x[..., :4]
-    return translation(x), np.concatenate((r[..., 1:], r[..., :1]), axis=-1)
+    x = shortest(np.asarray(x, dtype=float))
+    parts = _split(x)
+    batched = x.ndim > 1
+    return (_join(_translation_parts(parts), batched),
+            _join((parts[1], parts[2], parts[3], parts[0]), batched))
 
 
 def from_se3(transform) -> np.ndarray:

@@ -12,6 +12,7 @@ docs/math.md §5.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -102,8 +103,12 @@ def _braking_acceleration(gap: np.ndarray, jerk: np.ndarray, dt: float) -> np.nd
     second form keeps its precision for a tiny gap); zero for ``gap <= 0``. Units: gap [rad/s],
     jerk [rad/s^3], result [rad/s^2].
     """
-    gap = np.maximum(gap, 0.0)
-    return 2.0 * gap / (np.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
+    return _braking_formula(np.maximum(gap, 0.0), jerk, dt, np)
+
+
+def _braking_formula(gap, jerk, dt: float, xp):
+    """:func:`_braking_acceleration` of a gap >= 0, ``xp`` = ``math`` (floats) or ``numpy``."""
+    return 2.0 * gap / (xp.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
 
 
 def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,
@@ -195,6 +200,12 @@ class JointVelocityShaper:
             self._v_max * self._j_stop < self._a_stop ** 2,
             self._v_max ** 1.5 / np.sqrt(self._j_stop),
             self._v_max ** 2 / (2.0 * self._a_stop) + self._v_max * ratio) * (1.0 + 1e-9)
+        # Per-joint constants as floats for the scalar arithmetic of _step.
+        self._joint_constants = tuple(zip(
+            self._v_max.tolist(), self._a_max.tolist(), self._j_max.tolist(),
+            self._j_dt.tolist()))
+        self._free_bounds = tuple(zip(self._q_hi.tolist(), self._q_lo.tolist(),
+                                      self._cap_free_distance.tolist()))
         self._velocity = np.zeros(N_JOINTS)
         self._acceleration = np.zeros(N_JOINTS)
         self._limited = np.zeros(N_JOINTS, dtype=bool)
@@ -303,58 +314,80 @@ class JointVelocityShaper:
         return self._step(target, q)
 
     def _step(self, target: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """:meth:`step` without input validation (inputs are finite float (7,) arrays)."""
-        v = self._velocity
-        a = self._acceleration
-        v_max = self._v_max
+        """
+        :meth:`step` without input validation (inputs are finite float (7,) arrays).
+
+        Seven joints are cheaper in scalar arithmetic than in a few dozen tiny numpy calls.
+        """
         dt = self._dt
+        constants = self._joint_constants
+        goal = target.tolist()
         # 1. Velocity bound by one common factor (keeps the direction of the target).
-        peak = np.max(np.abs(target) / v_max)
-        scaled = target / peak if peak > 1.0 else target
+        peak = max([abs(t) / c[0] for t, c in zip(goal, constants)])
+        scaled = [t / peak for t in goal] if peak > 1.0 else goal
         # Position caps, per joint: a joint next to its limit is stopped on its own.
-        to_upper = self._q_hi - q
-        to_lower = q - self._q_lo
-        free = self._cap_free_distance
-        if (to_upper > free).all() and (to_lower > free).all():
+        positions = q.tolist()
+        if all(q_hi - qk > free and qk - q_lo > free
+               for qk, (q_hi, q_lo, free) in zip(positions, self._free_bounds)):
             clipped = scaled
-            self._at_bound[:] = False
+            held = None
         else:
-            upper = np.minimum(v_max, stopping_velocity(to_upper, self._a_stop, self._j_stop))
-            lower = np.minimum(v_max, stopping_velocity(to_lower, self._a_stop, self._j_stop))
-            clipped = np.minimum(np.maximum(scaled, -lower), upper)
-            self._at_bound = ((clipped < scaled) & (upper < v_max)) | (
-                (clipped > scaled) & (lower < v_max))
-        # 2. Braking acceleration toward the clipped target (no overshoot), per joint.
-        error = clipped - v
-        a_star = np.copysign(_braking_acceleration(np.abs(error), self._j_max, dt), error)
-        # 3. Hard box: jerk and acceleration of the finite differences.
-        low = np.maximum(a - self._j_dt, -self._a_max)
-        high = np.minimum(a + self._j_dt, self._a_max)
-        # Admissible interval of each joint's new acceleration: the box, cut on the side of
-        # the target by the braking acceleration unless the box forces more.
-        toward = error >= 0.0
-        hi = np.where(toward, np.maximum(np.minimum(high, a_star), low), high)
-        lo = np.where(toward, low, np.minimum(np.maximum(low, a_star), high))
+            v_max = self._v_max
+            scaled_array = np.array(scaled)
+            upper = np.minimum(v_max, stopping_velocity(self._q_hi - q, self._a_stop,
+                                                        self._j_stop))
+            lower = np.minimum(v_max, stopping_velocity(q - self._q_lo, self._a_stop,
+                                                        self._j_stop))
+            clipped_array = np.minimum(np.maximum(scaled_array, -lower), upper)
+            held_array = ((clipped_array < scaled_array) & (upper < v_max)) | (
+                (clipped_array > scaled_array) & (lower < v_max))
+            clipped = clipped_array.tolist()
+            held = held_array.tolist() if held_array.any() else None
+        rates, lows, highs, a_stars, boxes = [], [], [], [], []
+        for v, a, c, (_, a_max, j_max, j_dt) in zip(
+                self._velocity.tolist(), self._acceleration.tolist(), clipped, constants):
+            # 2. Braking acceleration toward the clipped target (no overshoot).
+            error = c - v
+            a_star = math.copysign(_braking_formula(abs(error), j_max, dt, math), error)
+            # 3. Hard box: jerk and acceleration of the finite differences.
+            low = max(a - j_dt, -a_max)
+            high = min(a + j_dt, a_max)
+            # Admissible interval of the new acceleration: the box, cut on the side of the
+            # target by the braking acceleration unless the box forces more.
+            if error >= 0.0:
+                lows.append(low)
+                highs.append(max(min(high, a_star), low))
+            else:
+                lows.append(min(max(low, a_star), high))
+                highs.append(high)
+            rates.append(error / dt)
+            a_stars.append(a_star)
+            boxes.append((low, high))
         # 4. Synchronisation: a_new = s (v_t - v) / dt with the largest common s in [0, 1]
         # admissible on every joint that is not held by a position cap.
-        rate = error / dt
-        sync = ~self._at_bound
-        s = self._common_scale(rate[sync], lo[sync], hi[sync])
-        a_new = np.minimum(np.maximum(s * rate, lo), hi)
-        held = self._at_bound
-        if held.any():
-            a_new[held] = np.minimum(np.maximum(a_star[held], low[held]), high[held])
-        self._limited = (clipped != target) | (
-            np.abs(a_new - a_star) > 1e-9 * (np.abs(a_star) + self._j_dt))
-        v_new = v + a_new * dt
-        self._velocity = v_new
-        self._acceleration = a_new
-        return v_new.copy()
+        sync = range(N_JOINTS) if held is None else [k for k in range(N_JOINTS) if not held[k]]
+        s = self._common_scale([rates[k] for k in sync], [lows[k] for k in sync],
+                               [highs[k] for k in sync])
+        a_new = [min(max(s * r, lo), hi) for r, lo, hi in zip(rates, lows, highs)]
+        if held is not None:
+            for k in range(N_JOINTS):
+                if held[k]:
+                    low, high = boxes[k]
+                    a_new[k] = min(max(a_stars[k], low), high)
+        limited = [c != t or abs(an - a_s) > 1e-9 * (abs(a_s) + k[3])
+                   for c, t, an, a_s, k in zip(clipped, goal, a_new, a_stars, constants)]
+        v_new = [v + an * dt for v, an in zip(self._velocity.tolist(), a_new)]
+        self._limited = np.array(limited, dtype=bool)
+        self._at_bound = (np.zeros(N_JOINTS, dtype=bool) if held is None
+                          else np.array(held, dtype=bool))
+        self._velocity = np.array(v_new)
+        self._acceleration = np.array(a_new)
+        return np.array(v_new)
 
     @staticmethod
-    def _common_scale(rate: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    def _common_scale(rate, lo, hi) -> float:
         """
-        Largest ``s`` in [0, 1] with ``lo <= s rate <= hi`` on every joint.
+        Largest ``s`` in [0, 1] with ``lo <= s rate <= hi`` on every joint (float sequences).
 
         If no ``s`` satisfies all joints (a joint's jerk bound forces its acceleration away
         from the common line), the largest ``s`` that satisfies every joint's upper side
@@ -362,16 +395,10 @@ class JointVelocityShaper:
         clips each joint into its interval.
         """
         s_hi = 1.0
-        s_lo = 0.0
-        moving = rate != 0.0
-        if moving.any():
-            r = rate[moving]
-            first = lo[moving] / r
-            second = hi[moving] / r
-            positive = r > 0.0
-            upper = np.where(positive, second, first)
-            lower = np.where(positive, first, second)
-            s_hi = min(1.0, float(upper.min()))
-            s_lo = max(0.0, float(lower.max()))
-        del s_lo   # when s_lo > s_hi the upper sides win; the caller clips the forced joints
+        for r, low, high in zip(rate, lo, hi):
+            if r > 0.0:
+                s_hi = min(s_hi, high / r)
+            elif r < 0.0:
+                s_hi = min(s_hi, low / r)
+        # when the lower sides exceed s_hi the upper sides win; the caller clips forced joints
         return max(0.0, s_hi)

@@ -62,6 +62,25 @@ def panda_urdf_path() -> Path:
         f'(pip wheel, cmeel prefix). Searched:\n  {searched}')
 
 
+def _twist_operator() -> np.ndarray:
+    """
+    Matrix ``S`` (48, 4) with ``M(p).ravel() == S @ [1, p]``, ``M(p) t = twist_to_dq(t, p)``.
+
+    ``M(p)`` (8, 6) maps a twist ``[p_dot; omega]`` at the point ``p`` to the integration twist
+    (it is affine in ``p``); built once from :func:`dual_quaternion.twist_to_dq`.
+    """
+    def matrix(p):
+        return dq.twist_to_dq(np.eye(6), np.asarray(p, dtype=float)).T
+    constant = matrix([0.0, 0.0, 0.0])
+    columns = [constant] + [matrix(axis) - constant for axis in np.eye(3)]
+    operator = np.stack([column.ravel() for column in columns], axis=1)
+    operator.setflags(write=False)
+    return operator
+
+
+_TWIST_OPERATOR = _twist_operator()
+
+
 def _joint_vector(q) -> np.ndarray:
     """Validate a configuration: finite, shape (7,)."""
     q = np.asarray(q, dtype=float)
@@ -206,25 +225,17 @@ class PandaKinematics:
     def _pose_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`pose_jacobian` of a validated ``q``."""
         x, j6 = self._twist_jacobian(q)
-        p = self._translation
-        jw = j6[3:]
-        xi = np.zeros((8, 7))
-        xi[1:4] = jw
-        # dual part of xi: p_dot + p x omega, column by column
-        xi[5:8] = j6[:3]
-        xi[5] += p[1] * jw[2] - p[2] * jw[1]
-        xi[6] += p[2] * jw[0] - p[0] * jw[2]
-        xi[7] += p[0] * jw[1] - p[1] * jw[0]
-        jacobian = dq.hamilton_minus(x) @ xi
+        px, py, pz = self._translation
+        # M(p) j6: the integration twist (omega + eps (p_dot + p x omega)) of each column
+        twist_map = (_TWIST_OPERATOR @ np.array([1.0, px, py, pz])).reshape(8, 6)
+        jacobian = (dq.hamilton_minus(x) @ twist_map) @ j6
         jacobian *= 0.5
         return x, jacobian
 
     def _pose(self, placement: 'pin.SE3') -> np.ndarray:
         """``vec8`` of an SE3: ``r`` from the rotation matrix, ``d = 1/2 p r``."""
-        qx, qy, qz, qw = pin.Quaternion(placement.rotation).coeffs()
-        p = np.array(placement.translation)
-        self._translation = p
-        px, py, pz = p
+        qx, qy, qz, qw = pin.Quaternion(placement.rotation).coeffs().tolist()
+        px, py, pz = self._translation = placement.translation.tolist()
         # d = 1/2 (0, p) r with r = (qw, qx, qy, qz)
         return np.array([
             qw, qx, qy, qz,

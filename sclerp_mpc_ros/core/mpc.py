@@ -404,7 +404,7 @@ def segment_at(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.ndarray,
         ``v = v0 + a0 τ + ½ j τ²`` and ``a = a0 + j τ``.
 
     """
-    t = _tau_columns(tau)
+    t = tau if isinstance(tau, float) else _tau_columns(tau)
     v0, a0, j = (np.asarray(x, dtype=float) for x in (twist0, acceleration0, jerk))
     return v0 + a0 * t + 0.5 * j * t * t, a0 + j * t
 
@@ -416,7 +416,7 @@ def segment_mean_twist(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.n
 
     ``tau`` times the mean is the exact displacement of each component over [0, tau].
     """
-    t = _tau_columns(tau)
+    t = tau if isinstance(tau, float) else _tau_columns(tau)
     v0, a0, j = (np.asarray(x, dtype=float) for x in (twist0, acceleration0, jerk))
     return v0 + 0.5 * a0 * t + j * t * t / 6.0
 

@@ -133,6 +133,10 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('jerk_rate_weight', [1e-5] * 6, 'R: weight of the jerk increments',
                       0.0, 1e6, 6, exclusive_minimum=True),
         ParameterSpec('solver', 'daqp', 'QP solver', choices=('daqp', 'osqp')),
+        ParameterSpec('time_budget', 0.005,
+                      'QP solve time [s] over which the mpc node brakes instead (simulate '
+                      'ignores it: its runs are deterministic)', 0.0, 1.0,
+                      exclusive_minimum=True),
     ),
     'kinematic_controller': (
         ParameterSpec('base_frame', 'panda_link0', 'frame of poses'),

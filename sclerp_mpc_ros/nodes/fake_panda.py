@@ -12,6 +12,7 @@ inside its limits instead of integrating it forever.
 """
 from __future__ import annotations
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper, PANDA_JOINT_LIMITS
@@ -20,10 +21,13 @@ from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import from_time, joint_values, to_time
+from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sensor_msgs.msg import JointState
 
 COMMAND_TIMEOUT = 0.02
 """A command older than this [s] is stale: ramp to rest."""
+STATUS_PERIOD = 0.1
+"""Period of /fake_panda/status [s]."""
 
 
 class FakePandaNode(CascadeNode):
@@ -49,7 +53,10 @@ class FakePandaNode(CascadeNode):
                                                 topics.CONTROL_QOS)
         self.create_subscription(JointState, topics.JOINT_VELOCITY_COMMAND, self._on_command,
                                  topics.CONTROL_QOS)
+        self._status_pub = self.create_publisher(DiagnosticArray, topics.FAKE_PANDA_STATUS,
+                                                 topics.EVENT_QOS)
         self.create_timer(config.period, self._on_timer)
+        self.create_timer(STATUS_PERIOD, self._publish_status)
 
     def _on_command(self, message: JointState) -> None:
         try:
@@ -81,6 +88,19 @@ class FakePandaNode(CascadeNode):
                 self._ramping = True
                 self._ramp.reset(velocity=self.arm.dq)
             self.arm.step(self._ramp.step(np.zeros(len(PANDA_JOINT_NAMES)), self.arm.q))
+
+    def _publish_status(self) -> None:
+        violations = self.arm.total_violations
+        message = ('REFLEX_' + self.arm.reflex.name if self.arm.stopped else
+                   'RAMPING_TO_REST' if self._ramping and self._last_command_time is not None
+                   else 'OK')
+        level = ERROR if self.arm.stopped else WARN if violations or self._ramping else OK
+        values = {'joint_limit_violations': violations, 'missed_commands': self.missed_commands,
+                  'rejected_commands': self.rejected_commands,
+                  **{f'violations_{kind}': count
+                     for kind, count in self.arm.violations.items()}}
+        self._status_pub.publish(status_array('fake_panda', level, message, values,
+                                              self.get_clock().now().to_msg()))
 
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9

@@ -2,13 +2,21 @@
 kinematic_controller: eq:inner_control_law on every /joint_states sample (1 kHz).
 
 The loop is clocked by the arm, as on the real Panda: each joint state is answered with one
-velocity command, stamped with the state's stamp. The desired pose and twist are the MPC's segment
-(/sclerp/desired_trajectory) evaluated at the current time. Without a segment, or with one
-older than ``TRAJECTORY_TIMEOUT``, the joints are brought to rest by the jerk-limited shaper;
-on SIGINT/SIGTERM the node brakes the same way and sends a zero command last.
+velocity command, stamped with the state's stamp. The desired pose and twist are the MPC's
+segment (/sclerp/desired_trajectory) evaluated at the current time.
+
+Safety (docs/safety.md): without a segment, or with one older than ``TRAJECTORY_TIMEOUT`` (MPC
+silent), the joints are brought to rest by the jerk-limited shaper; if the joint states stop
+for ``JOINT_STATE_TIMEOUT``, the node itself ramps its command to zero inside the limits at
+its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. The
+status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT, JOINT_BOUND, MPC_SILENT,
+JOINT_STATES_STALE, STOPPING) goes to /sclerp/mpc_status at 10 Hz and on every change.
 """
 from __future__ import annotations
 
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from sclerp_mpc_ros.core.controller import KinematicController
@@ -18,15 +26,21 @@ from sclerp_mpc_ros.core.params import controller_config
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, trajectory_to_segment
+from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 TRAJECTORY_TIMEOUT = 0.03
 """A desired segment older than this [s] (about 3 MPC periods) is stale: brake."""
+JOINT_STATE_TIMEOUT = 0.02
+"""No joint state for this long [s]: ramp the command to zero on the node's own timer."""
 REST_VELOCITY = 1e-6
 """Joint speed [rad/s] below which a braking stop is complete."""
 STOP_DEADLINE = 2.0
-"""Longest a stop may wait for joint states to brake with [s]."""
+"""Longest a stop may take [s]."""
+STATUS_PERIOD = 0.1
+"""Status message period [s] (and on every change, at most every STATUS_MIN_INTERVAL)."""
+STATUS_MIN_INTERVAL = 0.01
 
 
 class KinematicControllerNode(CascadeNode):
@@ -39,10 +53,16 @@ class KinematicControllerNode(CascadeNode):
         self._controller = KinematicController(self._kinematics,
                                                controller_config(self.values))
         self._segment: MotionSegment | None = None
-        self._seeded = False
+        self._q: np.ndarray | None = None
+        self._last_state_time = 0.0
         self._stopping = False
         self._stop_started = 0.0
+        self._last_command = np.zeros(len(PANDA_JOINT_NAMES))
         self._zero = np.zeros(len(PANDA_JOINT_NAMES))
+        self.status = 'WAITING'
+        self._sigma = float('nan')
+        self._step_times: list[float] = []
+        self._status_sent = 0.0
         self._command = JointState()
         self._command.name = list(PANDA_JOINT_NAMES)
         self._pose = PoseStamped()
@@ -50,11 +70,16 @@ class KinematicControllerNode(CascadeNode):
         self._command_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_COMMAND,
                                                   topics.CONTROL_QOS)
         self._pose_pub = self.create_publisher(PoseStamped, topics.EE_POSE, topics.CONTROL_QOS)
+        self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
+                                                 topics.EVENT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
                                  topics.CONTROL_QOS)
         self.create_subscription(MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY,
                                  self._on_trajectory, topics.CONTROL_QOS)
-        self.create_timer(0.1, self._check_stop_deadline)
+        self._ramp_timer = self.create_timer(self.values['period'], self._ramp_tick)
+        self._ramp_timer.cancel()
+        self.create_timer(JOINT_STATE_TIMEOUT / 2, self._watchdog)
+        self.create_timer(STATUS_PERIOD, self._publish_status)
 
     def on_parameters_changed(self) -> None:
         """Apply a new gain or feed-forward switch: same shaper state, no jump in the command."""
@@ -64,6 +89,7 @@ class KinematicControllerNode(CascadeNode):
                                                controller_config(self.values))
         self._controller.shaper.reset(velocity=velocity, acceleration=acceleration)
 
+    # ------------------------------------------------------------------------ inputs
     def _on_trajectory(self, message: MultiDOFJointTrajectory) -> None:
         try:
             self._segment = trajectory_to_segment(message)
@@ -72,51 +98,116 @@ class KinematicControllerNode(CascadeNode):
                                     throttle_duration_sec=1.0)
 
     def _on_joint_state(self, message: JointState) -> None:
+        began = time.perf_counter()
         try:
             q = joint_values(message.name, message.position, PANDA_JOINT_NAMES)
         except ValueError as error:
             self.get_logger().error(f'joint state refused: {error}', throttle_duration_sec=1.0)
             return
-        if not self._seeded:
-            self._controller.reset(q)
-            self._seeded = True
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
+        if self._q is None or t - self._last_state_time > JOINT_STATE_TIMEOUT:
+            self._reseed(q, message)
+        self._q = q
+        self._last_state_time = t
+        if not self._ramp_timer.is_canceled():
+            self._ramp_timer.cancel()
         segment = self._segment
-        if self._stopping or segment is None or t - segment.start_time > TRAJECTORY_TIMEOUT:
-            command = self._controller.shaper.step(self._zero, q)
-            pose = self._kinematics.fk(q)
+        if self._stopping:
+            command, pose, status = self._brake(q), None, 'STOPPING'
+        elif segment is None or t - segment.start_time > TRAJECTORY_TIMEOUT:
+            command, pose = self._brake(q), None
+            status = 'WAITING' if segment is None else 'MPC_SILENT'
         else:
             pose_d, twist_d, _ = segment.sample(t - segment.start_time)
             output = self._controller.step(q, pose_d, twist_d)
             command, pose = output.velocity_command, output.pose
-        stamp = message.header.stamp  # the answer to this state: the arm checks by it
-        self._publish(command, stamp)
-        self._pose.header.stamp = stamp
-        fill_pose(self._pose.pose, pose)
+            status, self._sigma = output.status.name, output.min_singular_value
+        self._publish(command, message.header.stamp)
+        self._pose.header.stamp = now.to_msg()
+        fill_pose(self._pose.pose, pose if pose is not None else self._kinematics.fk(q))
         self._pose_pub.publish(self._pose)
+        self._step_times.append(time.perf_counter() - began)
+        self._set_status(status)
         if self._stopping and np.max(np.abs(command)) < REST_VELOCITY:
-            self._publish(self._zero, stamp)
-            self.finished = True
+            self._finish()
+
+    def _reseed(self, q: np.ndarray, message: JointState) -> None:
+        """Start (or restart after a gap) from the measured state: no jump in the command."""
+        try:
+            velocity = joint_values(message.name, message.velocity, PANDA_JOINT_NAMES)
+        except ValueError:
+            velocity = None
+        self._controller.reset(q, velocity=velocity)
+        self.get_logger().info('seeded from the measured joint state')
+
+    def _brake(self, q: np.ndarray) -> np.ndarray:
+        return self._controller.shaper.step(self._zero, q)
 
     def _publish(self, command: np.ndarray, stamp) -> None:
+        self._last_command = command
         self._command.header.stamp = stamp
         self._command.velocity = command.tolist()
         self._command_pub.publish(self._command)
 
+    # ------------------------------------------------------------------------ safety
+    def _watchdog(self) -> None:
+        if self._q is None or not self._ramp_timer.is_canceled():
+            return
+        stale = self.get_clock().now().nanoseconds * 1e-9 - self._last_state_time
+        if stale > JOINT_STATE_TIMEOUT and np.any(self._last_command != 0.0):
+            self._set_status('JOINT_STATES_STALE')
+            self.get_logger().warning(f'no joint state for {stale * 1e3:.0f} ms: ramping the '
+                                      'command to zero', throttle_duration_sec=1.0)
+            self._ramp_timer.reset()
+
+    def _ramp_tick(self) -> None:
+        """Ramp the command to zero inside the joint limits while no joint state comes."""
+        command = self._brake(self._q)
+        if np.max(np.abs(command)) < REST_VELOCITY:
+            command = self._zero
+            self._ramp_timer.cancel()
+        self._publish(command, self.get_clock().now().to_msg())
+        if self._stopping and not np.any(command):
+            self._finish()
+
     def request_stop(self) -> None:
         """Brake inside the joint limits, then send zero and finish."""
         self._stopping = True
-        self._stop_started = self.get_clock().now().nanoseconds * 1e-9
-        if not self._seeded:
-            self.finished = True
+        self._stop_started = time.monotonic()
+        self._set_status('STOPPING')
+        if self._q is None or not np.any(self._last_command):
+            self._finish()
+        elif self.get_clock().now().nanoseconds * 1e-9 - self._last_state_time > \
+                JOINT_STATE_TIMEOUT:
+            self._ramp_timer.reset()
 
-    def _check_stop_deadline(self) -> None:
-        if not self._stopping:
-            return
-        if self.get_clock().now().nanoseconds * 1e-9 - self._stop_started > STOP_DEADLINE:
-            self._publish(self._zero, self.get_clock().now().to_msg())
-            self.finished = True
+    def _finish(self) -> None:
+        self._publish(self._zero, self.get_clock().now().to_msg())
+        self.finished = True
+
+    def _set_status(self, status: str) -> None:
+        if status != self.status:
+            self.status = status
+            if time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
+                self._publish_status()
+
+    def _publish_status(self) -> None:
+        if self._stopping and time.monotonic() - self._stop_started > STOP_DEADLINE:
+            self.get_logger().error('stop deadline passed: sending zero')
+            self._finish()
+        level = OK if self.status in ('OK', 'WAITING') else (
+            ERROR if self.status in ('SINGULARITY_HALT', 'JOINT_STATES_STALE', 'MPC_SILENT')
+            else WARN)
+        times = np.array(self._step_times) * 1e6
+        self._step_times = []
+        values = {'status': self.status,
+                  'min_singular_value': f'{self._sigma:.4f}',
+                  'step_us': f'{np.percentile(times, 50):.1f}' if times.size else 'nan',
+                  'step_us_max': f'{times.max():.1f}' if times.size else 'nan'}
+        self._status_sent = time.monotonic()
+        self._status_pub.publish(status_array('kinematic_controller', level, self.status,
+                                              values, self.get_clock().now().to_msg()))
 
 
 def main(args: list[str] | None = None) -> int:

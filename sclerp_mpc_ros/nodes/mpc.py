@@ -11,7 +11,9 @@ twist, acceleration and jerk, so replanning never steps them.
 """
 from __future__ import annotations
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import dataclasses
+
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
@@ -24,6 +26,7 @@ from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.conversions import from_time, segment_to_trajectory, to_time
+from sclerp_mpc_ros.nodes.diagnostics import OK, status_array, WARN
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 MAX_CATCH_UP = 5
@@ -35,7 +38,8 @@ class MpcNode(CascadeNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('mpc', **kwargs)
-        self._config = mpc_config(self.values)
+        self._config = dataclasses.replace(mpc_config(self.values),
+                                           time_budget=self.values['time_budget'])
         self._mpc = TwistMpc(self._config)
         self._period_ns = int(round(self._config.period * 1e9))
         self._segment: MotionSegment | None = None
@@ -61,20 +65,53 @@ class MpcNode(CascadeNode):
         for message in (self._twist_msg, self._reference_msg, self._pose_msg):
             message.header.frame_id = frame
         self.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
-        self._seed_subscription = self.create_subscription(
-            PoseStamped, topics.EE_POSE, self._on_ee_pose, topics.CONTROL_QOS)
+        self._seed_subscription = None
+        self._seed()
+        self._controller_status = ''
+        self.aborts = 0
+        self.create_subscription(DiagnosticArray, topics.MPC_STATUS, self._on_status,
+                                 topics.EVENT_QOS)
         self.create_timer(self._config.period, self._on_timer)
 
     # ------------------------------------------------------------------------ inputs
+    def _seed(self) -> None:
+        """Listen to the measured TCP pose (1 kHz) until one sample has seeded the MPC."""
+        self._seed_subscription = self.create_subscription(
+            PoseStamped, topics.EE_POSE, self._on_ee_pose, topics.CONTROL_QOS)
+
     def _on_ee_pose(self, message: PoseStamped) -> None:
-        """Seed the desired pose once from the measured TCP, then stop listening (1 kHz)."""
-        if self._segment is not None:
+        """Seed the desired pose at rest on the measured TCP, then stop listening."""
+        if self._seed_subscription is None:
             return
         now = self.get_clock().now().nanoseconds
         self._segment = MotionSegment.at_rest(now * 1e-9, pose_to_dq(message.pose))
+        self._mpc.reset()
+        self._path = None
         self._next_tick_ns = now
         self.destroy_subscription(self._seed_subscription)
+        self._seed_subscription = None
         self.get_logger().info('desired pose seeded from the measured TCP pose')
+
+    def _on_status(self, message: DiagnosticArray) -> None:
+        """
+        Abort the motion when the controller halts at a singularity (docs/safety.md).
+
+        The rest of the path cannot be tracked; the desired pose is re-seeded at rest on the
+        measured TCP, so that the next request starts where the arm is. Edge-triggered: only
+        the change into SINGULARITY_HALT during a motion aborts it.
+        """
+        for status in message.status:
+            if status.name != 'kinematic_controller':
+                continue
+            entered = (status.message == 'SINGULARITY_HALT'
+                       and self._controller_status != 'SINGULARITY_HALT')
+            self._controller_status = status.message
+            if entered and self._path is not None and self._seed_subscription is None:
+                self.aborts += 1
+                self._path = None   # hold the desired pose until the re-seed
+                self.get_logger().warning('controller halted at a singularity: motion '
+                                          'aborted, re-seeding from the measured TCP pose')
+                self._seed()
 
     def _on_path(self, message: PoseArray) -> None:
         if from_time(message.header.stamp) < self._start_time:
@@ -156,20 +193,12 @@ class MpcNode(CascadeNode):
         self._pose_msg.header.stamp = stamp
         fill_pose(self._pose_msg.pose, segment.pose)
         self._pose_pub.publish(self._pose_msg)
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if result.status == MpcStatus.SOLVED
-            else DiagnosticStatus.WARN,
-            name='sclerp_mpc', message=result.status.name, hardware_id='mpc')
-        status.values = [
-            KeyValue(key='status', value=str(int(result.status))),
-            KeyValue(key='solve_us', value=f'{result.solve_time * 1e6:.1f}'),
-            KeyValue(key='iterations', value=str(result.iterations)),
-            KeyValue(key='fallbacks', value=str(self.fallbacks)),
-            KeyValue(key='path_tick', value=str(self._path_tick)),
-        ]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = stamp
-        self._status_pub.publish(array)
+        values = {'status': int(result.status), 'solve_us': f'{result.solve_time * 1e6:.1f}',
+                  'iterations': result.iterations, 'fallbacks': self.fallbacks,
+                  'path_tick': self._path_tick}
+        self._status_pub.publish(status_array(
+            'mpc', OK if result.status == MpcStatus.SOLVED else WARN, result.status.name,
+            values, stamp))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -17,6 +17,7 @@ MPC_STATUS = '/sclerp/mpc_status'
 EE_POSE = '/sclerp/ee_pose'
 JOINT_VELOCITY_COMMAND = '/joint_velocity_command'
 JOINT_STATES = '/joint_states'
+FAKE_PANDA_STATUS = '/fake_panda/status'
 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -45,4 +46,5 @@ TOPIC_TYPES = {
     EE_POSE: ('geometry_msgs/msg/PoseStamped', CONTROL_QOS),
     JOINT_VELOCITY_COMMAND: ('sensor_msgs/msg/JointState', CONTROL_QOS),
     JOINT_STATES: ('sensor_msgs/msg/JointState', CONTROL_QOS),
+    FAKE_PANDA_STATUS: ('diagnostic_msgs/msg/DiagnosticArray', EVENT_QOS),
 }

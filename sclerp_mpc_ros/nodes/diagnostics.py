@@ -1,0 +1,26 @@
+"""Status messages of the nodes: one diagnostic_msgs/DiagnosticArray builder for all."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+
+
+def status_array(name: str, level: bytes, message: str, values: Mapping[str, object],
+                 stamp: Time) -> DiagnosticArray:
+    """
+    Build a one-status DiagnosticArray.
+
+    ``message`` is the named status code (e.g. ``SOLVED``, ``JOINT_BOUND``); ``values``
+    become key/value pairs with ``str()`` values.
+    """
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=name)
+    status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = stamp
+    return array

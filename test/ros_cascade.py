@@ -1,0 +1,160 @@
+"""
+The four nodes in one process, over real DDS, for the rclpy integration tests.
+
+Each :class:`Cascade` has its own Context (and the session's ROS_DOMAIN_ID, see conftest),
+spins a :class:`~sclerp_mpc_ros.nodes.executors.MultiThreadedExecutor` in a daemon thread,
+and has a probe node that records what the tests look at.
+"""
+import os
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
+import numpy as np
+import rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.nodes.conversions import fill_pose, pose_to_dq, twist_to_array
+from sclerp_mpc_ros.nodes.executors import MultiThreadedExecutor
+from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
+from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
+from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
+from sclerp_mpc_ros.nodes.mpc import MpcNode
+from sensor_msgs.msg import JointState
+
+NODE_CLASSES = (FakePandaNode, KinematicControllerNode, MpcNode, KeypointPlannerNode)
+
+
+class Cascade:
+    """The four nodes and a probe node, spinning in a daemon thread of their own context."""
+
+    def __init__(self, overrides=None, nodes=NODE_CLASSES):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(os.environ['ROS_DOMAIN_ID']),
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.overrides = overrides or {}
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.nodes = {}
+        for cls in nodes:
+            self.add(cls)
+        self.probe = rclpy.create_node('probe', context=self.context)
+        self.lock = threading.Lock()
+        self.twists, self.twist_stamps, self.ee, self.statuses = [], [], [], []
+        self.commands, self.command_stamps = [], []
+        self.probe.create_subscription(TwistStamped, topics.TWIST, self._on_twist,
+                                       topics.CONTROL_QOS)
+        self.probe.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee,
+                                       topics.CONTROL_QOS)
+        # a deep queue, like a recorder's: the probe itself should not drop commands
+        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.probe.create_subscription(JointState, topics.JOINT_VELOCITY_COMMAND,
+                                       self._on_command, deep)
+        for topic in (topics.MPC_STATUS, topics.FAKE_PANDA_STATUS):
+            self.probe.create_subscription(DiagnosticArray, topic, self._on_status,
+                                           topics.EVENT_QOS)
+        self.keypoints = self.probe.create_publisher(PoseArray, topics.KEYPOINTS,
+                                                     topics.EVENT_QOS)
+        self.executor.add_node(self.probe)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def add(self, cls):
+        """Create a node of ``cls`` (with its overrides) and spin it."""
+        node = cls(context=self.context, parameter_overrides=self.overrides.get(cls, []))
+        self.nodes[cls] = node
+        self.executor.add_node(node)
+        return node
+
+    def remove(self, cls):
+        """Stop spinning and destroy the node of ``cls`` (a node that dies)."""
+        node = self.nodes.pop(cls)
+        self.executor.remove_node(node)
+        time.sleep(0.05)          # let callbacks already handed to a worker finish
+        node.destroy_node()
+
+    def _on_twist(self, message):
+        with self.lock:
+            self.twists.append(twist_to_array(message.twist))
+            self.twist_stamps.append(message.header.stamp.sec + message.header.stamp.nanosec
+                                     * 1e-9)
+
+    def _on_ee(self, message):
+        with self.lock:
+            self.ee.append(pose_to_dq(message.pose))
+
+    def _on_command(self, message):
+        with self.lock:
+            self.commands.append(np.array(message.velocity))
+            self.command_stamps.append(message.header.stamp.sec
+                                       + message.header.stamp.nanosec * 1e-9)
+
+    def _on_status(self, message):
+        with self.lock:
+            for status in message.status:
+                self.statuses.append((status.name, status.message,
+                                      {kv.key: kv.value for kv in status.values}))
+
+    def status_messages(self, name):
+        """Named status codes reported so far by node ``name``."""
+        with self.lock:
+            return [message for node, message, _ in self.statuses if node == name]
+
+    def wait_for(self, predicate, timeout):
+        """Poll ``predicate`` until it holds (True) or ``timeout`` [s] passes (False)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.01)
+        return False
+
+    def wait_until_up(self, timeout=15.0):
+        """Wait until the planner has a desired pose to plan from and the TCP is published."""
+        planner = self.nodes[KeypointPlannerNode]
+        assert self.wait_for(lambda: self.keypoints.get_subscription_count() > 0
+                             and planner._desired_pose is not None and len(self.ee) > 5,
+                             timeout), 'cascade not up'
+        return self.last_ee()
+
+    def send(self, poses, frame='panda_link0'):
+        """Publish keypoints (unit dual quaternions) as a PoseArray."""
+        message = PoseArray()
+        message.header.frame_id = frame
+        message.poses = [fill_pose(Pose(), x) for x in poses]
+        self.keypoints.publish(message)
+
+    def send_raw(self, message):
+        """Publish a PoseArray as given (for bad input)."""
+        self.keypoints.publish(message)
+
+    def last_ee(self):
+        """The newest measured TCP pose."""
+        with self.lock:
+            return self.ee[-1]
+
+    def on_goal(self, goal, tol_p=1e-3, tol_r=5e-3):
+        """Whether the newest TCP pose is within the tolerances of ``goal``."""
+        with self.lock:
+            if not self.ee:
+                return False
+            x = self.ee[-1]
+        return (np.linalg.norm(dq.translation(x) - dq.translation(goal)) <= tol_p
+                and dq.rotation_angle(dq.mul(dq.conj(goal), x)) <= tol_r)
+
+    def close(self):
+        """Shut the executor down and destroy everything."""
+        self.executor.shutdown(timeout_sec=2.0)
+        for node in list(self.nodes.values()) + [self.probe]:
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def offset_goal(start, offset, turn=0.0):
+    """``start`` moved by ``offset`` [m] and turned by ``turn`` [rad] about the base z axis."""
+    rotation = np.array([np.cos(turn / 2), 0.0, 0.0, np.sin(turn / 2)])
+    return dq.from_rotation_translation(dq.quat_mul(rotation, dq.rotation(start)),
+                                        dq.translation(start) + np.asarray(offset))

@@ -1,0 +1,247 @@
+"""
+Safety of the running cascade (docs/safety.md): bad input and faults, over real DDS.
+
+Numbers in the test names are the cases of docs/safety.md.
+"""
+import math
+
+from geometry_msgs.msg import Pose, PoseArray
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from ros_cascade import Cascade, offset_goal
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
+from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
+from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
+from sclerp_mpc_ros.nodes.mpc import MpcNode
+from sensor_msgs.msg import JointState
+
+
+@pytest.fixture
+def cascade():
+    running = Cascade()
+    yield running
+    running.close()
+
+
+def raw_pose(position, quaternion_xyzw):
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = position
+    (pose.orientation.x, pose.orientation.y, pose.orientation.z,
+     pose.orientation.w) = quaternion_xyzw
+    return pose
+
+
+def request(poses, frame='panda_link0'):
+    message = PoseArray()
+    message.header.frame_id = frame
+    message.poses = poses
+    return message
+
+
+def commands_inside_limits(cascade, count, dt=1e-3):
+    """
+    Check the last ``count`` commands and the finite differences the arm checks.
+
+    Only differences between consecutive samples (stamps one period apart) are taken: the
+    probe, like any best-effort subscriber, may miss a sample.
+    """
+    with cascade.lock:
+        v = np.array(cascade.commands[-count:])
+        stamps = np.array(cascade.command_stamps[-count:])
+    limits = PANDA_JOINT_LIMITS
+    assert np.all(np.abs(v) <= limits.velocity * (1 + 1e-9))
+    step = np.rint(np.diff(stamps) / dt)
+    a = np.diff(v, axis=0) / dt
+    consecutive = step == 1
+    assert consecutive.sum() >= 10, 'too few consecutive samples to check'
+    assert np.all(np.abs(a[consecutive]) <= limits.acceleration * (1 + 1e-9))
+    both = consecutive[1:] & consecutive[:-1]
+    j = np.diff(a, axis=0) / dt
+    assert np.all(np.abs(j[both]) <= limits.jerk * (1 + 1e-9))
+    return True
+
+
+def moving(cascade, goal):
+    """Send ``goal`` and wait until the arm moves fast toward it."""
+    cascade.send([goal])
+    fake = cascade.nodes[FakePandaNode]
+    assert cascade.wait_for(lambda: np.max(np.abs(fake.arm.dq)) > 0.3, 10.0), 'no motion'
+    return fake
+
+
+def at_rest(fake):
+    return np.max(np.abs(fake.arm.dq)) < 1e-9
+
+
+@pytest.mark.parametrize('name, poses, frame', [
+    ('1 NaN', [raw_pose([0.4, math.nan, 0.4], [1, 0, 0, 0])], 'panda_link0'),
+    ('1 Inf', [raw_pose([0.4, 0.0, 0.4], [1, 0, 0, math.inf])], 'panda_link0'),
+    ('2 zero quaternion', [raw_pose([0.4, 0.0, 0.4], [0, 0, 0, 0])], 'panda_link0'),
+    ('3 norm off by 5e-2', [raw_pose([0.4, 0.0, 0.4], [1.05, 0, 0, 0])], 'panda_link0'),
+    ('5 other frame', [raw_pose([0.4, 0.0, 0.4], [1, 0, 0, 0])], 'world'),
+    ('6 out of reach', [raw_pose([2.0, 0.0, 0.4], [1, 0, 0, 0])], 'panda_link0'),
+])
+def test_1_to_6_bad_requests_are_refused_and_the_motion_goes_on(cascade, name, poses,
+                                                                frame):
+    start = cascade.wait_until_up()
+    planner = cascade.nodes[KeypointPlannerNode]
+    goal = offset_goal(start, [0.15, 0.1, -0.05])
+    fake = moving(cascade, goal)
+    cascade.send_raw(request(poses, frame))
+    assert cascade.wait_for(lambda: planner.rejections == 1, 5.0), name
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'the motion did not go on'
+    assert fake.arm.total_violations == 0
+
+
+def test_3_4_small_norm_error_is_normalised_and_empty_or_current_pose_means_no_motion(
+        cascade):
+    start = cascade.wait_until_up()
+    planner = cascade.nodes[KeypointPlannerNode]
+    p, q = dq.to_position_quaternion_xyzw(start)
+    cascade.send_raw(request([]))                                       # empty list
+    cascade.send_raw(request([raw_pose(p.tolist(), (q * 1.004).tolist())]))  # current pose
+    assert cascade.wait_for(lambda: planner.requests == 2, 5.0)
+    cascade.wait_for(lambda: False, 0.5)
+    assert planner.rejections == 0
+    assert cascade.on_goal(start, tol_p=1e-6, tol_r=1e-6)
+    assert at_rest(cascade.nodes[FakePandaNode])
+
+
+def test_9_silent_mpc_brings_the_joints_to_rest_inside_the_limits(cascade):
+    start = cascade.wait_until_up()
+    fake = moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
+    cascade.remove(MpcNode)
+    assert cascade.wait_for(lambda: at_rest(fake), 3.0), 'joints still moving'
+    assert fake.arm.total_violations == 0, fake.arm.violations
+    assert 'MPC_SILENT' in cascade.status_messages('kinematic_controller')
+
+
+def test_10_missing_joint_states_ramp_the_command_to_zero(cascade):
+    start = cascade.wait_until_up()
+    moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
+    cascade.remove(FakePandaNode)
+    assert cascade.wait_for(lambda: 'JOINT_STATES_STALE' in cascade.status_messages(
+        'kinematic_controller'), 3.0)
+    assert cascade.wait_for(lambda: not np.any(cascade.commands[-1]), 3.0), 'not ramped to 0'
+    assert commands_inside_limits(cascade, 300)
+
+
+def test_11_stale_command_at_the_arm_ramps_it_to_rest(cascade):
+    start = cascade.wait_until_up()
+    fake = moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
+    cascade.remove(KinematicControllerNode)
+    assert cascade.wait_for(lambda: at_rest(fake), 3.0), 'the arm kept integrating'
+    assert fake.arm.total_violations == 0, fake.arm.violations
+    assert 'RAMPING_TO_REST' in cascade.status_messages('fake_panda')
+
+
+def test_12_bad_commands_are_rejected(cascade):
+    start = cascade.wait_until_up()
+    fake = cascade.nodes[FakePandaNode]
+    q0 = fake.arm.q.copy()
+    publisher = cascade.probe.create_publisher(JointState, topics.JOINT_VELOCITY_COMMAND,
+                                               topics.CONTROL_QOS)
+    assert cascade.wait_for(lambda: publisher.get_subscription_count() > 0, 10.0)
+    names = list(PANDA_JOINT_NAMES)
+    bad = [JointState(name=bad_names, velocity=velocity) for bad_names, velocity in (
+        (names[:6], [0.5] * 6), (names[:6] + ['elbow'], [0.5] * 7),
+        (names, [0.5] * 6 + [math.nan]))]
+    for message in bad * 5:          # best effort: some may be lost, each kind is sent 5 times
+        publisher.publish(message)
+        cascade.wait_for(lambda: False, 0.01)
+    assert cascade.wait_for(lambda: fake.rejected_commands >= 3, 5.0)
+    cascade.wait_for(lambda: False, 0.2)
+    assert fake.arm.total_violations == 0
+    np.testing.assert_allclose(fake.arm.q, q0, atol=1e-9)
+    assert cascade.on_goal(start, tol_p=1e-6, tol_r=1e-6)
+
+
+def test_13_qp_over_its_time_budget_brakes_and_is_counted():
+    running = Cascade(overrides={MpcNode: [Parameter('time_budget', value=1e-9)]})
+    try:
+        start = running.wait_until_up()
+        running.send([offset_goal(start, [0.2, 0.0, 0.0])])
+        assert running.wait_for(lambda: running.nodes[MpcNode].fallbacks > 50, 5.0)
+        assert 'FALLBACK_TIME_BUDGET' in running.status_messages('mpc')
+        running.wait_for(lambda: False, 0.3)
+        assert running.on_goal(start, tol_p=1e-6, tol_r=1e-6)   # braking from rest: no motion
+        assert running.nodes[FakePandaNode].arm.total_violations == 0
+    finally:
+        running.close()
+
+
+def test_14_singularity_slows_down_then_halts(cascade):
+    cascade.wait_until_up()
+    fake = cascade.nodes[FakePandaNode]
+    stretched = dq.from_position_quaternion_xyzw([0.85, 0.0, 0.40], [1.0, 0.0, 0.0, 0.0])
+    cascade.send([stretched])
+    assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages(
+        'kinematic_controller'), 10.0)
+    assert 'SINGULARITY_SLOWDOWN' in cascade.status_messages('kinematic_controller')
+    assert cascade.wait_for(lambda: at_rest(fake), 5.0)
+    assert fake.arm.total_violations == 0 and np.all(np.isfinite(fake.arm.q))
+    # the motion is aborted and the desired pose re-seeded where the arm halted
+    assert cascade.wait_for(lambda: cascade.nodes[MpcNode].aborts == 1, 2.0)
+    # leaving the singularity is allowed
+    back = dq.from_position_quaternion_xyzw([0.5, 0.0, 0.40], [1.0, 0.0, 0.0, 0.0])
+    cascade.send([back])
+    assert cascade.wait_for(lambda: cascade.on_goal(back), 15.0)
+
+
+def test_15_joint_limit_ahead_decelerates_with_joint_bound():
+    # Braking before a position limit needs the commands the controller planned: in one
+    # Python process the 1 kHz loop misses many samples (the arm then integrates the held
+    # command), so this case runs the arm and the controller at 1/3 of their rate.
+    slow = [Parameter('period', value=0.003)]
+    cascade = Cascade(overrides={FakePandaNode: slow, KinematicControllerNode: slow})
+    try:
+        _joint_bound(cascade)
+    finally:
+        cascade.close()
+
+
+def _joint_bound(cascade):
+    start = cascade.wait_until_up()
+    fake = cascade.nodes[FakePandaNode]
+    p, _ = dq.to_position_quaternion_xyzw(start)
+    # the tool turned -170 deg about the base z axis: joint 7 runs into its limit
+    cascade.send([dq.from_position_quaternion_xyzw(p, [0.0871557, -0.9961947, 0.0, 0.0])])
+    assert cascade.wait_for(lambda: 'JOINT_BOUND' in cascade.status_messages(
+        'kinematic_controller'), 10.0)
+    assert cascade.wait_for(lambda: at_rest(fake), 10.0)
+    assert fake.arm.total_violations == 0, (fake.arm.violations, fake.missed_commands)
+    assert np.all(fake.arm.q <= PANDA_JOINT_LIMITS.position_max)
+
+
+def test_16_a_stopped_controller_brakes_and_sends_zero_last(cascade):
+    start = cascade.wait_until_up()
+    moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
+    controller = cascade.nodes[KinematicControllerNode]
+    controller.request_stop()          # what SIGINT/SIGTERM does (nodes/base.run)
+    assert cascade.wait_for(lambda: controller.finished, 3.0)
+    assert cascade.wait_for(lambda: cascade.commands and not np.any(cascade.commands[-1]), 2.0)
+    assert commands_inside_limits(cascade, 300)
+    assert cascade.nodes[FakePandaNode].arm.total_violations == 0
+
+
+def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
+    start = cascade.wait_until_up()
+    goal = offset_goal(start, [0.1, 0.1, 0.0])
+    cascade.send([goal])
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0)
+    cascade.remove(MpcNode)
+    fake = cascade.nodes[FakePandaNode]
+    assert cascade.wait_for(lambda: at_rest(fake), 3.0)
+    here = cascade.last_ee()
+    mpc = cascade.add(MpcNode)       # the latched old path must not be replayed
+    assert cascade.wait_for(lambda: mpc.steps > 50, 5.0)
+    assert cascade.on_goal(here, tol_p=1e-6, tol_r=1e-6)
+    again = offset_goal(here, [-0.1, 0.0, 0.05])
+    cascade.send([again])
+    assert cascade.wait_for(lambda: cascade.on_goal(again), 20.0)
+    assert fake.arm.total_violations == 0

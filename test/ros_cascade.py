@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
 import numpy as np
 import rclpy
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sclerp_mpc_ros.core import dual_quaternion as dq
@@ -26,16 +27,27 @@ from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
 
 NODE_CLASSES = (FakePandaNode, KinematicControllerNode, MpcNode, KeypointPlannerNode)
+CONTROL_PERIOD = 0.003
+"""
+Period [s] of the arm and the controller in one process (a third of their rate).
+
+Four nodes and a probe share one Python interpreter here: at 1 kHz the loop misses samples
+(the arm then integrates the held command) and the joint-limit checks count what is load, not
+control. The multi-process test (test_nodes_multiprocess) runs the real rates.
+"""
+SLOW = {cls: [Parameter('period', value=CONTROL_PERIOD)]
+        for cls in (FakePandaNode, KinematicControllerNode)}
 
 
 class Cascade:
     """The four nodes and a probe node, spinning in a daemon thread of their own context."""
 
     def __init__(self, overrides=None, nodes=NODE_CLASSES):
+        """Start ``nodes`` with ``SLOW`` merged with ``overrides`` ({class: [Parameter]})."""
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(os.environ['ROS_DOMAIN_ID']),
                    signal_handler_options=SignalHandlerOptions.NO)
-        self.overrides = overrides or {}
+        self.overrides = {**SLOW, **(overrides or {})}
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self.nodes = {}
         for cls in nodes:
@@ -132,7 +144,7 @@ class Cascade:
         self.keypoints.publish(message)
 
     def last_ee(self):
-        """The newest measured TCP pose."""
+        """Return the newest measured TCP pose."""
         with self.lock:
             return self.ee[-1]
 

@@ -115,13 +115,19 @@ def test_shaper_stops_before_position_limits():
     arm, shaper, commands, positions = run_shaper(targets, q0=q0)
     assert arm.total_violations == 0
     assert shaper.at_position_bound
-    # every joint ended at rest near its limit, inside the hard limit
+    # at rest, inside the margin, stopped by the first joint that reached its margin line;
+    # the whole motion kept the target's direction (the TCP slows on its path, MoveIt
+    # Servo-like), so no joint went on alone
     np.testing.assert_allclose(commands[-1], 0.0, atol=1e-9)
     low = LIMITS.position_min + 0.02 - 1e-3
     high = LIMITS.position_max - 0.02 + 1e-3
     assert np.all(positions >= low) and np.all(positions <= high)
     reached = np.where(np.arange(7) % 2 == 0, LIMITS.position_max, LIMITS.position_min)
-    np.testing.assert_allclose(positions[-1], reached - np.sign(reached - q0) * 0.02, atol=2e-3)
+    gap = np.abs(reached - np.sign(reached - q0) * 0.02 - positions[-1])
+    assert gap.min() < 2e-3
+    moved = positions[-1] - q0
+    direction = targets[0] / np.linalg.norm(targets[0])
+    np.testing.assert_allclose(moved / np.linalg.norm(moved), direction, atol=1e-3)
 
 
 def test_shaper_moves_away_from_a_limit():

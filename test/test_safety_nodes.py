@@ -9,7 +9,7 @@ from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from ros_cascade import Cascade, offset_goal
+from ros_cascade import Cascade, CONTROL_PERIOD, offset_goal
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
@@ -43,7 +43,7 @@ def request(poses, frame='panda_link0'):
     return message
 
 
-def commands_inside_limits(cascade, count, dt=1e-3):
+def commands_inside_limits(cascade, count, dt=CONTROL_PERIOD):
     """
     Check the last ``count`` commands and the finite differences the arm checks.
 
@@ -183,7 +183,7 @@ def test_14_singularity_slows_down_then_halts(cascade):
     assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages(
         'kinematic_controller'), 10.0)
     assert 'SINGULARITY_SLOWDOWN' in cascade.status_messages('kinematic_controller')
-    assert cascade.wait_for(lambda: at_rest(fake), 5.0)
+    assert cascade.wait_for(lambda: at_rest(fake), 8.0)
     assert fake.arm.total_violations == 0 and np.all(np.isfinite(fake.arm.q))
     # the motion is aborted and the desired pose re-seeded where the arm halted
     assert cascade.wait_for(lambda: cascade.nodes[MpcNode].aborts == 1, 2.0)
@@ -193,19 +193,7 @@ def test_14_singularity_slows_down_then_halts(cascade):
     assert cascade.wait_for(lambda: cascade.on_goal(back), 15.0)
 
 
-def test_15_joint_limit_ahead_decelerates_with_joint_bound():
-    # Braking before a position limit needs the commands the controller planned: in one
-    # Python process the 1 kHz loop misses many samples (the arm then integrates the held
-    # command), so this case runs the arm and the controller at 1/3 of their rate.
-    slow = [Parameter('period', value=0.003)]
-    cascade = Cascade(overrides={FakePandaNode: slow, KinematicControllerNode: slow})
-    try:
-        _joint_bound(cascade)
-    finally:
-        cascade.close()
-
-
-def _joint_bound(cascade):
+def test_15_joint_limit_ahead_decelerates_with_joint_bound(cascade):
     start = cascade.wait_until_up()
     fake = cascade.nodes[FakePandaNode]
     p, _ = dq.to_position_quaternion_xyzw(start)

@@ -119,6 +119,11 @@ class FakePanda:
         return self._dq.copy()
 
     @property
+    def command_acceleration(self) -> np.ndarray:
+        """Return the finite-difference acceleration of the last checked command [rad/s^2]."""
+        return self._command_acceleration.copy()
+
+    @property
     def violations(self) -> dict[str, int]:
         """Periods in which each kind of limit was violated (keys: ReflexReason values)."""
         return dict(self._violations)

@@ -325,12 +325,16 @@ class JointVelocityShaper:
         # 1. Velocity bound by one common factor (keeps the direction of the target).
         peak = max([abs(t) / c[0] for t, c in zip(goal, constants)])
         scaled = [t / peak for t in goal] if peak > 1.0 else goal
-        # Position caps, per joint: a joint next to its limit is stopped on its own.
+        # Position caps: the speed from which a joint still stops before its limit. The whole
+        # target is scaled by one factor so that every joint is inside its cap (the direction
+        # is kept: the TCP slows down on its path instead of leaving it); a joint already
+        # faster than its cap brakes on its own (priority over the direction).
         positions = q.tolist()
         if all(q_hi - qk > free and qk - q_lo > free
                for qk, (q_hi, q_lo, free) in zip(positions, self._free_bounds)):
             clipped = scaled
             held = None
+            bound = None
         else:
             v_max = self._v_max
             scaled_array = np.array(scaled)
@@ -338,11 +342,16 @@ class JointVelocityShaper:
                                                         self._j_stop))
             lower = np.minimum(v_max, stopping_velocity(q - self._q_lo, self._a_stop,
                                                         self._j_stop))
-            clipped_array = np.minimum(np.maximum(scaled_array, -lower), upper)
-            held_array = ((clipped_array < scaled_array) & (upper < v_max)) | (
-                (clipped_array > scaled_array) & (lower < v_max))
-            clipped = clipped_array.tolist()
+            bound_array = (scaled_array > upper) | (scaled_array < -lower)
+            factor = 1.0
+            if bound_array.any():
+                cap = np.where(scaled_array > 0.0, upper, lower)[bound_array]
+                factor = float(np.min(cap / np.abs(scaled_array[bound_array])))
+            clipped = (scaled_array * factor).tolist()
+            velocity = self._velocity
+            held_array = (velocity > upper) | (velocity < -lower)
             held = held_array.tolist() if held_array.any() else None
+            bound = bound_array | held_array
         rates, lows, highs, a_stars, boxes = [], [], [], [], []
         for v, a, c, (_, a_max, j_max, j_dt) in zip(
                 self._velocity.tolist(), self._acceleration.tolist(), clipped, constants):
@@ -378,8 +387,7 @@ class JointVelocityShaper:
                    for c, t, an, a_s, k in zip(clipped, goal, a_new, a_stars, constants)]
         v_new = [v + an * dt for v, an in zip(self._velocity.tolist(), a_new)]
         self._limited = np.array(limited, dtype=bool)
-        self._at_bound = (np.zeros(N_JOINTS, dtype=bool) if held is None
-                          else np.array(held, dtype=bool))
+        self._at_bound = np.zeros(N_JOINTS, dtype=bool) if bound is None else bound
         self._velocity = np.array(v_new)
         self._acceleration = np.array(a_new)
         return np.array(v_new)

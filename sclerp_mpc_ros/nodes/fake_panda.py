@@ -86,7 +86,11 @@ class FakePandaNode(CascadeNode):
         else:
             if not self._ramping:
                 self._ramping = True
-                self._ramp.reset(velocity=self.arm.dq)
+                # continue the checked command signal: same velocity and acceleration
+                limits = PANDA_JOINT_LIMITS
+                self._ramp.reset(velocity=self.arm.dq, acceleration=np.clip(
+                    self.arm.command_acceleration, -limits.acceleration, limits.acceleration))
+                self._publish_status()
             self.arm.step(self._ramp.step(np.zeros(len(PANDA_JOINT_NAMES)), self.arm.q))
 
     def _publish_status(self) -> None:

@@ -2,9 +2,9 @@
 ``sclerp-mpc demo``: the whole pipeline over DDS, recorded, plotted and reported.
 
 Bringup (the four nodes as processes) and the recorder start; the keypoint file is sent and the
-command waits until the arm has settled on the last keypoint; then the recorder and the nodes are
-stopped with SIGINT (the controller brakes and sends zero last), and the bag is plotted and
-reported. Everything goes into ``--out``: ``bag/``, ``figures/``, ``metrics.json``, the logs.
+command waits until the arm has settled on the last keypoint; then the nodes and the recorder
+are stopped with SIGINT (the controller brakes and sends zero last), and the bag is plotted
+and reported. Everything goes into ``--out``: ``bag/``, ``figures/``, ``metrics.json``, the logs.
 """
 from __future__ import annotations
 
@@ -62,11 +62,14 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
         try:
             time.sleep(1.0)
             sent = subprocess.run(_cli('send-keypoints', keypoints, '--wait', '--timeout',
-                                       str(timeout), '--params', str(effective)), env=env)
+                                       str(timeout), '--params', str(effective),
+                                       '--min-subscribers', '2'), env=env)  # + recorder
             time.sleep(0.5)  # the settled arm, recorded
         finally:
-            record_status = _stop(recorder, 'record')
+            # the nodes first: the controller brakes and its last, zero command is recorded
             bringup_status = _stop(bringup, 'bringup')
+            time.sleep(0.3)
+            record_status = _stop(recorder, 'record')
     print(f'[demo] send-keypoints exit {sent.returncode}, record exit {record_status}, '
           f'bringup exit {bringup_status} (130: stopped by SIGINT, as intended)')
     plotted = subprocess.run(_cli('plot', str(bag), '--out', str(figures)), env=env)

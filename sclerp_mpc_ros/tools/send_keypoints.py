@@ -154,11 +154,11 @@ def command_send_keypoints(args) -> int:
         ready = []
         readiness = node.create_subscription(PoseStamped, topics.DESIRED_POSE,
                                              lambda _: ready.append(True), topics.CONTROL_QOS)
-        while publisher.get_subscription_count() == 0 or not ready:
+        while publisher.get_subscription_count() < args.min_subscribers or not ready:
             if time.monotonic() >= deadline:
                 missing = (f'no subscriber on {topics.KEYPOINTS} (is the keypoint_planner '
                            'running, same ROS_DOMAIN_ID?)'
-                           if publisher.get_subscription_count() == 0 else
+                           if publisher.get_subscription_count() < args.min_subscribers else
                            f'no {topics.DESIRED_POSE} (is the mpc running and seeded?)')
                 print(f'error: {missing} within {args.timeout:g} s', file=sys.stderr)
                 return EXIT_FAILED
@@ -218,6 +218,9 @@ def register(subparsers) -> None:
     parser.add_argument('keypoints', help='keypoint YAML file')
     parser.add_argument('--wait', action='store_true',
                         help='wait until the TCP holds the last keypoint for 0.2 s')
+    parser.add_argument('--min-subscribers', type=int, default=1, metavar='N',
+                        help='wait for N matched subscribers of the keypoint topic (the '
+                             'planner, plus a recorder that must record the request)')
     parser.add_argument('--timeout', type=_positive, default=30.0, metavar='S',
                         help='deadline for matching the planner and, with --wait, for '
                              'reaching the goal [s] (default 30)')

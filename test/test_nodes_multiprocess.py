@@ -1,0 +1,65 @@
+"""
+The four nodes as processes over Fast DDS, recorded, read back with rosbags.
+
+``sclerp-mpc demo`` end to end: bringup + record + send-keypoints --wait + SIGINT + plot +
+report, with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the session's own ROS_DOMAIN_ID.
+The message counts are checked against the rates loosely (a node that runs at all, at its
+own rate); the rate figures themselves are benchmarks (docs/benchmarks.md).
+"""
+import json
+import os
+
+import numpy as np
+import pytest
+from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.tools import bag
+from sclerp_mpc_ros.tools.demo import run_demo
+
+KEYPOINTS = params.default_config_path().parent / 'keypoints_default.yaml'
+
+
+@pytest.fixture(scope='module')
+def demo_run(tmp_path_factory):
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    out = tmp_path_factory.mktemp('demo')
+    status = run_demo(str(KEYPOINTS), out, [], timeout=40.0)
+    return status, out
+
+
+def test_demo_reaches_the_goal_and_writes_everything(demo_run):
+    status, out = demo_run
+    assert status == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['reached'] and metrics['final_position_error_m'] <= 1e-3
+    assert metrics['max_twist_ratio'] <= 1.0 + 1e-6
+    assert metrics['joint_limit_violations'] == 0
+    for name in ('pose', 'twist', 'acceleration', 'jerk'):
+        assert (out / 'figures' / f'{name}.png').stat().st_size > 10_000
+
+
+def test_bag_holds_every_topic_at_its_rate(demo_run):
+    _, out = demo_run
+    data = bag.read_bag(out / 'bag')
+    assert bag.read_metadata(out / 'bag')['version'] == 9
+    for name in topics.TOPIC_TYPES:
+        assert data.topic(name) is not None, f'nothing recorded on {name}'
+
+    def rate(name):
+        receive = data.topic(name).receive_ns
+        return (len(receive) - 1) / ((receive[-1] - receive[0]) * 1e-9)
+
+    assert 500.0 < rate(topics.JOINT_STATES) < 1050.0
+    assert 500.0 < rate(topics.JOINT_VELOCITY_COMMAND) < 1050.0
+    assert 55.0 < rate(topics.TWIST) < 115.0
+    assert 55.0 < rate(topics.DESIRED_TRAJECTORY) < 115.0
+    assert len(data.topic(topics.PATH)) >= 1
+
+
+def test_sigint_leaves_a_zero_command_last(demo_run):
+    _, out = demo_run
+    commands = bag.read_bag(out / 'bag', [topics.JOINT_VELOCITY_COMMAND]).topic(
+        topics.JOINT_VELOCITY_COMMAND)
+    velocity = commands.fields['velocity']
+    assert np.all(velocity[-1] == 0.0)
+    assert np.any(np.abs(velocity).max(axis=1) > 0.1)   # it did move before

@@ -14,7 +14,7 @@ singular values with Nakamura-Hanafusa damping. The command passes through the
 :class:`~sclerp_mpc_ros.core.joint_limits.JointVelocityShaper`, so joint velocity, acceleration
 and jerk limits hold at the control rate. Derivation: docs/math.md §5.
 
-Safety (docs/safety_core.md): approaching a singularity (the smallest task singular value
+Safety (docs/safety.md): approaching a singularity (the smallest task singular value
 ``sigma_6`` of ``J_e`` falling below ``singularity_slowdown``) the law's velocity is scaled down
 by one common factor, to zero at ``singularity_halt``; moving away is never scaled. The status of
 each step is a :class:`ControllerStatus`.

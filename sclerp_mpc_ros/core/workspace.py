@@ -1,7 +1,7 @@
 """
 Reach check of the Panda: a cheap, conservative rejection of poses the arm cannot reach.
 
-Criterion (docs/safety_core.md): the TCP position must lie inside the sphere of radius
+Criterion (docs/safety.md): the TCP position must lie inside the sphere of radius
 :data:`REACH_RADIUS` about the shoulder point, the origin of ``panda_joint2`` (on the axes of
 joints 1 and 2, ``z = 0.333 m`` in ``panda_link0``), whose position does not depend on ``q``.
 The radius is the maximum shoulder-TCP distance of ``panda_hand_tcp`` over the joint ranges,

@@ -18,7 +18,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -115,6 +115,43 @@ def _plain(value):
     return value
 
 
+def raise_priority(node: 'CascadeNode') -> None:
+    """
+    Lower the niceness of a process whose loop runs at 1 kHz (``node.NICE``, e.g. -10).
+
+    Like ros2_control's real-time thread priority: on a loaded machine the scheduler then runs
+    the arm and the controller first. Without the permission (not root, no CAP_SYS_NICE) the
+    node runs at the normal priority and says so.
+    """
+    nice = getattr(node, 'NICE', 0)
+    if nice == 0:
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError as error:
+        node.get_logger().warning(f'cannot raise the process priority (nice {nice}): {error}')
+
+
+EXECUTOR_VARIABLE = 'SCLERP_MPC_EXECUTOR'
+"""``events`` (default) or ``single``: the executor of a node process (bench/bench_rates.py)."""
+
+
+def make_executor():
+    """
+    Return the executor of a node process.
+
+    ``rclpy.experimental.EventsExecutor`` by default: measured on this 2-core machine, it
+    holds the 1 kHz loop where the SingleThreadedExecutor loses samples and rate
+    (docs/benchmarks.md). ``SCLERP_MPC_EXECUTOR=single`` selects the latter for comparison.
+    """
+    choice = os.environ.get(EXECUTOR_VARIABLE, 'events')
+    if choice == 'single':
+        return SingleThreadedExecutor()
+    if choice != 'events':
+        raise ValueError(f'{EXECUTOR_VARIABLE} must be events or single, got {choice!r}')
+    return EventsExecutor()
+
+
 def run(node_class, args: list[str] | None = None) -> int:
     """
     Spin ``node_class()`` until SIGINT/SIGTERM, then let it finish its safe stop.
@@ -133,7 +170,8 @@ def run(node_class, args: list[str] | None = None) -> int:
         except (ParameterError, ValueError) as error:
             print(f'[{node_class.__name__}] invalid parameters: {error}', file=sys.stderr)
             return EXIT_BAD_PARAMETERS
-        executor = EventsExecutor()
+        raise_priority(node)
+        executor = make_executor()
         executor.add_node(node)
         stopping = False
         while rclpy.ok() and not node.finished:

@@ -33,6 +33,9 @@ STATUS_PERIOD = 0.1
 class FakePandaNode(CascadeNode):
     """Integrates joint velocity commands and publishes the joint states."""
 
+    NICE = -10
+    """Niceness of the process: its loop runs at 1 kHz (nodes.base.raise_priority)."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__('fake_panda', **kwargs)
         config = fake_arm_config(self.values)

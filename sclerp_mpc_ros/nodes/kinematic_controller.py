@@ -46,6 +46,9 @@ STATUS_MIN_INTERVAL = 0.01
 class KinematicControllerNode(CascadeNode):
     """Tracks the MPC's desired pose with the Panda's joints."""
 
+    NICE = -10
+    """Niceness of the process: its loop runs at 1 kHz (nodes.base.raise_priority)."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__('kinematic_controller', dynamic=frozenset({'gain', 'feedforward'}),
                          **kwargs)

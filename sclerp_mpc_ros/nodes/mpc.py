@@ -36,6 +36,9 @@ MAX_CATCH_UP = 5
 class MpcNode(CascadeNode):
     """Smooths the path's reference twist into the desired motion."""
 
+    NICE = -10
+    """Niceness of the process: a late step delays the desired motion (base.raise_priority)."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__('mpc', **kwargs)
         self._config = dataclasses.replace(mpc_config(self.values),

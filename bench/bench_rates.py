@@ -1,0 +1,81 @@
+"""
+Rates and period jitter of the cascade over DDS: the four nodes as processes on this machine.
+
+For each executor of the node processes (``SCLERP_MPC_EXECUTOR``: events, single) the bench
+runs ``sclerp-mpc demo`` (bringup + recorder + the default keypoints + stop) and reads the bag:
+the rate of /joint_states (1 kHz nominal) and /sclerp/twist (111.1 Hz nominal) over the
+recording, and the p50/p99/max of the receive-time period. The recorder runs as a fifth
+process, as in every recorded run.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import sys
+import tempfile
+
+import numpy as np
+
+from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
+from sclerp_mpc_ros.tools import bag
+from sclerp_mpc_ros.tools.demo import run_demo
+
+WARM_UP = 1.0
+"""Seconds at the start of each recorded topic left out (process start-up)."""
+NOMINAL = {topics.JOINT_STATES: 1000.0, topics.TWIST: 1.0 / 0.009,
+           topics.JOINT_VELOCITY_COMMAND: 1000.0}
+
+
+def measure(executor: str) -> dict:
+    """Run the demo with ``executor`` in the node processes; rates and jitter per topic."""
+    os.environ[EXECUTOR_VARIABLE] = executor
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
+    keypoints = params.default_config_path().parent / 'keypoints_default.yaml'
+    with tempfile.TemporaryDirectory() as folder:
+        status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
+        data = bag.read_bag(Path(folder) / 'bag', list(NOMINAL))
+        out = {'status': status}
+        for name, nominal in NOMINAL.items():
+            receive = data.topic(name).receive_ns * 1e-9
+            steady = receive >= receive[0] + WARM_UP   # the processes' start-up excluded
+            receive = receive[steady]
+            period = np.diff(receive) * 1e3
+            stamps = data.topic(name).stamp_ns[steady]
+            duration = receive[-1] - receive[0]
+            out[name] = {
+                'rate': (len(receive) - 1) / duration, 'nominal': nominal,
+                'count': len(receive), 'duration': duration,
+                'p50': float(np.percentile(period, 50)), 'p99': float(np.percentile(period, 99)),
+                'max': float(period.max()),
+                'stamp_rate': (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)}
+    os.environ.pop(EXECUTOR_VARIABLE, None)
+    return out
+
+
+def run(report: list[str]) -> None:
+    """Append the rate table to ``report``."""
+    report += ['## Rates over DDS (four node processes + recorder, 2 cores)', '',
+               'From the bag of one `sclerp-mpc demo` run per executor of the node processes; '
+               'rate = messages / recording time (receive times, the first second of each '
+               'topic left out), deviation from nominal, receive-period percentiles. The arm, '
+               'controller and MPC processes run at nice -10 (nodes/base.raise_priority).', '',
+               '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
+               '|---|---|---|---|---|---|---|']
+    for executor in ('events', 'single'):
+        figures = measure(executor)
+        for name, nominal in NOMINAL.items():
+            f = figures[name]
+            report.append(f'| {executor} | `{name}` | {f["rate"]:.1f} | '
+                          f'{100.0 * (f["rate"] / nominal - 1.0):+.1f} % | {f["p50"]:.2f} | '
+                          f'{f["p99"]:.2f} | {f["max"]:.1f} |')
+    report.append('')
+
+
+if __name__ == '__main__':
+    lines: list[str] = []
+    run(lines)
+    print('\n'.join(lines))
+    sys.exit(0)

@@ -160,6 +160,7 @@ class Cascade:
     def close(self):
         """Shut the executor down and destroy everything."""
         self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=2.0)
         for node in list(self.nodes.values()) + [self.probe]:
             node.destroy_node()
         rclpy.try_shutdown(context=self.context)

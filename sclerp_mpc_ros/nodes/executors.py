@@ -15,6 +15,9 @@ import time
 from rclpy.executors import ConditionReachedException, ExternalShutdownException
 from rclpy.executors import MultiThreadedExecutor as _RclpyMultiThreadedExecutor
 from rclpy.executors import ShutdownException, TimeoutException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+InvalidHandle = _rclpy.InvalidHandle
 
 QUEUED_TASK_BACKOFF = 1e-4
 """Time [s] the spin thread sleeps when the only ready work is already queued."""
@@ -31,9 +34,38 @@ class MultiThreadedExecutor(_RclpyMultiThreadedExecutor):
             return
         for future in [f for f in self._futures if f.done()]:
             self._futures.remove(future)
-            future.result()  # raise any exception of a callback, as rclpy does
+            try:
+                future.result()  # raise any exception of a callback, as rclpy does
+            except InvalidHandle:
+                pass  # its node was destroyed while the callback ran: nothing to report
         if any(future is handler for future in self._futures):
             time.sleep(QUEUED_TASK_BACKOFF)  # queued, not started: let a worker take it
             return
         self._executor.submit(handler)
         self._futures.append(handler)
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        """
+        Shut down, then collect the callbacks that ended with an error meanwhile.
+
+        A callback that was running when its node was destroyed ends with ``InvalidHandle``;
+        it is collected here (and logged nowhere) instead of being reported by the garbage
+        collector as an exception that was never retrieved.
+        """
+        done = super().shutdown(timeout_sec)
+        self._executor.shutdown(wait=True)   # no callback runs after this
+        for future in self._futures:
+            if future.done():
+                try:
+                    future.result()
+                except InvalidHandle:
+                    pass  # retrieved: its node was destroyed
+        with self._tasks_lock:
+            tasks = [task for task, _, _ in self._tasks]
+        for task in tasks:
+            if task.done():
+                try:
+                    task.result()
+                except InvalidHandle:
+                    pass
+        return done

@@ -313,10 +313,8 @@ def register(subparsers) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m sclerp_mpc_ros.tools.bringup`` (the same as ``sclerp-mpc bringup``)."""
-    parser = argparse.ArgumentParser(prog='sclerp-mpc')
-    register(parser.add_subparsers(dest='command', required=True))
-    args = parser.parse_args(['bringup', *(sys.argv[1:] if argv is None else argv)])
-    return args.run(args)
+    from sclerp_mpc_ros.tools import cli
+    return cli.main(['bringup', *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == '__main__':

@@ -16,7 +16,6 @@ Exit status: 0 figures written, 2 bad input (unreadable bag, nothing to plot).
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 import sys
 
@@ -266,10 +265,8 @@ def register(subparsers) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m sclerp_mpc_ros.tools.plot BAG --out DIR`` (= ``sclerp-mpc plot``)."""
-    parser = argparse.ArgumentParser(prog='sclerp-mpc')
-    register(parser.add_subparsers(dest='command', required=True))
-    args = parser.parse_args(['plot', *(sys.argv[1:] if argv is None else argv)])
-    return args.run(args)
+    from sclerp_mpc_ros.tools import cli
+    return cli.main(['plot', *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == '__main__':

@@ -15,7 +15,6 @@ Exit status: 0 goal reached, 1 not reached, 2 bad input (unreadable bag, no path
 """
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 import sys
 
@@ -200,10 +199,8 @@ def register(subparsers) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m sclerp_mpc_ros.tools.report BAG`` (the same as ``sclerp-mpc report``)."""
-    parser = argparse.ArgumentParser(prog='sclerp-mpc')
-    register(parser.add_subparsers(dest='command', required=True))
-    args = parser.parse_args(['report', *(sys.argv[1:] if argv is None else argv)])
-    return args.run(args)
+    from sclerp_mpc_ros.tools import cli
+    return cli.main(['report', *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == '__main__':

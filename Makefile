@@ -19,9 +19,9 @@ EXES := keypoint_planner mpc kinematic_controller fake_panda sclerp-mpc
 
 setup: $(STAMP)
 
-$(STAMP): requirements/requirements.txt setup.py setup.cfg package.xml
+$(STAMP): requirements/requirements.txt requirements/constraints.txt setup.py setup.cfg package.xml
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements/requirements.txt 2>&1 | $(PIP_FILTER)
+	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements/requirements.txt -c requirements/constraints.txt 2>&1 | $(PIP_FILTER)
 	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e . 2>&1 | $(PIP_FILTER)
 	mkdir -p $(VENV)/lib/sclerp_mpc_ros
 	# An ament-like prefix in the venv: lib/<pkg>/<exe> and share/<pkg> as colcon lays them out.

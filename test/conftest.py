@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 
 import pytest
 
@@ -73,3 +74,36 @@ def ros_popen():
         for stream in (process.stdout, process.stderr):
             if stream is not None:
                 stream.close()
+
+
+class ContextNode:
+    """
+    A node in a private rclpy Context, with a background thread that the subclass starts.
+
+    The publishers and stubs of the tool tests share this set-up and tear-down.
+    """
+
+    def __init__(self, name: str) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.signals import SignalHandlerOptions
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context,
+                                      start_parameter_services=False)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self, target) -> None:
+        """Run ``target`` (a loop that checks ``self._stop``) in a daemon thread."""
+        self._thread = threading.Thread(target=target, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the thread, destroy the node, shut the context down."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)

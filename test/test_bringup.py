@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 
+from conftest import ContextNode
 import pytest
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.tools import bringup
@@ -191,7 +192,7 @@ keypoints:
 PATH_SAMPLES = 56  # 55 * 0.009 s = 0.495 s
 
 
-class PlannerStub:
+class PlannerStub(ContextNode):
     """
     Stand in for the planner, the MPC and the arm, in a private Context.
 
@@ -200,18 +201,11 @@ class PlannerStub:
     """
 
     def __init__(self, goal=(0.45, 0.1, 0.40)) -> None:
-        import rclpy
         from geometry_msgs.msg import Pose, PoseArray, PoseStamped
-        from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
 
         from sclerp_mpc_ros.nodes import topics
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('planner_stub', context=self.context,
-                                      start_parameter_services=False)
+        super().__init__('planner_stub')
         self.requests: list = []
         self.path_sent_at: float | None = None
         self.path = self.node.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
@@ -241,19 +235,11 @@ class PlannerStub:
         self.node.create_timer(0.009, lambda: self.desired.publish(self.pose))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+        self.start(self._spin)
 
     def _spin(self) -> None:
         while not self._stop.is_set():
             self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import subprocess
 import threading
 import time
 
-from conftest import python_module
+from conftest import ContextNode, python_module
 import numpy as np
 import pytest
 from sclerp_mpc_ros.nodes import topics
@@ -24,20 +24,13 @@ RATE_HZ = 500.0
 RECORD_S = 1.5
 
 
-class Publisher:
+class Publisher(ContextNode):
     """JointState at RATE_HZ from a thread and one latched path, in a private Context."""
 
     def __init__(self) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.signals import SignalHandlerOptions
         from geometry_msgs.msg import Pose, PoseArray
         from sensor_msgs.msg import JointState
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('test_record_publisher', context=self.context,
-                                      start_parameter_services=False)
+        super().__init__('test_record_publisher')
         self.joint_states = self.node.create_publisher(JointState, topics.JOINT_STATES,
                                                        topics.CONTROL_QOS)
         self.path = self.node.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
@@ -49,9 +42,7 @@ class Publisher:
         self._message = JointState()
         self._message.name = ['joint']
         self.sent: list[tuple[int, int]] = []  # (sequence number, wall time ns)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        self.start(self._run)
 
     def _run(self) -> None:
         period, began, sequence = 1.0 / RATE_HZ, time.monotonic(), 0
@@ -69,12 +60,6 @@ class Publisher:
 
     def sequence(self) -> int:
         return self.sent[-1][0] if self.sent else -1
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture

@@ -34,11 +34,6 @@ def localhost_discovery_default() -> None:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
-def now_seconds(node: Node) -> float:
-    """Return the node clock [s]."""
-    return node.get_clock().now().nanoseconds * 1e-9
-
-
 class CascadeNode(Node):
     """
     A node whose parameters are those of ``SCHEMA[name]``.

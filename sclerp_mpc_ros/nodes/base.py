@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+import time
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
@@ -27,6 +28,8 @@ from rclpy.signals import SignalHandlerOptions
 from sclerp_mpc_ros.core.params import ParameterError, SCHEMA, validate_node
 
 EXIT_BAD_PARAMETERS = 2
+LINGER = 0.1
+"""Seconds a finished node keeps spinning before it is destroyed."""
 
 
 def localhost_discovery_default() -> None:
@@ -174,6 +177,11 @@ def run(node_class, args: list[str] | None = None) -> int:
                 stopping = True
                 node.request_stop()
             executor.spin_once(timeout_sec=0.05)
+        # Linger: DDS still has to deliver the last (best-effort) messages, e.g. the
+        # controller's final zero command, before the node is destroyed.
+        linger_end = time.monotonic() + LINGER
+        while rclpy.ok() and time.monotonic() < linger_end:
+            executor.spin_once(timeout_sec=0.01)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

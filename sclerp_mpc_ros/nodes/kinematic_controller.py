@@ -186,6 +186,7 @@ class KinematicControllerNode(CascadeNode):
             self._ramp_timer.reset()
 
     def _finish(self) -> None:
+        self._controller.shaper.reset()  # at rest (|v| < REST_VELOCITY): exact zeros from now
         self._publish(self._zero, self.get_clock().now().to_msg())
         self.finished = True
 

@@ -36,8 +36,10 @@ def measure(executor: str) -> dict:
     keypoints = params.default_config_path().parent / 'keypoints_default.yaml'
     with tempfile.TemporaryDirectory() as folder:
         status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
-        data = bag.read_bag(Path(folder) / 'bag', list(NOMINAL))
-        out = {'status': status}
+        data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS])
+        out = {'status': status,
+               'step_us': bag.diagnostic_values(data, 'step_us'),
+               'solve_us': bag.diagnostic_values(data, 'solve_us')}
         for name, nominal in NOMINAL.items():
             receive = data.topic(name).receive_ns * 1e-9
             steady = receive >= receive[0] + WARM_UP   # the processes' start-up excluded
@@ -59,19 +61,32 @@ def run(report: list[str]) -> None:
     """Append the rate table to ``report``."""
     report += ['## Rates over DDS (four node processes + recorder, 2 cores)', '',
                'From the bag of one `sclerp-mpc demo` run per executor of the node processes; '
+               'three runs with the EventsExecutor (the default) show the run-to-run spread; '
                'rate = messages / recording time (receive times, the first second of each '
                'topic left out), deviation from nominal, receive-period percentiles. The arm, '
                'controller and MPC processes run at nice -10 (nodes/base.raise_priority).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']
-    for executor in ('events', 'single'):
+    in_process = []
+    for executor in ('events', 'events', 'events', 'single'):
         figures = measure(executor)
         for name, nominal in NOMINAL.items():
             f = figures[name]
             report.append(f'| {executor} | `{name}` | {f["rate"]:.1f} | '
                           f'{100.0 * (f["rate"] / nominal - 1.0):+.1f} % | {f["p50"]:.2f} | '
                           f'{f["p99"]:.2f} | {f["max"]:.1f} |')
-    report.append('')
+        step, solve = figures['step_us'], figures['solve_us']
+        in_process.append(
+            f'| {executor} | {np.nanpercentile(step, 50):.0f} | {np.nanmax(step):.0f} | '
+            f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
+            f'{np.max(solve):.0f} |')
+    report += ['', 'Inside the running processes (from /sclerp/mpc_status in the same bags): the '
+               "controller's wall time per joint state (median of its 100 ms windows, and the "
+               'largest median) and the MPC solve time, in µs. The controller callback costs '
+               'about 2x the isolated figures above: the other core is shared by four more '
+               'processes and the DDS threads.', '',
+               '| executor | controller step p50 | controller step max | MPC solve p50 | '
+               'MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|', *in_process, '']
 
 
 if __name__ == '__main__':

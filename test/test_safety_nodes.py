@@ -186,7 +186,9 @@ def test_14_singularity_slows_down_then_halts(cascade):
     assert cascade.wait_for(lambda: at_rest(fake), 8.0)
     assert fake.arm.total_violations == 0 and np.all(np.isfinite(fake.arm.q))
     # the motion is aborted and the desired pose re-seeded where the arm halted
-    assert cascade.wait_for(lambda: cascade.nodes[MpcNode].aborts == 1, 2.0)
+    mpc = cascade.nodes[MpcNode]
+    assert cascade.wait_for(lambda: mpc.aborts == 1 and mpc._seed_subscription is None, 2.0)
+    cascade.wait_for(lambda: False, 0.1)   # the re-seeded desired pose reaches the planner
     # leaving the singularity is allowed
     back = dq.from_position_quaternion_xyzw([0.5, 0.0, 0.40], [1.0, 0.0, 0.0, 0.0])
     cascade.send([back])

@@ -7,7 +7,7 @@ the held command); the controller answers each state with a velocity command sta
 that state's stamp. The arm applies the newest command (matched by joint
 name) once, checking it against the joint limits like the real arm (core.fake_arm) over the
 periods its stamp spans; a period without a new command integrates the last one again (a
-missed sample). A command older than ``COMMAND_TIMEOUT`` is stale: the arm ramps to rest
+missed sample). A command older than ``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest
 inside its limits instead of integrating it forever.
 """
 from __future__ import annotations
@@ -24,8 +24,8 @@ from sclerp_mpc_ros.nodes.conversions import from_time, joint_values, to_time
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sensor_msgs.msg import JointState
 
-COMMAND_TIMEOUT = 0.02
-"""A command older than this [s] is stale: ramp to rest."""
+COMMAND_TIMEOUT_PERIODS = 20
+"""A command older than this many periods (20 ms at 1 kHz) is stale: ramp to rest."""
 STATUS_PERIOD = 0.1
 """Period of /fake_panda/status [s]."""
 
@@ -40,6 +40,7 @@ class FakePandaNode(CascadeNode):
         super().__init__('fake_panda', **kwargs)
         config = fake_arm_config(self.values)
         self._period = config.period
+        self._command_timeout = COMMAND_TIMEOUT_PERIODS * config.period
         self.arm = FakePanda(config)
         self._ramp = JointVelocityShaper(PANDA_JOINT_LIMITS, config.period)
         self._pending: tuple[np.ndarray, float] | None = None
@@ -74,7 +75,7 @@ class FakePandaNode(CascadeNode):
 
     def _apply(self, now: float) -> None:
         fresh = (self._last_command_time is not None
-                 and now - self._last_command_time <= COMMAND_TIMEOUT)
+                 and now - self._last_command_time <= self._command_timeout)
         if self._pending is not None and fresh:
             command, stamp = self._pending
             self._pending = None

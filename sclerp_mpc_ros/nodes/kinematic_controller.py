@@ -7,7 +7,7 @@ segment (/sclerp/desired_trajectory) evaluated at the current time.
 
 Safety (docs/safety.md): without a segment, or with one older than ``TRAJECTORY_TIMEOUT`` (MPC
 silent), the joints are brought to rest by the jerk-limited shaper; if the joint states stop
-for ``JOINT_STATE_TIMEOUT``, the node itself ramps its command to zero inside the limits at
+for ``JOINT_STATE_TIMEOUT_PERIODS``, the node itself ramps its command to zero inside the limits at
 its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. The
 status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT, JOINT_BOUND, MPC_SILENT,
 JOINT_STATES_STALE, STOPPING) goes to /sclerp/mpc_status at 10 Hz and on every change.
@@ -32,8 +32,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 TRAJECTORY_TIMEOUT = 0.03
 """A desired segment older than this [s] (about 3 MPC periods) is stale: brake."""
-JOINT_STATE_TIMEOUT = 0.02
-"""No joint state for this long [s]: ramp the command to zero on the node's own timer."""
+JOINT_STATE_TIMEOUT_PERIODS = 20
+"""No joint state for this many periods (20 ms at 1 kHz): ramp the command to zero."""
 REST_VELOCITY = 1e-6
 """Joint speed [rad/s] below which a braking stop is complete."""
 STOP_DEADLINE = 2.0
@@ -66,6 +66,7 @@ class KinematicControllerNode(CascadeNode):
         self._sigma = float('nan')
         self._step_times: list[float] = []
         self._status_sent = 0.0
+        self._status_dirty = False
         self._command = JointState()
         self._command.name = list(PANDA_JOINT_NAMES)
         self._pose = PoseStamped()
@@ -81,7 +82,8 @@ class KinematicControllerNode(CascadeNode):
                                  self._on_trajectory, topics.CONTROL_QOS)
         self._ramp_timer = self.create_timer(self.values['period'], self._ramp_tick)
         self._ramp_timer.cancel()
-        self.create_timer(JOINT_STATE_TIMEOUT / 2, self._watchdog)
+        self._state_timeout = JOINT_STATE_TIMEOUT_PERIODS * self.values['period']
+        self.create_timer(self._state_timeout / 2, self._watchdog)
         self.create_timer(STATUS_PERIOD, self._publish_status)
 
     def on_parameters_changed(self) -> None:
@@ -109,7 +111,7 @@ class KinematicControllerNode(CascadeNode):
             return
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
-        if self._q is None or t - self._last_state_time > JOINT_STATE_TIMEOUT:
+        if self._q is None or t - self._last_state_time > self._state_timeout:
             self._reseed(q, message)
         self._q = q
         self._last_state_time = t
@@ -158,7 +160,7 @@ class KinematicControllerNode(CascadeNode):
         if self._q is None or not self._ramp_timer.is_canceled():
             return
         stale = self.get_clock().now().nanoseconds * 1e-9 - self._last_state_time
-        if stale > JOINT_STATE_TIMEOUT and np.any(self._last_command != 0.0):
+        if stale > self._state_timeout and np.any(self._last_command != 0.0):
             self._set_status('JOINT_STATES_STALE')
             self.get_logger().warning(f'no joint state for {stale * 1e3:.0f} ms: ramping the '
                                       'command to zero', throttle_duration_sec=1.0)
@@ -182,7 +184,7 @@ class KinematicControllerNode(CascadeNode):
         if self._q is None or not np.any(self._last_command):
             self._finish()
         elif self.get_clock().now().nanoseconds * 1e-9 - self._last_state_time > \
-                JOINT_STATE_TIMEOUT:
+                self._state_timeout:
             self._ramp_timer.reset()
 
     def _finish(self) -> None:
@@ -191,10 +193,14 @@ class KinematicControllerNode(CascadeNode):
         self.finished = True
 
     def _set_status(self, status: str) -> None:
+        """Publish a change at once, or as soon as STATUS_MIN_INTERVAL allows (none lost)."""
         if status != self.status:
+            if self._status_dirty:
+                self._publish_status()   # the previous change, not published yet
             self.status = status
-            if time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
-                self._publish_status()
+            self._status_dirty = True
+        if self._status_dirty and time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
+            self._publish_status()
 
     def _publish_status(self) -> None:
         if self._stopping and time.monotonic() - self._stop_started > STOP_DEADLINE:
@@ -210,6 +216,7 @@ class KinematicControllerNode(CascadeNode):
                   'step_us': f'{np.percentile(times, 50):.1f}' if times.size else 'nan',
                   'step_us_max': f'{times.max():.1f}' if times.size else 'nan'}
         self._status_sent = time.monotonic()
+        self._status_dirty = False
         self._status_pub.publish(status_array('kinematic_controller', level, self.status,
                                               values, self.get_clock().now().to_msg()))
 

@@ -89,7 +89,7 @@ class MpcNode(CascadeNode):
         now = self.get_clock().now().nanoseconds
         self._segment = MotionSegment.at_rest(now * 1e-9, pose_to_dq(message.pose))
         self._mpc.reset()
-        self._path = None
+        self._path_tick = 0   # a path that came meanwhile starts now, from here
         self._next_tick_ns = now
         self.destroy_subscription(self._seed_subscription)
         self._seed_subscription = None

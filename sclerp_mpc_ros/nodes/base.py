@@ -115,19 +115,22 @@ def _plain(value):
 
 def raise_priority(node: 'CascadeNode') -> None:
     """
-    Lower the niceness of a process whose loop runs at 1 kHz (``node.NICE``, e.g. -10).
+    Give a process whose loop has a deadline a higher scheduling priority.
 
-    Like ros2_control's real-time thread priority: on a loaded machine the scheduler then runs
-    the arm and the controller first. Without the permission (not root, no CAP_SYS_NICE) the
-    node runs at the normal priority and says so.
+    ``node.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority (the arm, which
+    clocks the 1 kHz loop: it sleeps between ticks and must wake on time), like ros2_control's
+    real-time thread; ``node.NICE`` < 0 lowers the niceness (controller, MPC). Without the
+    permission (not root, no CAP_SYS_NICE) the node runs at the normal priority and says so.
     """
+    realtime = getattr(node, 'REALTIME_PRIORITY', 0)
     nice = getattr(node, 'NICE', 0)
-    if nice == 0:
-        return
     try:
-        os.setpriority(os.PRIO_PROCESS, 0, nice)
-    except OSError as error:
-        node.get_logger().warning(f'cannot raise the process priority (nice {nice}): {error}')
+        if realtime > 0:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
+        elif nice != 0:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except (OSError, AttributeError) as error:
+        node.get_logger().warning(f'cannot raise the process priority: {error}')
 
 
 EXECUTOR_VARIABLE = 'SCLERP_MPC_EXECUTOR'

@@ -33,8 +33,8 @@ STATUS_PERIOD = 0.1
 class FakePandaNode(CascadeNode):
     """Integrates joint velocity commands and publishes the joint states."""
 
-    NICE = -10
-    """Niceness of the process: its loop runs at 1 kHz (nodes.base.raise_priority)."""
+    REALTIME_PRIORITY = 10
+    """SCHED_FIFO priority: the arm clocks the 1 kHz loop (nodes.base.raise_priority)."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('fake_panda', **kwargs)

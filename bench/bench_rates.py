@@ -63,8 +63,9 @@ def run(report: list[str]) -> None:
                'From the bag of one `sclerp-mpc demo` run per executor of the node processes; '
                'three runs with the EventsExecutor (the default) show the run-to-run spread; '
                'rate = messages / recording time (receive times, the first second of each '
-               'topic left out), deviation from nominal, receive-period percentiles. The arm, '
-               'controller and MPC processes run at nice -10 (nodes/base.raise_priority).', '',
+               'topic left out), deviation from nominal, receive-period percentiles (at the '
+               'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO, the '
+               'controller and MPC processes at nice -10 (nodes/base.raise_priority).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']
     in_process = []

@@ -9,9 +9,12 @@ subprocess gets this environment through :func:`ros_env` / the ``ros_popen`` fix
 from __future__ import annotations
 
 import os
+import queue
+import re
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
@@ -107,3 +110,34 @@ class ContextNode:
             self._thread.join(timeout=5)
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
+
+
+def read_lines(process) -> 'queue.Queue':
+    """Collect the text lines of ``process.stdout`` in a queue (None after the last one)."""
+    lines: queue.Queue = queue.Queue()
+
+    def read():
+        for line in process.stdout:
+            lines.put(line.rstrip('\n'))
+        lines.put(None)
+    threading.Thread(target=read, daemon=True).start()
+    return lines
+
+
+def wait_for_line(lines: 'queue.Queue', seen: list, pattern: str, timeout: float = 15.0) -> str:
+    """Return the first line (seen, or arriving within ``timeout``) matching the regex."""
+    for line in seen:
+        if re.search(pattern, line):
+            return line
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
+        except queue.Empty:
+            break
+        if line is None:
+            break
+        seen.append(line)
+        if re.search(pattern, line):
+            return line
+    pytest.fail(f'no line matching {pattern!r} in {timeout} s; output: {seen}')

@@ -13,10 +13,9 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 
-from conftest import ContextNode
+from conftest import ContextNode, read_lines, wait_for_line
 import pytest
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.tools import bringup
@@ -48,33 +47,7 @@ def _child(code: str) -> list[str]:
 def _harness(ros_popen, commands: dict, grace: float = 0.5):
     process = ros_popen([sys.executable, '-c', HARNESS, json.dumps(commands), str(grace)],
                         stdout=subprocess.PIPE, text=True)
-    lines: queue.Queue = queue.Queue()
-
-    def read():
-        for line in process.stdout:
-            lines.put(line.rstrip('\n'))
-        lines.put(None)
-    threading.Thread(target=read, daemon=True).start()
-    return process, lines
-
-
-def _until(lines: queue.Queue, seen: list[str], pattern: str, timeout: float = 15.0) -> str:
-    """Return the first line (seen, or arriving within ``timeout``) matching ``pattern``."""
-    for line in seen:
-        if re.search(pattern, line):
-            return line
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
-        except queue.Empty:
-            break
-        if line is None:
-            break
-        seen.append(line)
-        if re.search(pattern, line):
-            return line
-    pytest.fail(f'no line matching {pattern!r} in {timeout} s; output: {seen}')
+    return process, read_lines(process)
 
 
 def _rest(process, lines: queue.Queue, seen: list[str]) -> int:
@@ -89,12 +62,12 @@ def test_sigint_is_forwarded_death_reported_stubborn_terminated(ros_popen):
                 'crash': _child(CRASH)}
     process, lines = _harness(ros_popen, commands)
     seen: list[str] = []
-    _until(lines, seen, r'^\[crash\] bad parameter$')
-    report = _until(lines, seen, r'^\[bringup\] crash exited with code 3')
+    wait_for_line(lines, seen, r'^\[crash\] bad parameter$')
+    report = wait_for_line(lines, seen, r'^\[bringup\] crash exited with code 3')
     assert 'still running' in report and 'polite' in report and 'stubborn' in report
     # the others keep running: both print 'ready' and are still alive
-    _until(lines, seen, r'^\[polite\] ready$')
-    _until(lines, seen, r'^\[stubborn\] ready$')
+    wait_for_line(lines, seen, r'^\[polite\] ready$')
+    wait_for_line(lines, seen, r'^\[stubborn\] ready$')
     time.sleep(0.2)
     assert process.poll() is None
     process.send_signal(signal.SIGINT)
@@ -110,7 +83,7 @@ def test_sigint_is_forwarded_death_reported_stubborn_terminated(ros_popen):
 def test_clean_stop_by_sigterm_exits_143(ros_popen):
     process, lines = _harness(ros_popen, {'polite': _child(POLITE)}, grace=5.0)
     seen: list[str] = []
-    _until(lines, seen, r'^\[polite\] ready$')
+    wait_for_line(lines, seen, r'^\[polite\] ready$')
     process.send_signal(signal.SIGTERM)
     assert _rest(process, lines, seen) == 128 + signal.SIGTERM
     assert '[polite] polite got SIGINT' in seen, 'SIGTERM is forwarded as SIGINT first'
@@ -120,9 +93,9 @@ def test_clean_stop_by_sigterm_exits_143(ros_popen):
 def test_children_die_with_a_killed_supervisor(ros_popen):
     process, lines = _harness(ros_popen, {'stubborn': _child(STUBBORN)})
     seen: list[str] = []
-    line = _until(lines, seen, r'^\[bringup\] started stubborn \(pid \d+\)')
+    line = wait_for_line(lines, seen, r'^\[bringup\] started stubborn \(pid \d+\)')
     pid = int(re.search(r'pid (\d+)', line).group(1))
-    _until(lines, seen, r'^\[stubborn\] ready$')
+    wait_for_line(lines, seen, r'^\[stubborn\] ready$')
     process.kill()
     process.wait(timeout=10)
     deadline = time.monotonic() + 5.0

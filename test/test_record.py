@@ -8,12 +8,12 @@ SIGTERM or SIGKILL and the bag is read back with rosbags.
 from __future__ import annotations
 
 import queue
+import re
 import signal
 import subprocess
-import threading
 import time
 
-from conftest import ContextNode, python_module
+from conftest import ContextNode, python_module, read_lines, wait_for_line
 import numpy as np
 import pytest
 from sclerp_mpc_ros.nodes import topics
@@ -69,32 +69,6 @@ def publisher():
     source.close()
 
 
-def _lines(process) -> queue.Queue:
-    lines: queue.Queue = queue.Queue()
-
-    def read():
-        for line in process.stdout:
-            lines.put(line.rstrip('\n'))
-        lines.put(None)
-    threading.Thread(target=read, daemon=True).start()
-    return lines
-
-
-def _wait_for(lines: queue.Queue, text: str, timeout: float, seen: list[str]) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
-        except queue.Empty:
-            break
-        if line is None:
-            break
-        seen.append(line)
-        if text in line:
-            return
-    pytest.fail(f'no line with {text!r} within {timeout} s; output: {seen}')
-
-
 def _drain(lines: queue.Queue, seen: list[str]) -> None:
     while (line := lines.get(timeout=5)) is not None:
         seen.append(line)
@@ -106,8 +80,8 @@ def _start_recording(ros_popen, publisher, path, *options):
                                       topics.JOINT_STATES, topics.PATH,
                                       '--flush-period', '0.25', *options),
                         stdout=subprocess.PIPE, text=True)
-    lines, seen = _lines(process), []
-    _wait_for(lines, f'first message on {topics.JOINT_STATES}', 20.0, seen)
+    lines, seen = read_lines(process), []
+    wait_for_line(lines, seen, re.escape(f'first message on {topics.JOINT_STATES}'), 20.0)
     return process, lines, seen, publisher.sequence() + 1
 
 
@@ -127,7 +101,7 @@ def test_stop_by_signal_closes_a_complete_bag(tmp_path, ros_popen, publisher, st
     last = publisher.sequence()
     process.send_signal(stop)
     assert process.wait(timeout=15) == 0
-    _wait_for(lines, f'stopped by {signal.Signals(stop).name}', 5.0, seen)
+    wait_for_line(lines, seen, re.escape(f'stopped by {signal.Signals(stop).name}'), 5.0)
 
     metadata = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert metadata['version'] == 9

@@ -209,40 +209,30 @@ def command_record(args) -> int:
 
 def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
     """Subscribe and spin until stopped; True if ROS failed."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
-        node = rclpy.create_node('sclerp_recorder', context=context,
-                                 start_parameter_services=False)
-        clock = node.get_clock()
-        put = thread.inbox.put
-        for index, (topic, msgtype, qos) in enumerate(selected):
-            def callback(data, index=index, now=clock.now, put=put):
-                put((index, now().nanoseconds, data))
-            node.create_subscription(message_class(msgtype), topic, callback,
-                                     subscriber_qos(qos), raw=True)
-        executor = _executor(context)
-        executor.add_node(node)
-        print(f'recording {len(selected)} topics to {args.dir} '
-              f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
-              flush=True)
-        deadline = (time.monotonic() + args.duration) if args.duration else None
-        while stop.signal is None and thread.is_alive():
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            executor.spin_once(timeout_sec=0.05)
-        return thread.error is not None or not thread.is_alive()
+        with tool_node('sclerp_recorder') as node:
+            clock = node.get_clock()
+            put = thread.inbox.put
+            for index, (topic, msgtype, qos) in enumerate(selected):
+                def callback(data, index=index, now=clock.now, put=put):
+                    put((index, now().nanoseconds, data))
+                node.create_subscription(message_class(msgtype), topic, callback,
+                                         subscriber_qos(qos), raw=True)
+            executor = _executor(node.context)
+            executor.add_node(node)
+            print(f'recording {len(selected)} topics to {args.dir} '
+                  f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
+                  flush=True)
+            deadline = (time.monotonic() + args.duration) if args.duration else None
+            while stop.signal is None and thread.is_alive():
+                if deadline is not None and time.monotonic() >= deadline:
+                    break
+                executor.spin_once(timeout_sec=0.05)
+            return thread.error is not None or not thread.is_alive()
     except Exception as error:  # noqa: BLE001 - reported, the bag is still closed
         print(f'error: {error!r}', file=sys.stderr)
         return True
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 def _executor(context):

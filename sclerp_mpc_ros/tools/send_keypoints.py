@@ -113,94 +113,84 @@ def command_send_keypoints(args) -> int:
         print(f'warning: durations of keypoints {timed} are not sent (PoseArray has none); '
               'the planner times topic requests with its nominal speeds', file=sys.stderr)
 
-    import rclpy
-    from rclpy.context import Context
     from rclpy.duration import Duration
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
 
     from sclerp_mpc_ros.nodes import topics
+    from sclerp_mpc_ros.tools.ros_node import tool_node
     deadline = time.monotonic() + args.timeout
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
     try:
-        node = rclpy.create_node('sclerp_send_keypoints', context=context,
-                                 start_parameter_services=False)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        from geometry_msgs.msg import PoseArray, PoseStamped
-        publisher = node.create_publisher(PoseArray, topics.KEYPOINTS, topics.EVENT_QOS)
-        monitor = GoalMonitor(keypoints.keypoints[-1].pose)
-        reached, sent_ns = [], []
-        sample_period = values['keypoint_planner']['sample_period']
-        if args.wait:
-            def on_pose(message):
-                p, q = message.pose.position, message.pose.orientation
-                if monitor.update((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), time.monotonic()):
-                    reached.append(True)
+        with tool_node('sclerp_send_keypoints') as node:
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+            from geometry_msgs.msg import PoseArray, PoseStamped
+            publisher = node.create_publisher(PoseArray, topics.KEYPOINTS, topics.EVENT_QOS)
+            monitor = GoalMonitor(keypoints.keypoints[-1].pose)
+            reached, sent_ns = [], []
+            sample_period = values['keypoint_planner']['sample_period']
+            if args.wait:
+                def on_pose(message):
+                    p, q = message.pose.position, message.pose.orientation
+                    if monitor.update((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), time.monotonic()):
+                        reached.append(True)
 
-            def on_path(message):
-                stamp = message.header.stamp.sec * 10**9 + message.header.stamp.nanosec
-                if sent_ns and (stamp >= sent_ns[0] or stamp == 0):
-                    if monitor.active_from is None:
-                        monitor.active_from = (time.monotonic() + sample_period
-                                               * max(0, len(message.poses) - 1))
-                        print(f'path of {len(message.poses)} samples received', flush=True)
-            node.create_subscription(PoseStamped, topics.EE_POSE, on_pose, topics.CONTROL_QOS)
-            node.create_subscription(PoseArray, topics.PATH, on_path, topics.LATCHED_QOS)
+                def on_path(message):
+                    stamp = message.header.stamp.sec * 10**9 + message.header.stamp.nanosec
+                    if sent_ns and (stamp >= sent_ns[0] or stamp == 0):
+                        if monitor.active_from is None:
+                            monitor.active_from = (time.monotonic() + sample_period
+                                                   * max(0, len(message.poses) - 1))
+                            print(f'path of {len(message.poses)} samples received', flush=True)
+                node.create_subscription(PoseStamped, topics.EE_POSE, on_pose, topics.CONTROL_QOS)
+                node.create_subscription(PoseArray, topics.PATH, on_path, topics.LATCHED_QOS)
 
-        # The planner plans from the MPC's desired pose: wait until the cascade is up.
-        ready = []
-        readiness = node.create_subscription(PoseStamped, topics.DESIRED_POSE,
-                                             lambda _: ready.append(True), topics.CONTROL_QOS)
-        while publisher.get_subscription_count() < args.min_subscribers or not ready:
-            if time.monotonic() >= deadline:
-                missing = (f'no subscriber on {topics.KEYPOINTS} (is the keypoint_planner '
-                           'running, same ROS_DOMAIN_ID?)'
-                           if publisher.get_subscription_count() < args.min_subscribers else
-                           f'no {topics.DESIRED_POSE} (is the mpc running and seeded?)')
-                print(f'error: {missing} within {args.timeout:g} s', file=sys.stderr)
-                return EXIT_FAILED
-            executor.spin_once(timeout_sec=0.05)
-        node.destroy_subscription(readiness)
-        # Other subscribers (a recorder) are discovered at about the same time: give them
-        # a moment, so that the request is in the bag too.
-        settle = min(time.monotonic() + MATCH_SETTLE_S, deadline)
-        while time.monotonic() < settle:
-            executor.spin_once(timeout_sec=0.05)
-        now = node.get_clock().now()
-        message = keypoint_message(keypoints, now.to_msg())
-        sent_ns.append(now.nanoseconds)
-        publisher.publish(message)
-        remaining = max(0.1, deadline - time.monotonic())
-        acked = publisher.wait_for_all_acked(Duration(seconds=min(remaining, 5.0)))
-        print(f'sent {len(message.poses)} keypoints in {message.header.frame_id} on '
-              f'{topics.KEYPOINTS}' + ('' if acked else ' (not acknowledged yet)'),
-              flush=True)
-        if not args.wait:
+            # The planner plans from the MPC's desired pose: wait until the cascade is up.
+            ready = []
+            readiness = node.create_subscription(PoseStamped, topics.DESIRED_POSE,
+                                                 lambda _: ready.append(True), topics.CONTROL_QOS)
+            while publisher.get_subscription_count() < args.min_subscribers or not ready:
+                if time.monotonic() >= deadline:
+                    missing = (f'no subscriber on {topics.KEYPOINTS} (is the keypoint_planner '
+                               'running, same ROS_DOMAIN_ID?)'
+                               if publisher.get_subscription_count() < args.min_subscribers else
+                               f'no {topics.DESIRED_POSE} (is the mpc running and seeded?)')
+                    print(f'error: {missing} within {args.timeout:g} s', file=sys.stderr)
+                    return EXIT_FAILED
+                executor.spin_once(timeout_sec=0.05)
+            node.destroy_subscription(readiness)
+            # Other subscribers (a recorder) are discovered at about the same time: give them
+            # a moment, so that the request is in the bag too.
+            settle = min(time.monotonic() + MATCH_SETTLE_S, deadline)
+            while time.monotonic() < settle:
+                executor.spin_once(timeout_sec=0.05)
+            now = node.get_clock().now()
+            message = keypoint_message(keypoints, now.to_msg())
+            sent_ns.append(now.nanoseconds)
+            publisher.publish(message)
+            remaining = max(0.1, deadline - time.monotonic())
+            acked = publisher.wait_for_all_acked(Duration(seconds=min(remaining, 5.0)))
+            print(f'sent {len(message.poses)} keypoints in {message.header.frame_id} on '
+                  f'{topics.KEYPOINTS}' + ('' if acked else ' (not acknowledged yet)'),
+                  flush=True)
+            if not args.wait:
+                return EXIT_OK
+            while not reached:
+                if time.monotonic() >= deadline:
+                    position_error, angle = monitor.last_error
+                    seen = (f'last error {position_error * 1e3:.3f} mm, {angle:.4f} rad'
+                            if monitor.samples else
+                            f'no new {topics.PATH}: request rejected? see the planner log'
+                            if monitor.active_from is None else f'no message on {topics.EE_POSE}')
+                    print(f'error: goal not reached within {args.timeout:g} s ({seen})',
+                          file=sys.stderr)
+                    return EXIT_FAILED
+                executor.spin_once(timeout_sec=0.05)
+            position_error, angle = monitor.last_error
+            print(f'reached: {position_error * 1e3:.3f} mm, {angle:.2e} rad from the last '
+                  'keypoint', flush=True)
             return EXIT_OK
-        while not reached:
-            if time.monotonic() >= deadline:
-                position_error, angle = monitor.last_error
-                seen = (f'last error {position_error * 1e3:.3f} mm, {angle:.4f} rad'
-                        if monitor.samples else
-                        f'no new {topics.PATH}: request rejected? see the planner log'
-                        if monitor.active_from is None else f'no message on {topics.EE_POSE}')
-                print(f'error: goal not reached within {args.timeout:g} s ({seen})',
-                      file=sys.stderr)
-                return EXIT_FAILED
-            executor.spin_once(timeout_sec=0.05)
-        position_error, angle = monitor.last_error
-        print(f'reached: {position_error * 1e3:.3f} mm, {angle:.2e} rad from the last '
-              'keypoint', flush=True)
-        return EXIT_OK
     except KeyboardInterrupt:
         return 130
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 def _positive(text: str) -> float:

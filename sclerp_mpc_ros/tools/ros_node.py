@@ -1,0 +1,29 @@
+"""The rclpy node of a command-line tool: a private Context, set up and torn down once."""
+from __future__ import annotations
+
+from contextlib import contextmanager
+import os
+
+
+@contextmanager
+def tool_node(name: str):
+    """
+    Yield a node named ``name`` in a Context of its own; destroy it and shut down after.
+
+    DDS stays on this machine unless the user set a discovery range. rclpy installs no signal
+    handlers: the tool handles SIGINT/SIGTERM itself (to close a bag, to return an exit code).
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = rclpy.create_node(name, context=context, start_parameter_services=False)
+        yield node
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

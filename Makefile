@@ -22,7 +22,10 @@ setup: $(STAMP)
 $(STAMP): requirements/requirements.txt requirements/constraints.txt setup.py setup.cfg package.xml
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements/requirements.txt -c requirements/constraints.txt 2>&1 | $(PIP_FILTER)
-	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e . 2>&1 | $(PIP_FILTER)
+	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e . 2>&1 | $(PIP_FILTER)
+	# --use-pep517: the venv's bundled pip (23.x) would otherwise fall back to `setup.py
+	# develop`, which honours setup.cfg's colcon script_dir and leaves .venv/bin empty.
+	for exe in $(EXES); do test -x $(VENV)/bin/$$exe || { echo "$(VENV)/bin/$$exe was not installed" >&2; exit 1; }; done
 	mkdir -p $(VENV)/lib/sclerp_mpc_ros
 	# An ament-like prefix in the venv: lib/<pkg>/<exe> and share/<pkg> as colcon lays them out.
 	for exe in $(EXES); do ln -sf ../../bin/$$exe $(VENV)/lib/sclerp_mpc_ros/$$exe; done

@@ -9,6 +9,23 @@ keypoint_planner:
     sample_period: 0.009  # path sample period [s], equal to mpc.period
     nominal_linear_speed: 0.5  # TCP speed [m/s] that times a keypoint segment without a duration
     nominal_angular_speed: 1.0  # rotation speed [rad/s] that times a segment without a duration
+    blend_position: 0.005  # corner blend tolerance [m]: the TCP passes a keypoint within it (0 with blend_angle 0: stop exactly at each keypoint)
+    blend_angle: 0.02  # corner blend tolerance [rad]
+    timing: nominal  # segments without a duration: nominal speeds (slowed where the limits need it) or fastest (time-optimal)
+    infeasible_durations: stretch  # a duration the joint/Cartesian limits cannot meet: stretch (warning) or refuse
+    screw_choice: feasible  # short screw infeasible, long one feasible: feasible takes the long one (warning), short refuses
+    velocity_margin: 0.95  # fraction of the shaped joint and Cartesian velocity limits the timing uses
+    acceleration_margin: 0.85  # fraction of the shaped joint and Cartesian acceleration limits the timing uses
+    joint_margin: 0.03  # distance the planned joint path keeps from every joint limit [rad]
+    # copies of the mpc's bounds and of the controller's redundancy parameters: must be equal
+    twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
+    acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]
+    jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]
+    tcp_frame: panda_hand_tcp
+    null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
+    joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
+    posture_weight: 0.1  # weight of the pull toward rest_posture
+    rest_posture: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # rest posture of the null-space pull [rad]
 
 mpc:
   ros__parameters:
@@ -32,6 +49,10 @@ kinematic_controller:
     gain: 50.0  # K of eq:inner_control_law [1/s]
     tcp_frame: panda_hand_tcp  # controlled frame of the URDF
     feedforward: true  # add the desired twist as feed-forward
+    null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
+    joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
+    posture_weight: 0.1  # weight of the pull toward rest_posture
+    rest_posture: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # rest posture of the null-space pull [rad]
 
 fake_panda:
   ros__parameters:

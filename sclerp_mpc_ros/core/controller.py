@@ -31,6 +31,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.dual_quaternion import hamilton_minus, hamilton_plus
 from sclerp_mpc_ros.core.joint_limits import JointLimits, JointVelocityShaper, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.redundancy import NullSpaceTerm, RedundancyConfig
 
 TASK_RANK = 6
 """Rank of the error Jacobian away from singularities (unit dual quaternions form a 6-manifold)."""
@@ -93,6 +94,8 @@ class ControllerConfig:
     singularity_halt : float
         ``sigma_halt`` [1/rad], ``0 <= sigma_halt < sigma_slow``: a motion that decreases
         ``sigma_6`` is stopped (shaped ramp to zero) at or below it.
+    redundancy : RedundancyConfig
+        Null-space joint-limit avoidance and posture pull (:mod:`redundancy`).
 
     """
 
@@ -107,6 +110,7 @@ class ControllerConfig:
     feedback_deceleration_fraction: float = 0.8
     singularity_slowdown: float = 0.05
     singularity_halt: float = 0.03
+    redundancy: RedundancyConfig = field(default_factory=RedundancyConfig)
 
     def __post_init__(self) -> None:
         for name in ('period', 'gain', 'damping', 'singular_value_threshold',
@@ -126,6 +130,8 @@ class ControllerConfig:
             raise ValueError(f'feedforward must be a bool, got {self.feedforward!r}')
         if not isinstance(self.joint_limits, JointLimits):
             raise ValueError(f'joint_limits must be a JointLimits, got {self.joint_limits!r}')
+        if not isinstance(self.redundancy, RedundancyConfig):
+            raise ValueError(f'redundancy must be a RedundancyConfig, got {self.redundancy!r}')
 
 
 @dataclass
@@ -267,6 +273,7 @@ class KinematicController:
         self._sigma_slow = float(config.singularity_slowdown)
         self._sigma_halt = float(config.singularity_halt)
         self._h_plus = np.zeros((8, 8))
+        self._null_space = NullSpaceTerm(config.redundancy)
 
     @property
     def config(self) -> ControllerConfig:
@@ -403,8 +410,15 @@ class KinematicController:
         speed = np.sqrt(a * (2.0 * d - self._linear_distance[far]))
         return float(min(1.0, np.min(speed / (self._gain * d))))
 
-    def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
-        """eq:inner_control_law on validated inputs."""
+    def _resolve(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray, feedforward: bool):
+        """
+        Apply the damped inverse of ``J_e`` to the error and the feed-forward (validated).
+
+        Returns ``(x, error, sigma_6, Δq_e, q̇_ff, n)``: the measured pose, ``vec8(e)``, the
+        smallest task singular value, the joint displacement ``-J_e^+ e`` that removes the
+        error, the feed-forward joint velocity ``-J_e^+ 1/2 vec8(x_d* ξ_d x)`` and the unit
+        null vector ``n`` of ``J_e``.
+        """
         x, jacobian = self._kinematics._pose_jacobian(q)
         if x[:4] @ x_d[:4] < 0.0:
             # x ~ -x: take the representative next to x_d, so that e is small near the goal.
@@ -420,7 +434,7 @@ class KinematicController:
         rhs = self._rhs
         rhs[:, 0] = error
         rhs[:, 1] = 0.0
-        if self._feedforward:
+        if feedforward:
             # 1/2 vec8(x_d* xi_d x) with xi_d = omega + eps (p_dot + p_d x omega)
             xi = dq.twist_to_dq(twist, dq.translation(x_d))
             rhs[:, 1] = 0.5 * (h_plus @ (hamilton_minus(x) @ xi))
@@ -431,7 +445,38 @@ class KinematicController:
         inverse = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
         # columns: -J_e^+ e (joint displacement that removes the error) and -J_e^+ feed-forward
         solved = vt[:TASK_RANK].T @ (inverse[:, None] * (u[:, :TASK_RANK].T @ rhs))
-        displacement = -solved[:, 0]
+        return x, error, sigma_min, -solved[:, 0], -solved[:, 1], vt[TASK_RANK]
+
+    def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
+        """eq:inner_control_law on validated inputs, with the null-space term."""
+        x, error, sigma_min, displacement, feedforward, null_vector = self._resolve(
+            q, x_d, twist, self._feedforward)
         reference = self._gain * self._feedback_scale(displacement) * displacement
-        reference -= solved[:, 1]
+        reference += feedforward
+        # null space at the desired motion's own joint speed: a geometric resolution
+        reference += self._null_space.velocity(q, null_vector,
+                                               float(np.linalg.norm(feedforward)))
         return reference, x, error, sigma_min
+
+    def step_toward(self, q, x_target) -> tuple[np.ndarray, float]:
+        """
+        Joint displacement that moves the TCP onto ``x_target``, with the same redundancy.
+
+        The geometric form of the law, used along a path by the feasibility check: the
+        Gauss-Newton step ``Δq_e = -J_e^+ e`` that removes the pose error, plus the null-space
+        term of :class:`~sclerp_mpc_ros.core.redundancy.NullSpaceTerm` at the step's own
+        size, ``k_N |Δq_e| n nᵀ g(q)``. No feed-forward, no shaping, no state change.
+
+        Returns
+        -------
+        tuple
+            ``(Δq [rad] (7,), sigma_6 of J_e at q [1/rad])``.
+
+        """
+        q = _finite_vector('q', q, 7)
+        x_d = validate_unit_pose('x_target', x_target)
+        _, _, sigma_min, displacement, _, null_vector = self._resolve(q, x_d, np.zeros(6),
+                                                                      False)
+        step = displacement + self._null_space.velocity(q, null_vector,
+                                                        float(np.linalg.norm(displacement)))
+        return step, sigma_min

@@ -319,6 +319,30 @@ def _log_parts(x):
     return (0.0, 0.5 * w[0], 0.5 * w[1], 0.5 * w[2], 0.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2])
 
 
+def screw_log(x: np.ndarray, long_way: bool = False) -> np.ndarray:
+    r"""
+    :func:`log` of one screw between the two that join the same poses, a pure DQ.
+
+    ``x`` and ``-x`` are one pose, so two screw motions reach it: the short one
+    (``r_w >= 0``, angle ``θ`` in [0, π], :func:`log`) and the long one, about the same axis
+    line the other way round, ``θ' = θ - 2π`` (rotation vector ``(θ - 2π) l``, translation
+    ``V(ω')⁻¹ p`` as in :func:`log`). ``exp(screw_log(x, True)) = x`` up to sign. A pure
+    translation (``θ = 0``) has no long screw: both are the same.
+    """
+    x = shortest(np.asarray(x, dtype=float))
+    if not long_way:
+        return log(x)
+    w, theta = _rotvec_of_unit_quat(x[:4])
+    if theta < _SMALL_ANGLE:
+        return log(x)
+    w_long = w * ((theta - 2.0 * math.pi) / theta)
+    t = 2.0 * math.pi - theta
+    p = translation(x)
+    wxp = np.cross(w_long, p)
+    v = p - 0.5 * wxp + _log_c2_exact(t, math) * np.cross(w_long, wxp)
+    return 0.5 * np.concatenate(([0.0], w_long, [0.0], v))
+
+
 def _exp_a1_series(t):
     return 0.5 - t * t / 24.0 + t ** 4 / 720.0
 

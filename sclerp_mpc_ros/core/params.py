@@ -98,6 +98,40 @@ def _per_axis(linear: float, angular: float) -> list[float]:
 
 READY_POSE = [0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4]
 
+_CARTESIAN_LIMITS = (
+    ParameterSpec('twist_limit', _per_axis(1.7, 2.5),
+                  'per-axis |twist| bound [vx vy vz wx wy wz] in m/s, rad/s '
+                  '(default: Panda magnitude limit / sqrt(3))', 0.0, 10.0, 6,
+                  exclusive_minimum=True),
+    ParameterSpec('acceleration_limit', _per_axis(13.0, 25.0),
+                  'per-axis |acceleration| bound in m/s^2, rad/s^2 (magnitude / sqrt(3))',
+                  0.0, 100.0, 6, exclusive_minimum=True),
+    ParameterSpec('jerk_limit', _per_axis(6500.0, 12500.0),
+                  'per-axis |jerk| bound in m/s^3, rad/s^3 (magnitude / sqrt(3))',
+                  0.0, 1e5, 6, exclusive_minimum=True),
+)
+"""The MPC's Cartesian bounds; the planner times its paths inside the same ones."""
+
+_REDUNDANCY = (
+    ParameterSpec('null_space_gain', 1.0,
+                  'null-space joint motion per unit of the path joint motion [rad/rad] '
+                  '(joint-limit avoidance and posture pull; 0: off)', 0.0, 10.0),
+    ParameterSpec('joint_limit_band', 0.4,
+                  'distance inside each joint limit where the avoidance acts [rad]', 0.0, 2.0,
+                  exclusive_minimum=True),
+    ParameterSpec('posture_weight', 0.1, 'weight of the pull toward rest_posture', 0.0, 10.0),
+    ParameterSpec('rest_posture', READY_POSE, 'rest posture of the null-space pull [rad]',
+                  -4.0, 4.0, 7),
+)
+"""The controller's redundancy resolution; the planner's feasibility check uses the same."""
+
+SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIMITS),
+                               'kinematic_controller': ('tcp_frame',) + tuple(
+                                   spec.name for spec in _REDUNDANCY)}}
+"""Parameters the planner holds as copies of another node's: they must be equal."""
+
+_TCP_FRAME = ParameterSpec('tcp_frame', 'panda_hand_tcp', 'controlled frame of the URDF')
+
 SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
     'keypoint_planner': (
         ParameterSpec('base_frame', 'panda_link0', 'frame of keypoints, path and poses'),
@@ -109,22 +143,38 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('nominal_angular_speed', 1.0,
                       'rotation speed [rad/s] that times a segment without a duration',
                       0.0, 20.0, exclusive_minimum=True),
+        ParameterSpec('blend_position', 0.005,
+                      'corner blend tolerance [m]: the TCP passes a keypoint within it '
+                      '(0 with blend_angle 0: stop exactly at each keypoint)', 0.0, 0.1),
+        ParameterSpec('blend_angle', 0.02, 'corner blend tolerance [rad]', 0.0, 0.5),
+        ParameterSpec('timing', 'nominal',
+                      'segments without a duration: nominal speeds (slowed where the limits '
+                      'need it) or fastest (time-optimal)', choices=('nominal', 'fastest')),
+        ParameterSpec('infeasible_durations', 'stretch',
+                      'a duration the joint/Cartesian limits cannot meet: stretch (warning) '
+                      'or refuse', choices=('stretch', 'refuse')),
+        ParameterSpec('screw_choice', 'feasible',
+                      'short screw infeasible, long one feasible: feasible takes the long '
+                      'one (warning), short refuses', choices=('feasible', 'short')),
+        ParameterSpec('velocity_margin', 0.95,
+                      'fraction of the shaped joint and Cartesian velocity limits the timing '
+                      'uses', 0.0, 1.0, exclusive_minimum=True),
+        ParameterSpec('acceleration_margin', 0.85,
+                      'fraction of the shaped joint and Cartesian acceleration limits the '
+                      'timing uses', 0.0, 1.0, exclusive_minimum=True),
+        ParameterSpec('joint_margin', 0.03,
+                      'distance the planned joint path keeps from every joint limit [rad]',
+                      0.0, 0.5, exclusive_minimum=True),
+        *_CARTESIAN_LIMITS,
+        _TCP_FRAME,
+        *_REDUNDANCY,
     ),
     'mpc': (
         ParameterSpec('base_frame', 'panda_link0', 'frame of twists and poses'),
         ParameterSpec('period', 0.009, 'MPC period [s]', 1e-4, 1.0, exclusive_minimum=True),
         ParameterSpec('control_horizon', 10, 'nc, control moves', 1, 100),
         ParameterSpec('prediction_horizon', 50, 'np, predicted steps (>= nc)', 1, 500),
-        ParameterSpec('twist_limit', _per_axis(1.7, 2.5),
-                      'per-axis |twist| bound [vx vy vz wx wy wz] in m/s, rad/s '
-                      '(default: Panda magnitude limit / sqrt(3))', 0.0, 10.0, 6,
-                      exclusive_minimum=True),
-        ParameterSpec('acceleration_limit', _per_axis(13.0, 25.0),
-                      'per-axis |acceleration| bound in m/s^2, rad/s^2 (magnitude / sqrt(3))',
-                      0.0, 100.0, 6, exclusive_minimum=True),
-        ParameterSpec('jerk_limit', _per_axis(6500.0, 12500.0),
-                      'per-axis |jerk| bound in m/s^3, rad/s^3 (magnitude / sqrt(3))',
-                      0.0, 1e5, 6, exclusive_minimum=True),
+        *_CARTESIAN_LIMITS,
         ParameterSpec('twist_weight', [1.0] * 6, 'Q: weight of twist tracking (eq:cost)',
                       0.0, 1e9, 6),
         ParameterSpec('pose_weight', [1.0e4] * 6,
@@ -143,8 +193,9 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('period', 0.001, 'control period [s]', 1e-4, 0.1, exclusive_minimum=True),
         ParameterSpec('gain', 50.0, 'K of eq:inner_control_law [1/s]', 0.0, 1000.0,
                       exclusive_minimum=True),
-        ParameterSpec('tcp_frame', 'panda_hand_tcp', 'controlled frame of the URDF'),
+        _TCP_FRAME,
         ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
+        *_REDUNDANCY,
     ),
     'fake_panda': (
         ParameterSpec('period', 0.001, 'integration period [s]', 1e-4, 0.1,
@@ -188,6 +239,13 @@ def validate_cascade(values: Mapping[str, Mapping]) -> None:
             f'kinematic_controller.period {values["kinematic_controller"]["period"]}')
     if abs(values['fake_panda']['period'] - values['kinematic_controller']['period']) > 1e-12:
         raise ParameterError('fake_panda.period must equal kinematic_controller.period')
+    for node, others in SHARED.items():
+        for other, names in others.items():
+            for name in names:
+                if values[node][name] != values[other][name]:
+                    raise ParameterError(
+                        f'{node}.{name} {values[node][name]!r} must equal {other}.{name} '
+                        f'{values[other][name]!r}')
     frames = {values[node]['base_frame'] for node in ('keypoint_planner', 'mpc',
                                                       'kinematic_controller')}
     if len(frames) != 1:
@@ -259,9 +317,10 @@ def to_parameter_document(values: Mapping[str, Mapping]) -> dict:
 def planner_config(values: Mapping):
     """:class:`~sclerp_mpc_ros.core.sclerp.PlannerConfig` of the keypoint_planner values."""
     from sclerp_mpc_ros.core.sclerp import PlannerConfig
-    return PlannerConfig(sample_period=values['sample_period'],
-                         nominal_linear_speed=values['nominal_linear_speed'],
-                         nominal_angular_speed=values['nominal_angular_speed'])
+    names = ('sample_period', 'nominal_linear_speed', 'nominal_angular_speed', 'blend_position',
+             'blend_angle', 'timing', 'infeasible_durations', 'screw_choice', 'velocity_margin',
+             'acceleration_margin', 'joint_margin')
+    return PlannerConfig(**{name: values[name] for name in names})
 
 
 def mpc_config(values: Mapping):
@@ -282,8 +341,34 @@ def mpc_config(values: Mapping):
 def controller_config(values: Mapping):
     """:class:`~sclerp_mpc_ros.core.controller.ControllerConfig` of the controller values."""
     from sclerp_mpc_ros.core.controller import ControllerConfig
-    return ControllerConfig(period=values['period'], gain=values['gain'],
-                            feedforward=values['feedforward'])
+    config = ControllerConfig(period=values['period'], gain=values['gain'],
+                              feedforward=values['feedforward'],
+                              redundancy=redundancy_config(values))
+    return config
+
+
+def redundancy_config(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.redundancy.RedundancyConfig` of controller-like values."""
+    from sclerp_mpc_ros.core.redundancy import RedundancyConfig
+    return RedundancyConfig(gain=values['null_space_gain'], limit_band=values['joint_limit_band'],
+                            posture_weight=values['posture_weight'],
+                            rest_posture=tuple(values['rest_posture']))
+
+
+def planning_configs(values: Mapping):
+    """
+    ``(PlannerConfig, ControllerConfig, MpcConfig)`` of the keypoint_planner values.
+
+    The planner checks paths with the controller's redundancy and times them inside the
+    MPC's bounds; it holds copies of those parameters (:data:`SHARED`).
+    """
+    from sclerp_mpc_ros.core.controller import ControllerConfig
+    from sclerp_mpc_ros.core.mpc import MpcConfig
+    return (planner_config(values), ControllerConfig(redundancy=redundancy_config(values)),
+            MpcConfig(period=values['sample_period'],
+                      twist_limit=np.array(values['twist_limit']),
+                      acceleration_limit=np.array(values['acceleration_limit']),
+                      jerk_limit=np.array(values['jerk_limit'])))
 
 
 def fake_arm_config(values: Mapping):

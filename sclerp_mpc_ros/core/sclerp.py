@@ -27,6 +27,11 @@ ZERO_LENGTH_ANGLE = 1e-9
 """... and turning less than this [rad] are dropped."""
 
 
+TIMINGS = ('nominal', 'fastest')
+DURATION_CHOICES = ('stretch', 'refuse')
+SCREW_CHOICES = ('feasible', 'short')
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """
@@ -40,18 +45,55 @@ class PlannerConfig:
         TCP speed [m/s] that sets the duration of a segment without one.
     nominal_angular_speed
         Rotation speed [rad/s] that sets the duration of a segment without one.
+    blend_position, blend_angle
+        Blend tolerance at a corner [m], [rad]: the TCP passes the keypoint within it; both
+        zero: stop exactly at each keypoint.
+    timing
+        ``nominal``: segments without a duration at the nominal speeds (slowed where the
+        limits need it); ``fastest``: time-optimal.
+    infeasible_durations
+        ``stretch`` a requested duration the limits cannot meet (with a warning), or
+        ``refuse`` the request.
+    screw_choice
+        ``feasible``: where the short screw of a segment leaves the joint ranges and the long
+        one does not, take the long one (with a warning); ``short``: refuse instead.
+    velocity_margin, acceleration_margin
+        Fractions of the shaped joint velocity / acceleration limits and of the MPC's Cartesian
+        bounds the timing uses (the rest is left to the MPC's and the controller's corrections).
+    joint_margin
+        Distance [rad] the planned joint path keeps from every position limit.
 
     """
 
     sample_period: float = 0.009
     nominal_linear_speed: float = 0.5
     nominal_angular_speed: float = 1.0
+    blend_position: float = 0.005
+    blend_angle: float = 0.02
+    timing: str = 'nominal'
+    infeasible_durations: str = 'stretch'
+    screw_choice: str = 'feasible'
+    velocity_margin: float = 0.95
+    acceleration_margin: float = 0.85
+    joint_margin: float = 0.03
 
     def __post_init__(self) -> None:
-        for name in ('sample_period', 'nominal_linear_speed', 'nominal_angular_speed'):
+        for name in ('sample_period', 'nominal_linear_speed', 'nominal_angular_speed',
+                     'velocity_margin', 'acceleration_margin', 'joint_margin'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be finite and > 0, got {value!r}')
+        for name in ('velocity_margin', 'acceleration_margin'):
+            if getattr(self, name) > 1.0:
+                raise ValueError(f'{name} must be <= 1, got {getattr(self, name)!r}')
+        for name in ('blend_position', 'blend_angle'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
+        for name, choices in (('timing', TIMINGS), ('infeasible_durations', DURATION_CHOICES),
+                              ('screw_choice', SCREW_CHOICES)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f'{name} must be one of {choices}, got {getattr(self, name)!r}')
 
 
 @dataclass(frozen=True)

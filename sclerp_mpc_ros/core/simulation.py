@@ -24,7 +24,8 @@ from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANCE, RunData
 from sclerp_mpc_ros.core.metrics import run_metrics
 from sclerp_mpc_ros.core.mpc import TwistMpc
-from sclerp_mpc_ros.core.sclerp import plan_path, SampledPath
+from sclerp_mpc_ros.core.planning import plan_request
+from sclerp_mpc_ros.core.sclerp import SampledPath
 from sclerp_mpc_ros.core.workspace import check_reachable
 
 SETTLE_HOLD = 0.2
@@ -53,6 +54,7 @@ class SimulationResult:
     control_rows: np.ndarray
     metrics: dict
     controller_status_counts: dict = field(default_factory=dict)
+    plan_warnings: tuple[str, ...] = ()
 
 
 def _pose_columns(x: np.ndarray) -> np.ndarray:
@@ -63,6 +65,10 @@ def _pose_columns(x: np.ndarray) -> np.ndarray:
 def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> SimulationResult:
     """
     Run the cascade until the arm has settled on the last keypoint or ``time_limit`` [s].
+
+    The request is planned for the arm first (:func:`~sclerp_mpc_ros.core.planning.plan_request`);
+    an infeasible one raises :class:`~sclerp_mpc_ros.core.keypoints.KeypointError` before
+    anything moves.
 
     ``values`` are validated parameters (:func:`~sclerp_mpc_ros.core.params.load_parameters`).
     """
@@ -80,7 +86,8 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     substeps = round(mpc_config.period / control_period)
     controller.reset(arm.q)
     start = kinematics.fk(arm.q)
-    path = plan_path(start, keypoints.keypoints, planner_config)
+    plan = plan_request(arm.q, keypoints.keypoints, planner_config, controller, mpc_config)
+    path = plan.path
     check_reachable(path.poses)
 
     horizon = mpc_config.prediction_horizon
@@ -143,4 +150,5 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
         joint_limit_violations=sum(arm.violations.values()),
         mpc_solve_times=np.array(solve_times), controller_step_times=np.array(step_times))
     return SimulationResult(path=path, mpc_rows=np.array(mpc_rows), control_rows=control,
-                            metrics=run_metrics(data), controller_status_counts=status_counts)
+                            metrics=run_metrics(data), controller_status_counts=status_counts,
+                            plan_warnings=plan.warnings)

@@ -1,22 +1,32 @@
 """
-keypoint_planner: keypoints on /sclerp/keypoints -> ScLERP path on /sclerp/path.
+keypoint_planner: keypoints on /sclerp/keypoints -> timed ScLERP path on /sclerp/path.
 
 The path starts at the current desired pose of the MPC (/sclerp/desired_pose, 111 Hz), so
 that a request during a motion replans from where the reference is; the MPC publishes it from
-the moment it has seeded itself on the measured TCP pose. A request that fails validation
-(values, frame, reach of every path sample) is refused with a log line naming the value; the
-current motion goes on.
+the moment it has seeded itself on the measured TCP pose. Each request is planned for the arm
+(:func:`~sclerp_mpc_ros.core.planning.plan_request`): from the measured joint state
+(/joint_states) the path is followed through the arm's kinematics with the controller's
+redundancy resolution, and timed inside the joint and Cartesian limits. A request that fails
+(values, frame, reach, joint ranges, singularities, refused durations) is refused before any
+motion with an ERROR log and an ERROR status on /sclerp/planner_status naming the keypoint and
+the joint; the current motion goes on. Warnings (a stretched duration, the long screw taken)
+are logged and sent as a WARN status.
 """
 from __future__ import annotations
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
-from sclerp_mpc_ros.core.params import planner_config
-from sclerp_mpc_ros.core.sclerp import plan_path
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
+from sclerp_mpc_ros.core.params import planning_configs
+from sclerp_mpc_ros.core.planning import Plan, plan_request
 from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import fill_pose, pose_arrays, pose_to_dq
+from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
+from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
+from sensor_msgs.msg import JointState
 
 
 class KeypointPlannerNode(CascadeNode):
@@ -26,9 +36,16 @@ class KeypointPlannerNode(CascadeNode):
         super().__init__('keypoint_planner',
                          dynamic=frozenset({'nominal_linear_speed', 'nominal_angular_speed'}),
                          **kwargs)
-        self._config = planner_config(self.values)
+        self._config, controller_config, self._mpc_config = planning_configs(self.values)
+        self._controller = KinematicController(PandaKinematics(self.values['tcp_frame']),
+                                               controller_config)
         self._desired_pose: PoseStamped | None = None  # converted when a request comes
+        self._joint_state: JointState | None = None
         self._publisher = self.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
+        self._status_pub = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
+                                                 topics.EVENT_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
+                                 topics.CONTROL_QOS)
         self.create_subscription(PoseArray, topics.KEYPOINTS, self._on_keypoints,
                                  topics.EVENT_QOS)
         self.create_subscription(PoseStamped, topics.DESIRED_POSE, self._on_desired_pose,
@@ -38,14 +55,17 @@ class KeypointPlannerNode(CascadeNode):
 
     def on_parameters_changed(self) -> None:
         """Apply new nominal speeds from the next request on."""
-        self._config = planner_config(self.values)
+        self._config = planning_configs(self.values)[0]
 
     def _on_desired_pose(self, message: PoseStamped) -> None:
         self._desired_pose = message
 
-    def plan(self, message: PoseArray):
+    def _on_joint_state(self, message: JointState) -> None:
+        self._joint_state = message   # converted when a request comes
+
+    def plan(self, message: PoseArray) -> Plan:
         """
-        Validate a request and plan it; returns the path or raises KeypointError.
+        Validate a request and plan it for the arm; returns the plan or raises KeypointError.
 
         Durations cannot travel in a PoseArray: topic requests are timed by the nominal
         speeds.
@@ -57,6 +77,13 @@ class KeypointPlannerNode(CascadeNode):
         if self._desired_pose is None:
             raise KeypointError('no current desired pose yet (/sclerp/desired_pose): '
                                 'is the mpc running?')
+        if self._joint_state is None:
+            raise KeypointError('no joint state yet (/joint_states): is the arm running?')
+        try:
+            q0 = joint_values(self._joint_state.name, self._joint_state.position,
+                              PANDA_JOINT_NAMES)
+        except ValueError as error:
+            raise KeypointError(f'joint state unusable: {error}') from None
         start = pose_to_dq(self._desired_pose.pose)
         keypoints = []
         for index, pose in enumerate(message.poses):
@@ -65,21 +92,26 @@ class KeypointPlannerNode(CascadeNode):
             if warning:
                 self.get_logger().warning(warning)
             keypoints.append(keypoint)
-        path = plan_path(start, keypoints, self._config)
+        plan = plan_request(q0, keypoints, self._config, self._controller, self._mpc_config,
+                            start=start)
         try:
-            check_reachable(path.poses)
+            check_reachable(plan.path.poses)
         except UnreachableError as error:
             raise KeypointError(str(error)) from None
-        return path
+        return plan
 
     def _on_keypoints(self, message: PoseArray) -> None:
         self.requests += 1
         try:
-            path = self.plan(message)
+            plan = self.plan(message)
         except KeypointError as error:
             self.rejections += 1
             self.get_logger().error(f'keypoints refused, current motion unchanged: {error}')
+            self._publish_status(ERROR, 'REFUSED', str(error))
             return
+        for warning in plan.warnings:
+            self.get_logger().warning(warning)
+        path = plan.path
         out = PoseArray()
         out.header.stamp = self.get_clock().now().to_msg()
         out.header.frame_id = self.values['base_frame']
@@ -88,6 +120,14 @@ class KeypointPlannerNode(CascadeNode):
         self.get_logger().info(
             f'path of {len(message.poses)} keypoints: {len(path.times)} samples, '
             f'{path.duration:.3f} s')
+        self._publish_status(WARN if plan.warnings else OK, 'PLANNED',
+                             '; '.join(plan.warnings), duration=f'{path.duration:.3f}')
+
+    def _publish_status(self, level: bytes, code: str, detail: str, **values) -> None:
+        self._status_pub.publish(status_array(
+            'keypoint_planner', level, code, {'detail': detail, 'requests': self.requests,
+                                              'rejections': self.rejections, **values},
+            self.get_clock().now().to_msg()))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -14,6 +14,7 @@ REFERENCE_TWIST = '/sclerp/reference_twist'
 DESIRED_POSE = '/sclerp/desired_pose'
 DESIRED_TRAJECTORY = '/sclerp/desired_trajectory'
 MPC_STATUS = '/sclerp/mpc_status'
+PLANNER_STATUS = '/sclerp/planner_status'
 EE_POSE = '/sclerp/ee_pose'
 JOINT_VELOCITY_COMMAND = '/joint_velocity_command'
 JOINT_STATES = '/joint_states'
@@ -43,6 +44,7 @@ TOPIC_TYPES = {
     DESIRED_POSE: ('geometry_msgs/msg/PoseStamped', CONTROL_QOS),
     DESIRED_TRAJECTORY: ('trajectory_msgs/msg/MultiDOFJointTrajectory', CONTROL_QOS),
     MPC_STATUS: ('diagnostic_msgs/msg/DiagnosticArray', EVENT_QOS),
+    PLANNER_STATUS: ('diagnostic_msgs/msg/DiagnosticArray', EVENT_QOS),
     EE_POSE: ('geometry_msgs/msg/PoseStamped', CONTROL_QOS),
     JOINT_VELOCITY_COMMAND: ('sensor_msgs/msg/JointState', CONTROL_QOS),
     JOINT_STATES: ('sensor_msgs/msg/JointState', CONTROL_QOS),

@@ -52,8 +52,10 @@ def command_simulate(args) -> int:
     from sclerp_mpc_ros.core.workspace import UnreachableError
     try:
         result = simulate(keypoints, values, args.time_limit)
-    except UnreachableError as error:
+    except (KeypointError, UnreachableError) as error:
         raise BadInput(str(error)) from None
+    for warning in result.plan_warnings:
+        print(f'warning: {warning}', file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
     outputs.write_yaml(out / 'params.yaml', parameters.to_parameter_document(values))
     outputs.write_csv(out / 'mpc.csv', MPC_COLUMNS, result.mpc_rows)
@@ -101,17 +103,26 @@ def _start_pose(text: str) -> np.ndarray:
 
 
 def command_plan(args) -> int:
-    """``plan KEYPOINTS.yaml --start ...``: the sampled ScLERP path as CSV."""
-    from sclerp_mpc_ros.core.sclerp import plan_path
+    """
+    ``plan KEYPOINTS.yaml [--start ...]``: the path planned for the arm, as CSV.
+
+    The arm starts at the fake arm's initial joint positions; with ``--start`` it first
+    follows the screw to that pose with the controller's redundancy resolution. An
+    infeasible request exits with status 2 and names the keypoint and the joint.
+    """
+    from sclerp_mpc_ros.core.planning import plan_for_cascade
     values, keypoints = _load(args)
-    start = _start_pose(args.start)
+    start = _start_pose(args.start) if args.start is not None else None
     from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
-    path = plan_path(start, keypoints.keypoints,
-                     parameters.planner_config(values['keypoint_planner']))
     try:
-        check_reachable(path.poses)
-    except UnreachableError as error:
+        plan = plan_for_cascade(values, keypoints.keypoints,
+                                values['fake_panda']['initial_positions'], start)
+        check_reachable(plan.path.poses)
+    except (KeypointError, UnreachableError) as error:
         raise BadInput(str(error)) from None
+    for warning in plan.warnings:
+        print(f'warning: {warning}', file=sys.stderr)
+    path = plan.path
     position, quaternion = dq.to_position_quaternion_xyzw(path.poses)
     rows = np.column_stack((path.times, position, quaternion, path.twists))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -136,7 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     plan = sub.add_parser('plan', help='write the sampled ScLERP path')
     plan.add_argument('keypoints', help='keypoint YAML file')
-    plan.add_argument('--start', required=True, help='start pose X,Y,Z,QX,QY,QZ,QW')
+    plan.add_argument('--start', help='start pose X,Y,Z,QX,QY,QZ,QW (default: the TCP at '
+                      'fake_panda.initial_positions)')
     plan.add_argument('--params', action='append', help='parameter YAML (repeatable)')
     plan.add_argument('--out', required=True, help='path CSV to write')
     plan.set_defaults(run=command_plan)

@@ -1,0 +1,198 @@
+"""
+A keypoint request, planned for the arm: geometry, joint feasibility, timing, samples.
+
+1. :func:`~sclerp_mpc_ros.core.screw_path.build_path`: ScLERP screws through the keypoints,
+   blended at the corners, stops and dwells;
+2. :func:`~sclerp_mpc_ros.core.feasibility.joint_path` from the measured joint state with the
+   controller's redundancy resolution, and the range / singularity check. Where the short
+   screw of a segment is infeasible, the long one (the same keypoints, the other way round)
+   is tried, and taken when ``screw_choice`` is ``feasible``;
+3. :func:`~sclerp_mpc_ros.core.timing.time_path`: the time-optimal timing under the joint
+   and Cartesian limits, below each segment's ceiling (requested duration or nominal speeds);
+   a requested duration the limits cannot meet is stretched with a warning, or refused when
+   ``infeasible_durations`` is ``refuse``;
+4. the samples every MPC period: :class:`~sclerp_mpc_ros.core.sclerp.SampledPath`.
+Every refusal raises a :class:`~sclerp_mpc_ros.core.keypoints.KeypointError` before anything
+moves.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sclerp_mpc_ros.core.controller import KinematicController
+from sclerp_mpc_ros.core.feasibility import check_joint_path, InfeasiblePathError
+from sclerp_mpc_ros.core.feasibility import joint_path, JointPath
+from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
+from sclerp_mpc_ros.core.mpc import MpcConfig
+from sclerp_mpc_ros.core.sclerp import path_from_poses, PlannerConfig, SampledPath
+from sclerp_mpc_ros.core.screw_path import build_path, GeometricPath, PathSettings
+from sclerp_mpc_ros.core.timing import time_path, Timing, TimingLimits
+
+SMOOTHING_PERIODS = 4
+"""Width of the moving average of the timed profile, in MPC periods (jerk-bounded start)."""
+DURATION_TOLERANCE = 0.05
+"""A segment timed more than this fraction (and two periods) over its request is stretched."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a request became: the samples for the MPC and how they were obtained."""
+
+    path: SampledPath
+    geometry: GeometricPath
+    joints: JointPath
+    timing: Timing
+    warnings: tuple[str, ...]
+    long_way: frozenset[int]
+
+
+def _settings(config: PlannerConfig) -> PathSettings:
+    return PathSettings(nominal_linear_speed=config.nominal_linear_speed,
+                        nominal_angular_speed=config.nominal_angular_speed,
+                        blend_position=config.blend_position, blend_angle=config.blend_angle,
+                        fastest=config.timing == 'fastest')
+
+
+def feasible_geometry(start: np.ndarray, q0: np.ndarray, keypoints: Sequence[Keypoint],
+                      config: PlannerConfig, controller: KinematicController
+                      ) -> tuple[GeometricPath, JointPath, list[str]]:
+    """
+    Return the geometric path and its joint path, long screws where only they are feasible.
+
+    Raises
+    ------
+    InfeasiblePathError
+        Naming the keypoint, sample and joint where neither screw is feasible (or the short
+        one is not and ``screw_choice`` is ``short``).
+
+    """
+    settings = _settings(config)
+    long_way: frozenset[int] = frozenset()
+    warnings = []
+    while True:
+        geometry = build_path(start, keypoints, settings, long_way)
+        joints = joint_path(geometry, q0, controller)
+        try:
+            check_joint_path(geometry, joints, controller, config.joint_margin)
+            return geometry, joints, warnings
+        except InfeasiblePathError as error:
+            short = error.keypoint not in long_way
+            if not short or config.screw_choice == 'short' or not _has_long_screw(
+                    geometry, error.keypoint):
+                if short and config.screw_choice == 'short':
+                    raise InfeasiblePathError(
+                        f'{error} (screw_choice is short: the long screw was not tried)',
+                        error.keypoint, error.sample, error.joint) from None
+                if not short:
+                    raise InfeasiblePathError(
+                        f'{error}; the short screw was infeasible too', error.keypoint,
+                        error.sample, error.joint) from None
+                raise
+            warnings.append(f'keypoint {error.keypoint}: the short screw is infeasible '
+                            f'({error}); taking the long screw (the same keypoints, the '
+                            f'rotation the other way round)')
+            long_way = long_way | {error.keypoint}
+
+
+def _has_long_screw(geometry: GeometricPath, keypoint: int) -> bool:
+    for segment in geometry.segments:
+        if segment.keypoint == keypoint:
+            return float(np.linalg.norm(segment.log[1:4])) > 1e-3
+    return False
+
+
+def _duration_warnings(geometry: GeometricPath, timing: Timing,
+                       keypoints: Sequence[Keypoint]) -> list[str]:
+    """Segments whose requested duration the limits stretched, with both durations."""
+    out = []
+    times = np.arange(len(timing.s)) * timing.period
+    for segment in geometry.segments:
+        requested = keypoints[segment.keypoint].duration
+        if requested is None:
+            continue
+        begin = times[np.searchsorted(timing.s, segment.s0 + 1e-12) - 1] \
+            if segment.s0 > 0.0 else 0.0
+        end = times[min(np.searchsorted(timing.s, segment.s0 + segment.length - 1e-9),
+                        len(times) - 1)]
+        timed = float(end - begin)
+        if timed > requested * (1.0 + DURATION_TOLERANCE) + 2.0 * timing.period:
+            out.append(f'keypoint {segment.keypoint}: duration {requested:.3f} s is faster '
+                       f'than the joint and Cartesian limits allow; stretched to {timed:.3f} s')
+    return out
+
+
+def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
+                 controller: KinematicController, mpc_config: MpcConfig,
+                 start: np.ndarray | None = None) -> Plan:
+    """
+    Plan a keypoint request from the measured joint state ``q0``.
+
+    Parameters
+    ----------
+    q0
+        (7,) measured joint positions [rad].
+    keypoints
+        The validated request.
+    config
+        Planner parameters (sampling, nominal speeds, blend, timing and refusal choices).
+    controller
+        The controller whose redundancy resolution and limits the arm will use.
+    mpc_config
+        The MPC whose Cartesian bounds the timing keeps.
+    start
+        (8,) start pose of the path (the MPC's desired pose); ``fk(q0)`` by default.
+
+    Raises
+    ------
+    KeypointError
+        An infeasible path (:class:`InfeasiblePathError`) or, with ``infeasible_durations:
+        refuse``, a duration the limits cannot meet.
+
+    """
+    q0 = np.asarray(q0, dtype=float)
+    if start is None:
+        start = controller.kinematics.fk(q0)
+    geometry, joints, warnings = feasible_geometry(start, q0, keypoints, config, controller)
+    cc = controller.config
+    limits = TimingLimits.of(cc.joint_limits, cc.shaper_margin, mpc_config.qp_twist_limit,
+                             mpc_config.acceleration_limit, config.velocity_margin,
+                             config.acceleration_margin)
+    timing = time_path(geometry, joints, limits, config.sample_period,
+                       SMOOTHING_PERIODS * config.sample_period)
+    stretched = _duration_warnings(geometry, timing, keypoints)
+    if stretched and config.infeasible_durations == 'refuse':
+        raise KeypointError('; '.join(stretched).replace('stretched to', 'needs at least')
+                            + ' (infeasible_durations is refuse)')
+    warnings.extend(stretched)
+    poses = geometry.pose(timing.s)
+    indices = tuple(int(min(np.searchsorted(timing.s, s_k - 1e-9), len(timing.s) - 1))
+                    for _, s_k in sorted(geometry.keypoint_s.items()))
+    path = path_from_poses(poses, config.sample_period, indices)
+    return Plan(path=path, geometry=geometry, joints=joints, timing=timing,
+                warnings=tuple(warnings),
+                long_way=frozenset(seg.keypoint for seg in geometry.segments if seg.long_way))
+
+
+def plan_for_cascade(values: dict, keypoints: Sequence[Keypoint], q0,
+                     start: np.ndarray | None = None) -> Plan:
+    """
+    :func:`plan_request` with the cascade's validated parameters (``simulate``, ``plan``).
+
+    With ``start``, the arm first follows the screw from ``fk(q0)`` to ``start`` with the
+    controller's redundancy resolution, and the request is planned from there.
+    """
+    from sclerp_mpc_ros.core import params
+    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    controller_values = values['kinematic_controller']
+    controller = KinematicController(PandaKinematics(controller_values['tcp_frame']),
+                                     params.controller_config(controller_values))
+    config = params.planner_config(values['keypoint_planner'])
+    q0 = np.asarray(q0, dtype=float)
+    if start is not None:
+        approach = build_path(controller.kinematics.fk(q0), [Keypoint(start)], _settings(config))
+        q0 = joint_path(approach, q0, controller).q[-1]
+    return plan_request(q0, keypoints, config, controller, params.mpc_config(values['mpc']),
+                        start=start)

@@ -1,0 +1,105 @@
+r"""
+Redundancy resolution of the 7-joint arm: joint-limit avoidance and a rest-posture pull.
+
+The pose task has rank 6, so one joint-space direction, the unit null vector ``n`` of the error
+Jacobian ``J_e`` (its seventh right singular vector), moves the joints without moving the TCP
+(the elbow's self-motion). The controller adds along it
+
+.. math:: \dot q_N = k_N\, \|\dot q_{ff}\|\; n\, n^T g(q),
+
+with ``q_ff`` the feed-forward joint velocity of the desired motion and ``g`` the descent
+direction of the secondary objective (dimensionless, per joint):
+
+.. math:: g_i = -\frac{\max(0, q_i - (q_{max,i} - b))}{b}
+               + \frac{\max(0, (q_{min,i} + b) - q_i)}{b}
+               - w_p \frac{q_i - q_{rest,i}}{(q_{max,i} - q_{min,i}) / 2},
+
+where ``b`` is the activation band [rad] inside each limit and ``w_p`` the posture weight. The
+rate is proportional to the path's own joint speed, so the redundancy resolution is
+*geometric*: the joint path ``q(s)`` of a path does not depend on its timing (the feasibility
+check and the time-optimal timing rest on that), and an arm at rest holds its joints still.
+``n n^T`` does not depend on the sign of ``n``. Derivation: docs/math.md §5.3.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from sclerp_mpc_ros.core.joint_limits import JointLimits, PANDA_JOINT_LIMITS
+
+READY_POSTURE = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
+"""The Panda's ready pose [rad], the default rest posture."""
+
+
+@dataclass(frozen=True)
+class RedundancyConfig:
+    """
+    Parameters of the null-space term.
+
+    Attributes
+    ----------
+    gain
+        ``k_N``: null-space joint motion per unit of the path's joint motion [rad/rad]; 0
+        turns the term off (minimum-norm inverse only).
+    limit_band
+        ``b`` [rad]: distance inside each position limit where the avoidance acts.
+    posture_weight
+        ``w_p``: weight of the pull toward ``rest_posture``.
+    rest_posture
+        (7,) [rad].
+    limits
+        The joint limits whose position range is avoided.
+
+    """
+
+    gain: float = 1.0
+    limit_band: float = 0.4
+    posture_weight: float = 0.1
+    rest_posture: tuple = READY_POSTURE
+    limits: JointLimits = field(default=PANDA_JOINT_LIMITS)
+
+    def __post_init__(self) -> None:
+        for name in ('gain', 'posture_weight'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float))
+                                               and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be a finite number >= 0, got {value!r}')
+        band = self.limit_band
+        if isinstance(band, bool) or not (isinstance(band, (int, float))
+                                          and math.isfinite(band) and band > 0.0):
+            raise ValueError(f'limit_band must be a finite number > 0, got {band!r}')
+        rest = np.asarray(self.rest_posture, dtype=float)
+        if rest.shape != (7,) or not np.all(np.isfinite(rest)):
+            raise ValueError(f'rest_posture must be 7 finite numbers, got {self.rest_posture!r}')
+        if np.any(rest < self.limits.position_min) or np.any(rest > self.limits.position_max):
+            raise ValueError(f'rest_posture {rest.tolist()} is outside the joint ranges')
+        object.__setattr__(self, 'rest_posture', tuple(float(v) for v in rest))
+
+
+class NullSpaceTerm:
+    """The null-space joint velocity of :mod:`redundancy` for one configuration."""
+
+    def __init__(self, config: RedundancyConfig | None = None) -> None:
+        self.config = RedundancyConfig() if config is None else config
+        limits = self.config.limits
+        self._upper = limits.position_max - self.config.limit_band
+        self._lower = limits.position_min + self.config.limit_band
+        self._band = self.config.limit_band
+        self._rest = np.array(self.config.rest_posture)
+        self._half_range = 0.5 * (limits.position_max - limits.position_min)
+        self._gain = float(self.config.gain)
+
+    def descent(self, q: np.ndarray) -> np.ndarray:
+        """``g(q)``, the descent direction of the secondary objective (7,)."""
+        over = np.maximum(q - self._upper, 0.0)
+        under = np.maximum(self._lower - q, 0.0)
+        posture = (q - self._rest) / self._half_range
+        return (under - over) / self._band - self.config.posture_weight * posture
+
+    def velocity(self, q: np.ndarray, null_vector: np.ndarray, task_speed: float) -> np.ndarray:
+        """``q̇_N = k_N |q̇_ff| n nᵀ g(q)`` [rad/s] (7,); ``task_speed = |q̇_ff|`` [rad/s]."""
+        if self._gain == 0.0 or task_speed == 0.0:
+            return np.zeros(7)
+        return (self._gain * task_speed * float(null_vector @ self.descent(q))) * null_vector

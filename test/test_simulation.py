@@ -26,7 +26,14 @@ def check_run(metrics):
     assert metrics['final_orientation_error_rad'] <= 5e-3
     assert metrics['joint_limit_violations'] == 0
     for key in ('max_twist_ratio', 'max_acceleration_ratio', 'max_jerk_ratio'):
-        assert metrics[key] <= 1.0 + 1e-9, (key, metrics[key])
+        assert metrics['mpc_command'][key] <= 1.0 + 1e-9, (key, metrics['mpc_command'][key])
+    arm = metrics['arm']
+    # the arm as libfranka checks it: inside the joint limits (the shaper's 0.95 margin)
+    assert arm['joint_violations'] == {'velocity': 0, 'acceleration': 0, 'jerk': 0}
+    for key in ('max_joint_velocity_ratio', 'max_joint_acceleration_ratio',
+                'max_joint_jerk_ratio'):
+        assert arm[key] <= 0.95 + 1e-9, (key, arm[key])
+    assert arm['held_ticks'] == 0
 
 
 @pytest.fixture(scope='module')
@@ -37,9 +44,33 @@ def default_run():
 
 def test_default_motion_reaches_the_goal_inside_the_limits(default_run):
     check_run(default_run.metrics)
-    # the demo is meant to need the limits: the twist bound is reached
-    assert default_run.metrics['max_twist_ratio'] > 0.99
-    assert default_run.metrics['max_acceleration_ratio'] > 0.99
+    # the demo is meant to need the limits: the command reaches the twist bound
+    command = default_run.metrics['mpc_command']
+    assert command['max_twist_ratio'] > 0.99
+    assert command['max_acceleration_ratio'] > 0.99
+    # ... which the joint-limited arm cannot follow: it lags the desired pose by decimetres
+    # and cuts the second corner (docs/math.md), and catches up faster than the command
+    arm = default_run.metrics['arm']
+    assert arm['max_tracking_error_m'] > 0.1
+    assert arm['max_keypoint_miss_m'] > 0.1
+    assert arm['max_path_deviation_m'] > 0.01
+    assert arm['max_joint_velocity_ratio'] > 0.9
+
+
+def test_arm_figures_are_those_of_the_logged_joint_positions(default_run):
+    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    rows = default_run.control_rows
+    kinematics = PandaKinematics()
+    columns = {name: k for k, name in enumerate(CONTROL_COLUMNS)}
+    # the desired pose columns are the MPC's desired pose: it ends on the goal
+    end = rows[-1, columns['des_x']:columns['des_qw'] + 1]
+    goal_p, _ = dq.to_position_quaternion_xyzw(default_run.path.goal)
+    np.testing.assert_allclose(end[:3], goal_p, atol=1e-4)
+    # the tracking error is the distance between FK(q) and that pose, sample by sample
+    distances = [np.linalg.norm(dq.translation(kinematics.fk(row[1:8]))
+                                - row[columns['des_x']:columns['des_z'] + 1]) for row in rows]
+    assert default_run.metrics['arm']['max_tracking_error_m'] == pytest.approx(
+        max(distances), rel=1e-9)
 
 
 def test_the_run_is_deterministic(default_run):
@@ -68,7 +99,7 @@ def test_infeasible_translation_is_limited_and_still_reaches_the_goal():
                               'duration': 0.03}), params.load_parameters(), 5.0)
     check_run(run.metrics)
     v_max = params.load_parameters()['mpc']['twist_limit'][0]
-    assert run.metrics['max_twist_ratio'] == pytest.approx(1.0, abs=1e-3)
+    assert run.metrics['mpc_command']['max_twist_ratio'] == pytest.approx(1.0, abs=1e-3)
     # no faster than the twist bound allows, and not much slower than a time-optimal move
     assert 0.3 / v_max < run.metrics['settle_time_s'] < 0.3 / v_max + 0.5
 
@@ -99,8 +130,11 @@ def test_simulate_command_writes_the_files(tmp_path, capsys):
     metrics = json.loads((out / 'metrics.json').read_text())
     assert set(metrics) == {
         'reached', 'settle_time_s', 'final_position_error_m', 'final_orientation_error_rad',
-        'max_keypoint_miss_m', 'max_twist_ratio', 'max_acceleration_ratio', 'max_jerk_ratio',
-        'joint_limit_violations', 'mpc_solve_us', 'controller_step_us'}
+        'arm', 'mpc_command', 'joint_limit_violations', 'mpc_solve_us', 'controller_step_us'}
+    assert set(metrics['mpc_command']) == {'max_twist_ratio', 'max_acceleration_ratio',
+                                           'max_jerk_ratio'}
+    assert {'max_tracking_error_m', 'max_path_deviation_m', 'max_keypoint_miss_m',
+            'max_twist_ratio', 'max_joint_jerk_ratio', 'time_to_goal_s'} <= set(metrics['arm'])
     assert set(metrics['mpc_solve_us']) == {'p50', 'p99', 'max'}
     effective = params.read_parameter_file(out / 'params.yaml')
     assert effective == params.load_parameters()

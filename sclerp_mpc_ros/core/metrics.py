@@ -1,8 +1,15 @@
-"""
+r"""
 Run figures, one implementation for ``sclerp-mpc simulate`` and ``sclerp-mpc report``.
 
-All inputs are plain arrays in the base frame: TCP poses (unit dual quaternions), twists
-``[vx, vy, vz, wx, wy, wz]`` sampled at a uniform period, per-axis limits.
+The figures measure the **arm**: the TCP pose is the forward kinematics ``x(q) = FK(q)`` of
+the arm's joint positions, sampled every control period (1 ms); the joint-limit ratios are
+those of the joint velocity signal the arm checks. The MPC's own command (its smoothed
+twist) is kept apart, under ``mpc_command`` in :func:`run_metrics`.
+
+Frames and units: everything is in the base frame (``panda_link0``). Poses are unit dual
+quaternions (core order, quaternions ``[w, x, y, z]``), positions in m, angles in rad,
+6-vectors ``[vx, vy, vz, wx, wy, wz]`` of the TCP point in base axes (m/s, rad/s and their
+time derivatives). Times are seconds from the start of the run (the request / path).
 """
 from __future__ import annotations
 
@@ -11,11 +18,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.joint_limits import JointLimits, PANDA_JOINT_LIMITS
 
 POSITION_TOLERANCE = 1e-3
 """Goal reached: TCP within this distance of the last keypoint [m] ..."""
 ORIENTATION_TOLERANCE = 5e-3
 """... and within this rotation angle of it [rad]."""
+MOTION_THRESHOLD_M = 1e-6
+"""The TCP has started to move once it is this far from its first sample [m] ..."""
+MOTION_THRESHOLD_RAD = 1e-6
+"""... or rotated this much from it [rad]."""
+JOINT_TOLERANCE = 1.0 + 1e-9
+"""A joint value counts as a violation above this times its limit (as the fake arm)."""
+_CHUNK = 512
+"""Samples per block in the closest-point searches (bounds the memory)."""
 
 
 def percentiles_us(seconds) -> dict[str, float]:
@@ -27,29 +43,42 @@ def percentiles_us(seconds) -> dict[str, float]:
             'max': float(values.max())}
 
 
+def _max_ratio(values: np.ndarray, limit: np.ndarray) -> float:
+    values = np.asarray(values, dtype=float)
+    return float(np.max(np.abs(values) / limit)) if values.size else 0.0
+
+
 def derivative_ratios(twists: np.ndarray, period: float, twist_limit: np.ndarray,
                       acceleration_limit: np.ndarray,
                       jerk_limit: np.ndarray) -> tuple[float, float, float]:
-    """
-    Largest ``|value| / limit`` over samples and axes of the twist and its derivatives.
+    r"""
+    Largest ``|value| / limit`` over samples and axes of a uniformly sampled twist.
 
-    Acceleration and jerk are the first and second finite differences of the uniformly
-    sampled twist (the mean acceleration over a period and the mean of neighbouring jerks),
-    which is what a robot that checks its command at that rate sees.
+    Acceleration and jerk are the first and second finite differences,
+    :math:`a_k = (v_k - v_{k-1}) / T` and :math:`j_k = (a_k - a_{k-1}) / T` with the sample
+    period ``T`` [s]. Used for the MPC's commanded twist (``mpc_command``).
+
+    Returns
+    -------
+    tuple of float
+        Twist, acceleration and jerk ratios (dimensionless; 0 without samples).
+
     """
-    twists = np.asarray(twists, dtype=float)
+    twists = np.asarray(twists, dtype=float).reshape(-1, 6)
     acceleration = np.diff(twists, axis=0) / period
     jerk = np.diff(acceleration, axis=0) / period
-
-    def ratio(values, limit):
-        return float(np.max(np.abs(values) / limit)) if len(values) else 0.0
-
-    return (ratio(twists, twist_limit), ratio(acceleration, acceleration_limit),
-            ratio(jerk, jerk_limit))
+    return (_max_ratio(twists, twist_limit), _max_ratio(acceleration, acceleration_limit),
+            _max_ratio(jerk, jerk_limit))
 
 
 def pose_errors(poses: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position error [m] and rotation angle [rad] of each pose relative to ``goal``."""
+    r"""
+    Position error [m] and rotation angle [rad] of each pose relative to ``goal``.
+
+    :math:`e_p = \|p(x) - p(g)\|`, :math:`e_R = \angle(g^* x) \in [0, \pi]` (the rotation
+    angle of the relative pose, the shorter rotation). ``goal`` may be one pose or one per
+    pose.
+    """
     position = np.linalg.norm(dq.translation(poses) - dq.translation(goal), axis=-1)
     angle = dq.rotation_angle(dq.mul(dq.conj(goal), poses))
     return position, angle
@@ -66,58 +95,448 @@ def settle_index(position_error: np.ndarray, orientation_error: np.ndarray,
     return int(outside[-1] + 1) if outside.size else 0
 
 
-def keypoint_miss(positions: np.ndarray, keypoint_positions: np.ndarray) -> float:
-    """Largest, over keypoints, of the closest approach of the TCP path to it [m]."""
-    if len(keypoint_positions) == 0:
-        return 0.0
-    distance = np.linalg.norm(positions[:, None, :] - keypoint_positions[None, :, :], axis=-1)
-    return float(distance.min(axis=0).max())
+def tcp_poses(kinematics, joint_positions: np.ndarray) -> np.ndarray:
+    """
+    TCP poses by forward kinematics of joint positions.
+
+    Parameters
+    ----------
+    kinematics : PandaKinematics
+        The arm model (its ``fk(q)``, TCP frame in the base frame).
+    joint_positions : np.ndarray, shape (N, 7)
+        Joint positions [rad].
+
+    Returns
+    -------
+    np.ndarray, shape (N, 8)
+        Unit dual quaternions of the TCP in the base frame.
+
+    """
+    q = np.asarray(joint_positions, dtype=float).reshape(-1, 7)
+    return np.array([kinematics.fk(row) for row in q]).reshape(-1, 8)
+
+
+def _rotation_vectors(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``theta * axis`` [rad] of unit quaternions ``[w, x, y, z]``."""
+    r = np.where(r[..., :1] < 0.0, -r, r)
+    s = np.linalg.norm(r[..., 1:], axis=-1)
+    angle = 2.0 * np.arctan2(s, r[..., 0])
+    with np.errstate(divide='ignore', invalid='ignore'):
+        factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / r[..., 0])
+    return factor[..., None] * r[..., 1:]
+
+
+def tcp_twists(times: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""
+    Twist of the TCP from consecutive poses, ``(midpoint times, twists)``.
+
+    Between samples ``k-1`` and ``k`` (:math:`\Delta t_k = t_k - t_{k-1}`):
+
+    .. math:: \dot p = \frac{p_k - p_{k-1}}{\Delta t_k},\qquad
+              \omega = \frac{\log(R_k R_{k-1}^T)}{\Delta t_k},
+
+    with ``log`` the rotation vector (base axes) of the relative rotation, computed on the
+    quaternions as ``r_k r_{k-1}^*``. Each twist ``[p_dot, omega]`` [m/s, rad/s] is placed at
+    the middle of its interval, :math:`(t_{k-1} + t_k) / 2`. Samples with
+    :math:`\Delta t \le 0` are dropped.
+    """
+    times = np.asarray(times, dtype=float)
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    keep = np.concatenate(([True], np.diff(times) > 0.0)) if len(times) else np.zeros(0, bool)
+    times, poses = times[keep], poses[keep]
+    if len(times) < 2:
+        return np.zeros(0), np.zeros((0, 6))
+    step = np.diff(times)
+    p = dq.translation(poses)
+    r = dq.rotation(poses)
+    linear = np.diff(p, axis=0) / step[:, None]
+    relative = dq.quat_mul(r[1:], dq.quat_conj(r[:-1]))
+    angular = _rotation_vectors(relative) / step[:, None]
+    return times[:-1] + step / 2, np.concatenate((linear, angular), axis=1)
+
+
+def time_derivative(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""
+    Finite difference of samples at (possibly uneven) times, at the interval midpoints.
+
+    :math:`\dot y_{k-1/2} = (y_k - y_{k-1}) / (t_k - t_{k-1})` at :math:`(t_{k-1}+t_k)/2`.
+    """
+    times = np.asarray(times, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if len(times) < 2:
+        return np.zeros(0), np.zeros((0,) + values.shape[1:])
+    step = np.diff(times)
+    return times[:-1] + step / 2, np.diff(values, axis=0) / step[:, None]
+
+
+def tcp_derivative_ratios(times: np.ndarray, poses: np.ndarray, twist_limit: np.ndarray,
+                          acceleration_limit: np.ndarray,
+                          jerk_limit: np.ndarray) -> tuple[float, float, float]:
+    """
+    Largest ``|value| / limit`` of the TCP's own twist, acceleration and jerk.
+
+    The twist is :func:`tcp_twists` of the FK poses; its acceleration and jerk are further
+    :func:`time_derivative` s. Each ratio is the largest over the 6 axes and all samples of
+    ``|value| / limit`` against the per-axis Cartesian limits (``mpc.twist_limit``,
+    ``acceleration_limit``, ``jerk_limit``). At 1 kHz this is what the arm's TCP did, whatever
+    the MPC commanded.
+    """
+    t_v, twist = tcp_twists(times, poses)
+    t_a, acceleration = time_derivative(t_v, twist)
+    _, jerk = time_derivative(t_a, acceleration)
+    return (_max_ratio(twist, twist_limit), _max_ratio(acceleration, acceleration_limit),
+            _max_ratio(jerk, jerk_limit))
+
+
+@dataclass(frozen=True)
+class JointFigures:
+    """
+    The joint velocity signal as the arm checks it (see :func:`joint_signal_figures`).
+
+    Ratios are the largest ``|value| / limit`` over joints and ticks; ``violations`` the
+    number of ticks in which each kind exceeded :data:`JOINT_TOLERANCE` times its limit;
+    ``held_ticks`` the ticks without a new sample.
+    """
+
+    velocity_ratio: float
+    acceleration_ratio: float
+    jerk_ratio: float
+    violations: dict[str, int]
+    held_ticks: int
+
+
+def held_signal(ticks: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """
+    Per-tick signal of samples at integer ticks: a tick without a sample holds the last one.
+
+    ``ticks`` must be increasing; the result has ``ticks[-1] - ticks[0] + 1`` rows.
+    """
+    ticks = np.asarray(ticks, dtype=np.int64)
+    values = np.asarray(values, dtype=float)
+    if len(ticks) == 0:
+        return values[:0]
+    index = np.searchsorted(ticks, np.arange(ticks[0], ticks[-1] + 1), side='right') - 1
+    return values[index]
+
+
+def joint_signal_figures(velocities: np.ndarray, period: float,
+                         limits: JointLimits = PANDA_JOINT_LIMITS,
+                         ticks: np.ndarray | None = None,
+                         from_rest: bool = True) -> JointFigures:
+    r"""
+    Joint velocity, acceleration and jerk ratios of a joint velocity signal, libfranka-style.
+
+    The arm checks its joint velocity signal every tick of ``period`` ``dt`` [s] (1 ms):
+
+    .. math:: a_k = \frac{v_k - v_{k-1}}{dt},\qquad j_k = \frac{a_k - a_{k-1}}{dt}
+
+    against its limits (:data:`PANDA_JOINT_LIMITS`, rad/s, rad/s², rad/s³). A tick without
+    a new sample holds the last one (``v_k = v_{k-1}``), and the next sample is checked
+    against the held one over one tick: a lost sample shows as the acceleration and jerk
+    the arm really sees.
+
+    Parameters
+    ----------
+    velocities : np.ndarray, shape (N, 7)
+        Joint velocity samples [rad/s] (the commands, or what the arm applied).
+    period : float
+        Tick ``dt`` [s].
+    limits : JointLimits
+        Velocity, acceleration and jerk bounds per joint.
+    ticks : np.ndarray, shape (N,), optional
+        Integer tick of each sample (increasing); a gap of ``n`` ticks holds the previous
+        sample ``n - 1`` times. Default: one sample per tick.
+    from_rest : bool
+        The signal starts from ``v = a = 0`` before the first sample (a motion's start);
+        otherwise the first sample has no predecessor and only its velocity is checked.
+
+    """
+    velocities = np.asarray(velocities, dtype=float).reshape(-1, len(limits.velocity))
+    if ticks is None:
+        ticks = np.arange(len(velocities))
+    ticks = np.asarray(ticks, dtype=np.int64)
+    signal = held_signal(ticks, velocities)
+    held = len(signal) - len(velocities)
+    if from_rest:
+        signal = np.concatenate((np.zeros((2, signal.shape[1])), signal))
+        acceleration = np.diff(signal, axis=0) / period
+        jerk = np.diff(acceleration, axis=0) / period
+        acceleration = acceleration[1:]
+        signal = signal[2:]
+    else:
+        acceleration = np.diff(signal, axis=0) / period
+        jerk = np.diff(acceleration, axis=0) / period
+    counted = {}
+    for name, values, bound in (('velocity', signal, limits.velocity),
+                                ('acceleration', acceleration, limits.acceleration),
+                                ('jerk', jerk, limits.jerk)):
+        counted[name] = int(np.count_nonzero(np.any(np.abs(values) > JOINT_TOLERANCE * bound,
+                                                    axis=1))) if len(values) else 0
+    return JointFigures(velocity_ratio=_max_ratio(signal, limits.velocity),
+                        acceleration_ratio=_max_ratio(acceleration, limits.acceleration),
+                        jerk_ratio=_max_ratio(jerk, limits.jerk), violations=counted,
+                        held_ticks=int(held))
+
+
+def path_deviation(poses: np.ndarray,
+                   path_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""
+    Distance of each pose to the planned path curve and the orientation error there.
+
+    The path curve between consecutive samples ``x_i, x_{i+1}`` is taken as the segment
+    between their positions; the closest point of pose ``x`` (position ``p``) on it has
+    the parameter :math:`s = \mathrm{clip}((p - p_i)\cdot(p_{i+1} - p_i) /
+    \|p_{i+1} - p_i\|^2, 0, 1)`. The deviation is the smallest distance over the segments
+    [m]; the orientation deviation is the rotation angle [rad] between ``x`` and the path
+    pose there, ``ScLERP(x_i, x_{i+1}; s)``. (Between 9 ms samples the ScLERP screw and the
+    chord differ by well under a micrometre at the planner's speeds.)
+
+    Returns
+    -------
+    tuple of np.ndarray, shape (N,)
+        Position deviation [m] and orientation deviation at the closest point [rad].
+
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    path_poses = np.asarray(path_poses, dtype=float).reshape(-1, 8)
+    if len(path_poses) == 0 or len(poses) == 0:
+        return np.zeros(len(poses)), np.zeros(len(poses))
+    if len(path_poses) == 1:
+        return pose_errors(poses, path_poses[0])
+    a = dq.translation(path_poses[:-1])
+    ab = dq.translation(path_poses[1:]) - a
+    length2 = np.sum(ab * ab, axis=1)
+    p = dq.translation(poses)
+    distance = np.empty(len(poses))
+    segment = np.empty(len(poses), dtype=int)
+    parameter = np.empty(len(poses))
+    for first in range(0, len(poses), _CHUNK):
+        block = p[first:first + _CHUNK, None, :] - a[None, :, :]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            s = np.where(length2 > 0.0, np.sum(block * ab, axis=2) / length2, 0.0)
+        s = np.clip(s, 0.0, 1.0)
+        gap = np.linalg.norm(block - s[..., None] * ab, axis=2)
+        best = np.argmin(gap, axis=1)
+        rows = np.arange(len(best))
+        distance[first:first + _CHUNK] = gap[rows, best]
+        segment[first:first + _CHUNK] = best
+        parameter[first:first + _CHUNK] = s[rows, best]
+    closest = dq.sclerp(path_poses[segment], path_poses[segment + 1], parameter)
+    angle = dq.rotation_angle(dq.mul(dq.conj(closest), poses))
+    return distance, angle
+
+
+def keypoint_misses(poses: np.ndarray,
+                    keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""
+    Closest approach of the TCP to each keypoint: ``(distance [m], angle [rad])`` per keypoint.
+
+    The distance is :math:`\min_k \|p(x_k) - p(\kappa)\|` over the TCP samples; the angle is
+    the rotation angle between the TCP and the keypoint at that closest sample.
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    keypoints = np.asarray(keypoints, dtype=float).reshape(-1, 8)
+    if len(keypoints) == 0 or len(poses) == 0:
+        return np.zeros(0), np.zeros(0)
+    p = dq.translation(poses)
+    distance = np.linalg.norm(p[:, None, :] - dq.translation(keypoints)[None, :, :], axis=-1)
+    closest = np.argmin(distance, axis=0)
+    angle = dq.rotation_angle(dq.mul(dq.conj(keypoints), poses[closest]))
+    return distance[closest, np.arange(len(keypoints))], angle
+
+
+def first_motion_index(poses: np.ndarray) -> int | None:
+    """Index of the first sample farther than the motion thresholds from the first one."""
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    if len(poses) == 0:
+        return None
+    position, angle = pose_errors(poses, poses[0])
+    moved = np.flatnonzero((position > MOTION_THRESHOLD_M) | (angle > MOTION_THRESHOLD_RAD))
+    return int(moved[0]) if moved.size else None
+
+
+def _max_p99(values: np.ndarray) -> tuple[float | None, float | None]:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return None, None
+    return float(values.max()), float(np.percentile(values, 99))
 
 
 @dataclass(frozen=True)
 class RunData:
     """
-    What the figures are computed from.
+    What the figures are computed from (all in the base frame, times from the request).
 
-    ``times``/``tcp_poses`` are the measured TCP samples; ``twists`` the commanded smoothed
-    twist sampled every ``twist_period``; ``goal`` the last keypoint; ``path_end_time`` when
-    the reference reaches it.
+    Attributes
+    ----------
+    times : np.ndarray, shape (N,)
+        Times of the arm samples [s].
+    tcp_poses : np.ndarray, shape (N, 8)
+        TCP poses at ``times``: forward kinematics of the arm's joint positions
+        (:func:`tcp_poses`).
+    joint_velocities : np.ndarray, shape (N, 7)
+        The arm's joint velocity signal at ``times`` [rad/s].
+    joint_ticks : np.ndarray, shape (N,)
+        Integer control tick of each sample (gaps are ticks without a sample).
+    control_period : float
+        The arm's tick [s].
+    desired_poses : np.ndarray, shape (N, 8)
+        The MPC's desired TCP pose at ``times`` (rows of NaN where unknown).
+    path_poses : np.ndarray, shape (M, 8)
+        Samples of the planned ScLERP path.
+    goal : np.ndarray, shape (8,)
+        Last keypoint (last path pose).
+    keypoints : np.ndarray, shape (K, 8)
+        Intermediate keypoints (the goal excluded).
+    path_end_time : float
+        When the reference reaches the goal [s].
+    twist_limit, acceleration_limit, jerk_limit : np.ndarray, shape (6,)
+        Per-axis Cartesian limits (``mpc.*_limit``).
+    command_twists : np.ndarray, shape (L, 6)
+        The MPC's commanded (smoothed) twist, uniformly sampled every ``command_period``.
+    command_period : float
+        [s].
+    joint_limit_violations : int
+        Violations counted by the arm itself (the fake Panda).
+    mpc_solve_times, controller_step_times : np.ndarray
+        Durations [s].
+    joint_limits : JointLimits
+        The arm's joint limits.
+    joints_from_rest : bool
+        The joint signal starts at rest (``v = a = 0`` before the first sample).
+
     """
 
     times: np.ndarray
     tcp_poses: np.ndarray
-    twists: np.ndarray
-    twist_period: float
+    joint_velocities: np.ndarray
+    joint_ticks: np.ndarray
+    control_period: float
+    desired_poses: np.ndarray
+    path_poses: np.ndarray
     goal: np.ndarray
-    keypoint_positions: np.ndarray
+    keypoints: np.ndarray
     path_end_time: float
     twist_limit: np.ndarray
     acceleration_limit: np.ndarray
     jerk_limit: np.ndarray
+    command_twists: np.ndarray
+    command_period: float
     joint_limit_violations: int
     mpc_solve_times: np.ndarray
     controller_step_times: np.ndarray
+    joint_limits: JointLimits = PANDA_JOINT_LIMITS
+    joints_from_rest: bool = True
+
+
+def arm_metrics(data: RunData) -> dict:
+    """
+    The ``arm`` figures of :func:`run_metrics` (what the arm's TCP and joints did).
+
+    Keys (max and p99 over the run's samples, max over keypoints):
+
+    * ``max_tracking_error_m``, ``p99_tracking_error_m``, ``max_tracking_error_rad``,
+      ``p99_tracking_error_rad``: :func:`pose_errors` of the TCP against the MPC's desired
+      pose at the same instant (None without desired poses);
+    * ``max_path_deviation_m``: largest :func:`path_deviation`; ``path_deviation_rad`` the
+      orientation deviation at that sample; ``max_path_deviation_rad`` the largest
+      orientation deviation at the closest path point over all samples;
+    * ``max_keypoint_miss_m``, ``max_keypoint_miss_rad``: :func:`keypoint_misses` of the
+      intermediate keypoints (0 without);
+    * ``max_twist_ratio``, ``max_acceleration_ratio``, ``max_jerk_ratio``:
+      :func:`tcp_derivative_ratios`;
+    * ``max_joint_velocity_ratio``, ``max_joint_acceleration_ratio``,
+      ``max_joint_jerk_ratio``, ``joint_violations`` ``{velocity, acceleration, jerk}``,
+      ``held_ticks``: :func:`joint_signal_figures`;
+    * ``first_motion_s``: time of the first sample the TCP moved
+      (:func:`first_motion_index`; 0, the request, if it never moved);
+      ``time_to_goal_s``: from then to the last sample outside the goal tolerances
+      (:data:`POSITION_TOLERANCE`, :data:`ORIENTATION_TOLERANCE`; 0 if none), None when
+      the goal was not reached.
+    """
+    poses = data.tcp_poses
+    tracking_p = tracking_r = np.zeros(0)
+    desired = np.asarray(data.desired_poses, dtype=float).reshape(-1, 8)
+    known = np.all(np.isfinite(desired), axis=1)
+    if known.any():
+        tracking_p, tracking_r = pose_errors(poses[known], desired[known])
+    deviation_p, deviation_r = path_deviation(poses, data.path_poses)
+    worst = int(np.argmax(deviation_p)) if len(deviation_p) else None
+    miss_p, miss_r = keypoint_misses(poses, data.keypoints)
+    twist, acceleration, jerk = tcp_derivative_ratios(
+        data.times, poses, data.twist_limit, data.acceleration_limit, data.jerk_limit)
+    joints = joint_signal_figures(data.joint_velocities, data.control_period,
+                                  data.joint_limits, data.joint_ticks, data.joints_from_rest)
+    moved = first_motion_index(poses)
+    first_motion = float(data.times[moved]) if moved is not None else 0.0
+    position_error, orientation_error = pose_errors(poses, data.goal)
+    outside = np.flatnonzero((position_error > POSITION_TOLERANCE)
+                             | (orientation_error > ORIENTATION_TOLERANCE))
+    reached = _reached(data, position_error, orientation_error)
+    if not reached:
+        time_to_goal = None
+    elif outside.size:
+        time_to_goal = max(0.0, float(data.times[outside[-1]]) - first_motion)
+    else:
+        time_to_goal = 0.0
+    max_p, p99_p = _max_p99(tracking_p)
+    max_r, p99_r = _max_p99(tracking_r)
+    return {
+        'max_tracking_error_m': max_p, 'p99_tracking_error_m': p99_p,
+        'max_tracking_error_rad': max_r, 'p99_tracking_error_rad': p99_r,
+        'max_path_deviation_m': float(deviation_p[worst]) if worst is not None else 0.0,
+        'path_deviation_rad': float(deviation_r[worst]) if worst is not None else 0.0,
+        'max_path_deviation_rad': float(deviation_r.max()) if len(deviation_r) else 0.0,
+        'max_keypoint_miss_m': float(miss_p.max()) if len(miss_p) else 0.0,
+        'max_keypoint_miss_rad': float(miss_r.max()) if len(miss_r) else 0.0,
+        'max_twist_ratio': twist,
+        'max_acceleration_ratio': acceleration,
+        'max_jerk_ratio': jerk,
+        'max_joint_velocity_ratio': joints.velocity_ratio,
+        'max_joint_acceleration_ratio': joints.acceleration_ratio,
+        'max_joint_jerk_ratio': joints.jerk_ratio,
+        'joint_violations': joints.violations,
+        'held_ticks': joints.held_ticks,
+        'first_motion_s': first_motion,
+        'time_to_goal_s': time_to_goal,
+    }
+
+
+def _reached(data: RunData, position_error: np.ndarray, orientation_error: np.ndarray) -> bool:
+    """On the goal for good at the end of a run that lasted past the path's end."""
+    if len(data.times) == 0:
+        return False
+    after_path = int(np.searchsorted(data.times, data.path_end_time)) < len(data.times)
+    return after_path and settle_index(position_error, orientation_error) is not None
 
 
 def run_metrics(data: RunData) -> dict:
-    """Compute the ``metrics.json`` figures of a run (see the README for the keys)."""
+    """
+    Compute the ``metrics.json`` figures of a run.
+
+    Top level (the arm, TCP by FK): ``reached`` (within the goal tolerances for good at the
+    end, after the path's end), ``settle_time_s`` (time of the first sample from which the
+    TCP stays within them [s], None if not reached), ``final_position_error_m``,
+    ``final_orientation_error_rad`` (last sample against the goal),
+    ``joint_limit_violations`` (as counted by the arm), ``mpc_solve_us``,
+    ``controller_step_us`` (:func:`percentiles_us`). ``arm``: :func:`arm_metrics`.
+    ``mpc_command``: ``max_twist_ratio``, ``max_acceleration_ratio``, ``max_jerk_ratio`` of
+    the MPC's commanded twist (:func:`derivative_ratios`) -- the command, not the arm.
+    """
     position_error, orientation_error = pose_errors(data.tcp_poses, data.goal)
-    start = int(np.searchsorted(data.times, data.path_end_time))
-    settled = settle_index(position_error, orientation_error, start=0)
-    reached = settled is not None and start < len(data.times)
-    twist_ratio, acceleration_ratio, jerk_ratio = derivative_ratios(
-        data.twists, data.twist_period, data.twist_limit, data.acceleration_limit,
-        data.jerk_limit)
+    reached = _reached(data, position_error, orientation_error)
+    settled = settle_index(position_error, orientation_error) if reached else None
+    command = derivative_ratios(data.command_twists, data.command_period, data.twist_limit,
+                                data.acceleration_limit, data.jerk_limit)
     return {
         'reached': bool(reached),
-        'settle_time_s': float(data.times[settled]) if reached else None,
+        'settle_time_s': float(data.times[settled]) if settled is not None else None,
         'final_position_error_m': float(position_error[-1]),
         'final_orientation_error_rad': float(orientation_error[-1]),
-        'max_keypoint_miss_m': keypoint_miss(dq.translation(data.tcp_poses),
-                                             data.keypoint_positions),
-        'max_twist_ratio': twist_ratio,
-        'max_acceleration_ratio': acceleration_ratio,
-        'max_jerk_ratio': jerk_ratio,
+        'arm': arm_metrics(data),
+        'mpc_command': {'max_twist_ratio': command[0], 'max_acceleration_ratio': command[1],
+                        'max_jerk_ratio': command[2]},
         'joint_limit_violations': int(data.joint_limit_violations),
         'mpc_solve_us': percentiles_us(data.mpc_solve_times),
         'controller_step_us': percentiles_us(data.controller_step_times),

@@ -22,7 +22,7 @@ from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.keypoints import KeypointList
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANCE, RunData
-from sclerp_mpc_ros.core.metrics import run_metrics
+from sclerp_mpc_ros.core.metrics import run_metrics, tcp_poses
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.sclerp import plan_path, SampledPath
 from sclerp_mpc_ros.core.workspace import check_reachable
@@ -36,7 +36,14 @@ MPC_COLUMNS = ('t', 'ref_vx', 'ref_vy', 'ref_vz', 'ref_wx', 'ref_wy', 'ref_wz',
                'solve_us', 'status')
 CONTROL_COLUMNS = (('t',) + tuple(f'q{k}' for k in range(1, 8))
                    + tuple(f'dq{k}' for k in range(1, 8))
-                   + ('ee_x', 'ee_y', 'ee_z', 'ee_qx', 'ee_qy', 'ee_qz', 'ee_qw'))
+                   + ('ee_x', 'ee_y', 'ee_z', 'ee_qx', 'ee_qy', 'ee_qz', 'ee_qw')
+                   + ('des_x', 'des_y', 'des_z', 'des_qx', 'des_qy', 'des_qz', 'des_qw')
+                   + ('des_vx', 'des_vy', 'des_vz', 'des_wx', 'des_wy', 'des_wz'))
+"""Per control tick: time, measured q, joint velocity command, controller's TCP pose, and
+the MPC's desired pose and twist that the controller tracked at that tick."""
+DESIRED_POSE_COLUMNS = slice(CONTROL_COLUMNS.index('des_x'), CONTROL_COLUMNS.index('des_qw') + 1)
+DESIRED_TWIST_COLUMNS = slice(CONTROL_COLUMNS.index('des_vx'),
+                              CONTROL_COLUMNS.index('des_wz') + 1)
 
 
 @dataclass(frozen=True)
@@ -85,7 +92,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
 
     horizon = mpc_config.prediction_horizon
     desired = MotionSegment.at_rest(0.0, start)
-    mpc_rows, control_rows, twists = [], [], []
+    mpc_rows, control_rows = [], []
     solve_times, step_times = [], []
     status_counts = dict.fromkeys((status.name for status in ControllerStatus), 0)
     goal = path.goal
@@ -108,8 +115,8 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
             status_counts[output.status.name] += 1
             control_rows.append(np.concatenate(([t_tick + tau], arm.q,
                                                 output.velocity_command,
-                                                _pose_columns(output.pose))))
-            twists.append(twist_d)
+                                                _pose_columns(output.pose),
+                                                _pose_columns(pose_d), twist_d)))
             arm.step(output.velocity_command)
         next_pose = desired.pose_at(mpc_config.period)
         mpc_rows.append(np.concatenate((
@@ -129,18 +136,34 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
                 break
 
     control = np.array(control_rows)
+    result_metrics = run_metrics(run_data(control, path, values, kinematics,
+                                          arm.total_violations, solve_times, step_times))
+    return SimulationResult(path=path, mpc_rows=np.array(mpc_rows), control_rows=control,
+                            metrics=result_metrics, controller_status_counts=status_counts)
+
+
+def run_data(control: np.ndarray, path: SampledPath, values: dict, kinematics: PandaKinematics,
+             joint_limit_violations: int, solve_times, step_times) -> RunData:
+    """
+    The metrics input of a simulated run from its control rows (:data:`CONTROL_COLUMNS`).
+
+    The arm is measured: TCP = FK of the logged ``q``, joint signal = the velocity commands
+    (one per tick, from rest), desired pose = the ``des_*`` columns at the same tick.
+    """
     mpc_limits = values['mpc']
-    data = RunData(
-        times=control[:, 0],
-        tcp_poses=dq.from_position_quaternion_xyzw(control[:, 15:18], control[:, 18:22]),
-        twists=np.array(twists), twist_period=control_period, goal=goal,
-        keypoint_positions=dq.translation(path.poses[list(path.keypoint_indices)])
-        if path.keypoint_indices else np.zeros((0, 3)),
+    desired = control[:, DESIRED_POSE_COLUMNS]
+    keypoint_indices = [i for i in path.keypoint_indices if i != len(path.poses) - 1]
+    return RunData(
+        times=control[:, 0], tcp_poses=tcp_poses(kinematics, control[:, 1:8]),
+        joint_velocities=control[:, 8:15], joint_ticks=np.arange(len(control)),
+        control_period=values['kinematic_controller']['period'],
+        desired_poses=dq.from_position_quaternion_xyzw(desired[:, :3], desired[:, 3:]),
+        path_poses=path.poses, goal=path.goal, keypoints=path.poses[keypoint_indices],
         path_end_time=path.duration,
         twist_limit=np.array(mpc_limits['twist_limit']),
         acceleration_limit=np.array(mpc_limits['acceleration_limit']),
         jerk_limit=np.array(mpc_limits['jerk_limit']),
-        joint_limit_violations=sum(arm.violations.values()),
+        command_twists=control[:, DESIRED_TWIST_COLUMNS],
+        command_period=values['kinematic_controller']['period'],
+        joint_limit_violations=int(joint_limit_violations),
         mpc_solve_times=np.array(solve_times), controller_step_times=np.array(step_times))
-    return SimulationResult(path=path, mpc_rows=np.array(mpc_rows), control_rows=control,
-                            metrics=run_metrics(data), controller_status_counts=status_counts)

@@ -64,19 +64,40 @@ def command_simulate(args) -> int:
     return EXIT_OK if result.metrics['reached'] else EXIT_NOT_REACHED
 
 
+def _optional(value, scale: float = 1.0, form: str = '.3f') -> str:
+    return 'n/a' if value is None else format(value * scale, form)
+
+
 def summary(metrics: dict) -> str:
-    """Return a few lines a person reads after a run."""
+    """Return a few lines a person reads after a run (the arm first, then the MPC command)."""
     settle = metrics['settle_time_s']
+    arm = metrics['arm']
+    command = metrics['mpc_command']
+    violations = arm['joint_violations']
     lines = [
         f"reached: {metrics['reached']}"
-        + (f'  settle time: {settle:.3f} s' if settle is not None else ''),
+        + (f'  settle time: {settle:.3f} s' if settle is not None else '')
+        + (f"  time to goal: {arm['time_to_goal_s']:.3f} s"
+           if arm['time_to_goal_s'] is not None else ''),
         f"final error: {metrics['final_position_error_m'] * 1e3:.4f} mm, "
-        f"{metrics['final_orientation_error_rad']:.2e} rad; "
-        f"max keypoint miss {metrics['max_keypoint_miss_m'] * 1e3:.3f} mm",
-        f"max |value|/limit: twist {metrics['max_twist_ratio']:.3f}, "
-        f"acceleration {metrics['max_acceleration_ratio']:.3f}, "
-        f"jerk {metrics['max_jerk_ratio']:.3f}; "
-        f"joint limit violations {metrics['joint_limit_violations']}",
+        f"{metrics['final_orientation_error_rad']:.2e} rad",
+        f"arm tracking error: max {_optional(arm['max_tracking_error_m'], 1e3)} mm "
+        f"(p99 {_optional(arm['p99_tracking_error_m'], 1e3)}), "
+        f"max {_optional(arm['max_tracking_error_rad'], 1.0, '.4f')} rad; "
+        f"path deviation {arm['max_path_deviation_m'] * 1e3:.3f} mm; "
+        f"keypoint miss {arm['max_keypoint_miss_m'] * 1e3:.3f} mm, "
+        f"{arm['max_keypoint_miss_rad']:.4f} rad",
+        f"arm TCP max |value|/limit: twist {arm['max_twist_ratio']:.3f}, "
+        f"acceleration {arm['max_acceleration_ratio']:.3f}, "
+        f"jerk {arm['max_jerk_ratio']:.3f}",
+        f"arm joints max |value|/limit: velocity {arm['max_joint_velocity_ratio']:.3f}, "
+        f"acceleration {arm['max_joint_acceleration_ratio']:.3f}, "
+        f"jerk {arm['max_joint_jerk_ratio']:.3f}; violations {violations['velocity']}/"
+        f"{violations['acceleration']}/{violations['jerk']} (v/a/j ticks), "
+        f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']}",
+        f"MPC command max |value|/limit: twist {command['max_twist_ratio']:.3f}, "
+        f"acceleration {command['max_acceleration_ratio']:.3f}, "
+        f"jerk {command['max_jerk_ratio']:.3f}",
     ]
     for key, name in (('mpc_solve_us', 'MPC solve'), ('controller_step_us', 'controller step')):
         figures = metrics.get(key)

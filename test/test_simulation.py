@@ -175,3 +175,17 @@ def test_plan_command_writes_the_path(tmp_path):
     assert main(['plan', str(keypoint_file), '--start', '0,0,0,0,0,0,0', '--out',
                  str(out)]) == 2
     assert math.isfinite(rows[:, 1:].sum())
+
+
+@pytest.mark.parametrize('form', ['separate', 'equals'])
+def test_plan_command_takes_a_negative_start(tmp_path, form):
+    keypoint_file = write_yaml(tmp_path / 'k.yaml', {
+        'frame_id': 'panda_link0',
+        'keypoints': [{'position': [0.4, -0.1, 0.4], 'orientation': [1, 0, 0, 0],
+                       'duration': 0.09}]})
+    out = tmp_path / 'path.csv'
+    start = '-0.1,0.3,0.4,1,0,0,0'
+    options = ['--start', start] if form == 'separate' else [f'--start={start}']
+    assert main(['plan', str(keypoint_file), *options, '--out', str(out)]) == 0
+    _, rows = read_csv(out)
+    np.testing.assert_allclose(rows[0, 1:8], [-0.1, 0.3, 0.4, 1, 0, 0, 0], atol=1e-12)

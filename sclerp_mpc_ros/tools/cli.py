@@ -168,9 +168,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+VALUE_OPTIONS = ('--start',)
+"""Options whose value may start with a minus sign (a negative first coordinate)."""
+
+
+def attach_negative_values(argv: list[str]) -> list[str]:
+    """
+    Write ``--start -0.1,...`` as ``--start=-0.1,...``.
+
+    argparse takes a separate value that starts with ``-`` and is not a plain number for an
+    option and fails with "expected one argument"; the ``=`` form is unambiguous.
+    """
+    out, index = [], 0
+    while index < len(argv):
+        item = argv[index]
+        if (item in VALUE_OPTIONS and index + 1 < len(argv)
+                and argv[index + 1][:2] not in ('--', '-h')
+                and argv[index + 1].startswith('-')):
+            out.append(f'{item}={argv[index + 1]}')
+            index += 2
+            continue
+        out.append(item)
+        index += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``sclerp-mpc``."""
     parser = build_parser()
+    argv = attach_negative_values(list(sys.argv[1:] if argv is None else argv))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exit_:

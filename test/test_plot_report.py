@@ -1,12 +1,15 @@
 """
 ``plot`` and ``report`` on a synthetic bag written with rosbags, whose figures are known.
 
-* path received at T0, 34 samples (ends 0.297 s later) from P0 to GOAL (30 mm along y);
-* ee_pose every 1 ms (at k + 0.5 ms): P0 -> GOAL at 0.1 m/s until 0.3 s, then on GOAL, so
-  it is within 1 mm from 0.2905 s on; a keypoint 2 mm beside the middle of the motion;
-* twist every 1 ms for 0.2 s: vx = 3.75 t, wy = 20 t (accelerations 3.75 m/s^2 and
-  20 rad/s^2, zero jerk), sample 100 lost;
-* joint_states received every 1 ms for 1 s with samples 500 and 501 lost;
+* joint_states stamped every 1 ms for 1 s from T0 (the path's receive time): joint 1 (the
+  base z axis) from the ready pose with a triangle velocity v_k = alpha k dt up to tick 150,
+  alpha (300 - k) dt down to 0 at tick 300 (alpha = 4 rad/s^2, q_k = q_(k-1) + v_k dt), so
+  the TCP circles the base z axis by 0.09 rad; samples 100 and 101 lost;
+* path received at T0, 34 samples of that arc; a keypoint request 2 mm above the TCP at
+  tick 150, rotated 0.01 rad, then the goal (the arc's end);
+* desired_pose every 9 ms: the TCP pose 3 mm above the measured one; ee_pose every 1 ms;
+* twist every 1 ms for 0.2 s (the MPC command): vx = 3.75 t, wy = 20 t (accelerations
+  3.75 m/s^2 and 20 rad/s^2, zero jerk), sample 100 lost;
 * mpc_status solve_us 100, 200, 300 after T0 (5000 before it), fake panda status with
   joint_limit_violations 2.
 """
@@ -17,15 +20,25 @@ import json
 import numpy as np
 import pytest
 
+from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics, READY_POSE
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools import bag, plot, report
 
 T0 = 1_700_000_000 * 10**9
 MS = 10**6
-P0 = np.array([0.307, 0.0, 0.487])
-GOAL = np.array([0.307, 0.03, 0.487])
-TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)  # x, y, z, w
+DT = 1e-3
+ALPHA = 4.0
+TICKS = np.arange(1000)
+JOINT_VELOCITY = ALPHA * DT * np.clip(np.minimum(TICKS, 300 - TICKS), 0, None)
+THETA = DT * np.cumsum(JOINT_VELOCITY)  # joint 1 from the ready pose [rad]
+LOST_JOINT_STATES = (100, 101)
+PEAK = 150
+KEYPOINT_ABOVE, KEYPOINT_ROTATION = 0.002, 0.01
+DESIRED_ABOVE = 0.003
+PATH_TICKS = np.rint(np.linspace(0, 300, 34)).astype(int)
 VX_ACCELERATION, WY_ACCELERATION = 3.75, 20.0
 RECORDED_TWIST_LIMIT = [0.5, 0.5, 0.5, 2.0, 2.0, 2.0]
 FAKE_PANDA_STATUS = '/fake_panda/status'
@@ -44,18 +57,18 @@ class _Messages:
             stamp=self.t['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
             frame_id=frame)
 
-    def pose(self, position, quaternion=TOOL_DOWN):
+    def pose(self, position, quaternion):
         return self.t['geometry_msgs/msg/Pose'](
             position=self.t['geometry_msgs/msg/Point'](*map(float, position)),
             orientation=self.t['geometry_msgs/msg/Quaternion'](*map(float, quaternion)))
 
-    def pose_stamped(self, stamp_ns, position):
+    def pose_stamped(self, stamp_ns, x):
         return self.t['geometry_msgs/msg/PoseStamped'](header=self.header(stamp_ns),
-                                                       pose=self.pose(position))
+                                                       pose=self.pose(*xyzw(x)))
 
-    def pose_array(self, stamp_ns, positions):
+    def pose_array(self, stamp_ns, poses):
         return self.t['geometry_msgs/msg/PoseArray'](
-            header=self.header(stamp_ns), poses=[self.pose(p) for p in positions])
+            header=self.header(stamp_ns), poses=[self.pose(*xyzw(x)) for x in poses])
 
     def twist_stamped(self, stamp_ns, twist):
         vector = self.t['geometry_msgs/msg/Vector3']
@@ -64,10 +77,11 @@ class _Messages:
             twist=self.t['geometry_msgs/msg/Twist'](linear=vector(*twist[:3]),
                                                     angular=vector(*twist[3:])))
 
-    def joint_state(self, stamp_ns):
+    def joint_state(self, stamp_ns, position, velocity):
         return self.t['sensor_msgs/msg/JointState'](
-            header=self.header(stamp_ns, ''), name=['joint'],
-            position=np.zeros(1), velocity=np.zeros(1), effort=np.zeros(0))
+            header=self.header(stamp_ns, ''), name=list(PANDA_JOINT_NAMES),
+            position=np.asarray(position, dtype=float),
+            velocity=np.asarray(velocity, dtype=float), effort=np.zeros(0))
 
     def diagnostics(self, stamp_ns, name, values: dict):
         status = self.t['diagnostic_msgs/msg/DiagnosticStatus'](
@@ -78,8 +92,40 @@ class _Messages:
                                                              status=[status])
 
 
-def ee_position(seconds: float) -> np.ndarray:
-    return P0 + (GOAL - P0) * min(seconds / 0.3, 1.0)
+def xyzw(x):
+    return dq.to_position_quaternion_xyzw(x)
+
+
+def joint_positions(k: int) -> np.ndarray:
+    q = READY_POSE.copy()
+    q[0] += THETA[k]
+    return q
+
+
+def joint_velocities(k: int) -> np.ndarray:
+    v = np.zeros(7)
+    v[0] = JOINT_VELOCITY[k]
+    return v
+
+
+KINEMATICS = PandaKinematics()
+TCP = np.array([KINEMATICS.fk(joint_positions(k)) for k in TICKS])
+RADIUS = float(np.hypot(*dq.translation(TCP[0])[:2]))  # of the TCP's circle about base z
+
+
+def peak_vy() -> float:
+    """Largest |vy| of the TCP: its chord speed at the peak, along y at the chord's middle."""
+    chord_speed = 2 * RADIUS * np.sin(JOINT_VELOCITY[PEAK] * DT / 2) / DT
+    return chord_speed * np.cos(THETA[PEAK] - JOINT_VELOCITY[PEAK] * DT / 2)
+
+
+def above(x, height, rotation=0.0):
+    """The pose ``height`` [m] above ``x`` (base z), turned ``rotation`` about its own x."""
+    turn = dq.from_rotation_translation(np.array([np.cos(rotation / 2), np.sin(rotation / 2),
+                                                  0.0, 0.0]), np.zeros(3))
+    x = dq.mul(x, turn)
+    return dq.from_rotation_translation(dq.rotation(x),
+                                        dq.translation(x) + [0.0, 0.0, height])
 
 
 def twist_at(seconds: float) -> list[float]:
@@ -94,18 +140,19 @@ def write_run(path) -> None:
     kinds[FAKE_PANDA_STATUS] = ('diagnostic_msgs/msg/DiagnosticArray', topics.EVENT_QOS)
     messages = []  # (receive ns, topic, message)
     messages.append((T0 - 100 * MS, topics.KEYPOINTS, build.pose_array(
-        T0 - 100 * MS, [(P0 + GOAL) / 2 + [0.0, 0.0, 0.002], GOAL])))
+        T0 - 100 * MS, [above(TCP[PEAK], KEYPOINT_ABOVE, KEYPOINT_ROTATION), TCP[-1]])))
     messages.append((T0 - 50 * MS, topics.MPC_STATUS,
                      build.diagnostics(T0 - 50 * MS, 'mpc', {'solve_us': 5000})))
-    path_positions = [P0 + (GOAL - P0) * i / 33 for i in range(34)]
-    messages.append((T0, topics.PATH, build.pose_array(T0, path_positions)))
-    for k in range(500):
-        stamp = T0 + k * MS + MS // 2
-        messages.append((stamp + 100_000, topics.EE_POSE,
-                         build.pose_stamped(stamp, ee_position((k + 0.5) * 1e-3))))
+    messages.append((T0, topics.PATH, build.pose_array(T0, TCP[PATH_TICKS])))
+    for k in TICKS:
+        stamp = T0 + int(k) * MS
+        if k not in LOST_JOINT_STATES:
+            messages.append((stamp + 50_000, topics.JOINT_STATES, build.joint_state(
+                stamp, joint_positions(k), joint_velocities(k))))
+        messages.append((stamp + 100_000, topics.EE_POSE, build.pose_stamped(stamp, TCP[k])))
         if k % 9 == 0:
             messages.append((stamp + 200_000, topics.DESIRED_POSE,
-                             build.pose_stamped(stamp, ee_position((k + 0.5) * 1e-3))))
+                             build.pose_stamped(stamp, above(TCP[k], DESIRED_ABOVE))))
     for k in range(201):
         if k == 100:
             continue
@@ -115,10 +162,6 @@ def write_run(path) -> None:
         if k % 9 == 0:
             messages.append((stamp + 300_000, topics.REFERENCE_TWIST,
                              build.twist_stamped(stamp, twist_at(k * 1e-3))))
-    for k in range(1000):
-        if k not in (500, 501):
-            messages.append((T0 + k * MS + 50_000, topics.JOINT_STATES,
-                             build.joint_state(T0 + k * MS)))
     for i, solve in enumerate((100, 200, 300)):
         stamp = T0 + (10 + 9 * i) * MS
         messages.append((stamp, topics.MPC_STATUS,
@@ -156,17 +199,51 @@ def test_report_figures_are_the_known_ones(run_bag):
     metrics, run = report.bag_report(run_bag)
     assert run.parameter_source == 'recorded in the bag'
     assert run.data.path_end_time == pytest.approx(33 * 0.009)
-    assert metrics['reached'] is True
-    assert metrics['settle_time_s'] == pytest.approx(0.2905 + 0.0001, abs=1e-9)
-    assert metrics['final_position_error_m'] == pytest.approx(0.0, abs=1e-12)
-    assert metrics['max_keypoint_miss_m'] == pytest.approx(np.hypot(0.002, 0.00005),
-                                                           rel=1e-6)
     limits = params.load_parameters([])['mpc']
-    assert metrics['max_acceleration_ratio'] == pytest.approx(
+    # goal: the TCP is within 1 mm of the arc's end from the first such tick on
+    distance_to_goal = 2 * RADIUS * np.sin((THETA[-1] - THETA) / 2)
+    settle = int(np.flatnonzero(distance_to_goal > 1e-3)[-1]) + 1
+    assert metrics['reached'] is True
+    assert metrics['settle_time_s'] == pytest.approx(settle * DT, abs=1e-9)
+    assert metrics['final_position_error_m'] == pytest.approx(0.0, abs=1e-12)
+    arm = metrics['arm']
+    assert arm['first_motion_s'] == pytest.approx(DT)  # v_1 dt r = 1.2 um
+    assert arm['time_to_goal_s'] == pytest.approx((settle - 1) * DT - DT)
+    # 3 mm below the desired pose (interpolated between its 9 ms samples: 1e-5 m along)
+    assert arm['max_tracking_error_m'] == pytest.approx(DESIRED_ABOVE, rel=1e-4)
+    assert arm['max_tracking_error_rad'] < 1e-4
+    assert arm['max_keypoint_miss_m'] == pytest.approx(KEYPOINT_ABOVE, rel=1e-9)
+    assert arm['max_keypoint_miss_rad'] == pytest.approx(KEYPOINT_ROTATION, rel=1e-6)
+    # on the arc, whose samples the path joins by chords: at most their largest sagitta
+    steps = np.diff(THETA[PATH_TICKS])
+    sagitta = RADIUS * (1 - np.cos(steps.max() / 2))
+    assert 0.8 * sagitta < arm['max_path_deviation_m'] <= sagitta * (1 + 1e-6)
+    # the TCP twist: omega_z = Delta theta / dt (0.6 rad/s at the peak), the TCP point on
+    # its circle at the chord speed, along y near theta = 0
+    assert arm['max_twist_ratio'] == pytest.approx(max(
+        peak_vy() / RECORDED_TWIST_LIMIT[1], JOINT_VELOCITY[PEAK] / RECORDED_TWIST_LIMIT[5]),
+        rel=1e-6)
+    assert arm['max_acceleration_ratio'] == pytest.approx(
+        ALPHA / limits['acceleration_limit'][5], rel=1e-6)
+    assert arm['max_jerk_ratio'] == pytest.approx(
+        2 * ALPHA / DT / limits['jerk_limit'][5], rel=1e-6)  # +alpha to -alpha at the peak
+    # the joints as libfranka checks them: ticks 100, 101 hold v_99, tick 102 is checked
+    # against it: a = 3 alpha, j = 3 alpha / dt; tick 103 j = -2 alpha / dt; the peak
+    # -2 alpha / dt
+    joint = PANDA_JOINT_LIMITS
+    assert arm['held_ticks'] == 2
+    assert arm['max_joint_velocity_ratio'] == pytest.approx(0.6 / joint.velocity[0])
+    assert arm['max_joint_acceleration_ratio'] == pytest.approx(
+        3 * ALPHA / joint.acceleration[0])
+    assert arm['max_joint_jerk_ratio'] == pytest.approx(3 * ALPHA / DT / joint.jerk[0])
+    assert arm['joint_violations'] == {'velocity': 0, 'acceleration': 0, 'jerk': 3}
+    # the MPC's command, /sclerp/twist
+    command = metrics['mpc_command']
+    assert command['max_acceleration_ratio'] == pytest.approx(
         WY_ACCELERATION / limits['acceleration_limit'][4], rel=1e-6)
-    assert metrics['max_twist_ratio'] == pytest.approx(
+    assert command['max_twist_ratio'] == pytest.approx(
         WY_ACCELERATION * 0.2 / RECORDED_TWIST_LIMIT[4], rel=1e-9)
-    assert metrics['max_jerk_ratio'] == pytest.approx(0.0, abs=1e-6)
+    assert command['max_jerk_ratio'] == pytest.approx(0.0, abs=1e-6)
     assert metrics['twist_period_s'] == pytest.approx(1e-3)
     assert metrics['filled_twist_samples'] == 1
     assert metrics['mpc_solve_us'] == pytest.approx({'p50': 200.0, 'p99': 298.0,
@@ -188,7 +265,8 @@ def test_report_command_params_override_and_json(run_bag, tmp_path, capsys):
     text = capsys.readouterr().out
     assert 'reached: True' in text and f'{topics.JOINT_STATES}: 998.0 Hz' in text
     written = json.loads(out.read_text())
-    assert written['max_twist_ratio'] == pytest.approx(0.75, rel=1e-9)  # vx 0.75 / 1
+    assert written['mpc_command']['max_twist_ratio'] == pytest.approx(0.75, rel=1e-9)  # vx
+    assert written['arm']['max_twist_ratio'] == pytest.approx(peak_vy() / 1.0, rel=1e-6)
     assert written['rates'][topics.TWIST]['count'] == 200
 
 

@@ -2,16 +2,20 @@
 ``sclerp-mpc report BAG``: the run metrics of ``simulate`` computed from a recorded bag.
 
 The run is the motion of the last ``/sclerp/path`` in the bag: time 0 is its receive time,
-the goal its last pose, the reference ends ``(samples - 1) * sample_period`` later. TCP
-poses come from ``/sclerp/ee_pose``, twists from ``/sclerp/twist`` (uniform at its median
-stamp period; dropped samples are filled in linearly), keypoints from the last
-``/sclerp/keypoints`` request before that path (else the goal alone), MPC solve times from
-the ``solve_us`` values of ``/sclerp/mpc_status``, controller step times from ``step_us``
-values and joint limit violations from ``joint_limit_violations`` values (largest) of any
-recorded DiagnosticArray. Also: rate and period jitter of ``/sclerp/twist`` and
-``/joint_states`` from the receive times.
+the goal its last pose, the reference ends ``(samples - 1) * sample_period`` later. The arm
+is measured from ``/joint_states`` (header stamps from time 0 on): the TCP is the forward
+kinematics of the positions, the joint signal their velocities on the 1 ms tick grid of the
+stamps (a gap of n ticks holds the last sample n - 1 ticks, as libfranka does). The MPC's
+desired pose at those instants is ``/sclerp/desired_pose`` interpolated by ScLERP, the path
+that ``/sclerp/path``, the intermediate keypoints those of the last ``/sclerp/keypoints``
+request before it (all but its last pose). The MPC's command is ``/sclerp/twist`` (uniform
+at its median stamp period; dropped samples are filled in linearly). MPC solve times come
+from the ``solve_us`` values of ``/sclerp/mpc_status``, controller step times from
+``step_us`` values and joint limit violations (as the arm counted them) from
+``joint_limit_violations`` values (largest) of any recorded DiagnosticArray. Also: rate and
+period jitter of ``/sclerp/twist`` and ``/joint_states`` from the receive times.
 
-Exit status: 0 goal reached, 1 not reached, 2 bad input (unreadable bag, no path/poses).
+Exit status: 0 goal reached, 1 not reached, 2 bad input (unreadable bag, no path/joints).
 """
 from __future__ import annotations
 
@@ -71,10 +75,54 @@ def _poses(topic, index):
     return dq.from_position_quaternion_xyzw(position, quaternion)
 
 
+def _array_poses(rows: np.ndarray) -> np.ndarray:
+    """Dual quaternions of PoseArray rows ``[x y z qx qy qz qw]``."""
+    from sclerp_mpc_ros.core import dual_quaternion as dq
+    rows = np.asarray(rows, dtype=float).reshape(-1, 7)
+    quaternion = rows[:, 3:] / np.linalg.norm(rows[:, 3:], axis=-1, keepdims=True)
+    return dq.from_position_quaternion_xyzw(rows[:, :3], quaternion)
+
+
+def interpolate_poses(sample_times: np.ndarray, sample_poses: np.ndarray,
+                      times: np.ndarray) -> np.ndarray:
+    """
+    Poses at ``times`` by ScLERP between the samples around each; NaN outside their span.
+
+    For the MPC's desired pose, published once per MPC step at the step's start: inside a
+    step the MPC's own motion (constant jerk) differs from the screw interpolation by a
+    second-order term, under 0.1 mm at the default limits.
+    """
+    from sclerp_mpc_ros.core import dual_quaternion as dq
+    sample_times = np.asarray(sample_times, dtype=float)
+    times = np.asarray(times, dtype=float)
+    out = np.full((len(times), 8), np.nan)
+    if len(sample_times) == 0:
+        return out
+    inside = (times >= sample_times[0]) & (times <= sample_times[-1])
+    if len(sample_times) == 1:
+        out[inside] = sample_poses[0]
+        return out
+    after = np.clip(np.searchsorted(sample_times, times[inside], side='right'), 1,
+                    len(sample_times) - 1)
+    span = sample_times[after] - sample_times[after - 1]
+    tau = np.where(span > 0, (times[inside] - sample_times[after - 1]) / np.where(
+        span > 0, span, 1.0), 1.0)
+    out[inside] = dq.sclerp(sample_poses[after - 1], sample_poses[after], tau)
+    return out
+
+
+def _joint_columns(names: list[str]) -> list[int]:
+    from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
+    missing = [name for name in PANDA_JOINT_NAMES if name not in names]
+    if missing:
+        raise ValueError(f'joint_states lack the joints {missing} (have {names})')
+    return [names.index(name) for name in PANDA_JOINT_NAMES]
+
+
 def bag_run(data, params_files=None) -> BagRun:
     """Extract the :class:`BagRun` of a read bag; ValueError when something is missing."""
-    from sclerp_mpc_ros.core import dual_quaternion as dq
-    from sclerp_mpc_ros.core.metrics import RunData
+    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    from sclerp_mpc_ros.core.metrics import RunData, tcp_poses
     from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools import bag
     values, source = bag.run_parameters(data, params_files)
@@ -83,48 +131,69 @@ def bag_run(data, params_files=None) -> BagRun:
         raise ValueError(f'{data.path}: no {topics.PATH} message with poses: goal unknown')
     last = max(i for i, p in enumerate(path.poses) if len(p))
     start = int(path.receive_ns[last])
-    path_poses = path.poses[last]
-    goal = dq.from_position_quaternion_xyzw(path_poses[-1, :3], path_poses[-1, 3:]
-                                            / np.linalg.norm(path_poses[-1, 3:]))
-    ee = data.topic(topics.EE_POSE)
-    if ee is None:
-        raise ValueError(f'{data.path}: no {topics.EE_POSE} message')
-    selected = ee.receive_ns >= start
+    path_poses = _array_poses(path.poses[last])
+    goal = path_poses[-1]
+    joints = data.topic(topics.JOINT_STATES)
+    if joints is None or 'position' not in joints.fields:
+        raise ValueError(f'{data.path}: no {topics.JOINT_STATES} message with positions')
+    stamps = bag.uniform_times(joints)
+    selected = stamps >= start
     if not selected.any():
-        raise ValueError(f'{data.path}: no {topics.EE_POSE} after the last {topics.PATH}')
-    times = (ee.receive_ns[selected] - start) * 1e-9
-    tcp_poses = _poses(ee, selected)
+        raise ValueError(f'{data.path}: no {topics.JOINT_STATES} after the last {topics.PATH}')
+    columns = _joint_columns(joints.joint_names)
+    stamps = stamps[selected]
+    q = joints.fields['position'][selected][:, columns]
+    period = values['kinematic_controller']['period']
+    ticks = np.rint((stamps - stamps[0]) * 1e-9 / period).astype(np.int64)
+    keep = np.concatenate(([True], np.diff(ticks) > 0))  # one sample per tick
+    stamps, q, ticks = stamps[keep], q[keep], ticks[keep]
+    if 'velocity' in joints.fields:
+        velocities = joints.fields['velocity'][selected][:, columns][keep]
+    else:
+        velocities = np.concatenate((np.zeros((1, 7)), np.diff(q, axis=0) / (
+            np.diff(ticks)[:, None] * period)))
+    times = (stamps - start) * 1e-9
+    kinematics = PandaKinematics(values['kinematic_controller']['tcp_frame'])
+
+    desired_poses = np.full((len(times), 8), np.nan)
+    desired = data.topic(topics.DESIRED_POSE)
+    if desired is not None:
+        desired_poses = interpolate_poses((bag.uniform_times(desired) - start) * 1e-9,
+                                          _poses(desired, slice(None)), times)
 
     twist = data.topic(topics.TWIST)
     filled = 0
     if twist is not None and (twist.receive_ns >= start).sum() >= 1:
         chosen = twist.receive_ns >= start
-        twists, period, filled = uniform_twists(bag.uniform_times(twist)[chosen],
-                                                twist.fields['twist'][chosen])
-        if not np.isfinite(period):
-            period = values['kinematic_controller']['period']
+        twists, twist_period, filled = uniform_twists(bag.uniform_times(twist)[chosen],
+                                                      twist.fields['twist'][chosen])
+        if not np.isfinite(twist_period):
+            twist_period = period
     else:
-        twists, period = np.zeros((1, 6)), values['kinematic_controller']['period']
+        twists, twist_period = np.zeros((1, 6)), period
 
-    keypoint_positions = dq.translation(goal)[None, :]
+    keypoints = np.zeros((0, 8))
     requests = data.topic(topics.KEYPOINTS)
     if requests is not None:
         before = [i for i, t in enumerate(requests.receive_ns)
                   if t <= start and len(requests.poses[i])]
         if before:
-            keypoint_positions = requests.poses[before[-1]][:, :3]
+            keypoints = _array_poses(requests.poses[before[-1]])[:-1]
     mpc = values['mpc']
     violations = bag.diagnostic_values(data, 'joint_limit_violations', start)
     run = RunData(
-        times=times, tcp_poses=tcp_poses, twists=twists, twist_period=period, goal=goal,
-        keypoint_positions=keypoint_positions,
+        times=times, tcp_poses=tcp_poses(kinematics, q), joint_velocities=velocities,
+        joint_ticks=ticks, control_period=period, desired_poses=desired_poses,
+        path_poses=path_poses, goal=goal, keypoints=keypoints,
         path_end_time=values['keypoint_planner']['sample_period'] * (len(path_poses) - 1),
         twist_limit=np.array(mpc['twist_limit']),
         acceleration_limit=np.array(mpc['acceleration_limit']),
         jerk_limit=np.array(mpc['jerk_limit']),
+        command_twists=twists, command_period=twist_period,
         joint_limit_violations=int(violations.max()) if violations.size else 0,
         mpc_solve_times=bag.diagnostic_values(data, 'solve_us', start) * 1e-6,
-        controller_step_times=bag.diagnostic_values(data, 'step_us', start) * 1e-6)
+        controller_step_times=bag.diagnostic_values(data, 'step_us', start) * 1e-6,
+        joints_from_rest=False)
     return BagRun(data=run, start_ns=start, parameters=values, parameter_source=source,
                   filled_twist_samples=filled)
 
@@ -134,12 +203,12 @@ def bag_report(path, params_files=None) -> tuple[dict, BagRun]:
     from sclerp_mpc_ros.core.metrics import run_metrics
     from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools import bag
-    data = bag.read_bag(path, decode=[topics.PATH, topics.EE_POSE, topics.TWIST,
-                                      topics.KEYPOINTS],
+    data = bag.read_bag(path, decode=[topics.PATH, topics.JOINT_STATES, topics.DESIRED_POSE,
+                                      topics.TWIST, topics.KEYPOINTS],
                         decode_types=['diagnostic_msgs/msg/DiagnosticArray'])
     run = bag_run(data, params_files)
     metrics = run_metrics(run.data)
-    metrics['twist_period_s'] = float(run.data.twist_period)
+    metrics['twist_period_s'] = float(run.data.command_period)
     metrics['filled_twist_samples'] = run.filled_twist_samples
     metrics['rates'] = {name: bag.period_statistics(data.topics[name].receive_ns)
                         if name in data.topics else bag.period_statistics([])

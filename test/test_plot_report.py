@@ -297,17 +297,30 @@ def test_plot_writes_figures_with_known_limits(run_bag, tmp_path):
     for file in files:
         assert file.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and file.stat().st_size > 10_000
     limits = params.load_parameters([])['mpc']
-    acceleration = summary['acceleration']
+    command = summary['mpc_command']
+    acceleration = command['acceleration']
     assert acceleration['max_ratio'][0] == pytest.approx(
         VX_ACCELERATION / limits['acceleration_limit'][0], rel=1e-6)
     assert acceleration['max_ratio'][4] == pytest.approx(
         WY_ACCELERATION / limits['acceleration_limit'][4], rel=1e-6)
     assert acceleration['violation_spans'] == [0, 0, 0, 0, 1, 0]
-    twist = summary['twist']
+    twist = command['twist']
     assert twist['max_ratio'][0] == pytest.approx(0.75 / RECORDED_TWIST_LIMIT[0])
     assert twist['violation_spans'] == [1, 0, 0, 0, 1, 0]
-    assert summary['jerk']['violation_spans'] == [0] * 6
-    assert max(summary['jerk']['max_ratio']) < 1e-6
+    assert command['jerk']['violation_spans'] == [0] * 6
+    assert max(command['jerk']['max_ratio']) < 1e-6
+    # the measured TCP (FK of joint_states), drawn beside it
+    arm = summary['arm']
+    assert arm['twist']['max_ratio'][5] == pytest.approx(
+        JOINT_VELOCITY[PEAK] / RECORDED_TWIST_LIMIT[5], rel=1e-9)
+    assert arm['twist']['max_ratio'][1] == pytest.approx(peak_vy() / RECORDED_TWIST_LIMIT[1],
+                                                         rel=1e-6)
+    assert arm['acceleration']['max_ratio'][5] == pytest.approx(
+        ALPHA / limits['acceleration_limit'][5], rel=1e-6)
+    # only the angular jerk at the peak (+alpha to -alpha in 1 ms) is beyond its limit
+    assert arm['jerk']['violation_spans'] == [0, 0, 0, 0, 0, 1]
+    assert arm['jerk']['max_ratio'][5] == pytest.approx(2 * ALPHA / DT / limits['jerk_limit'][5],
+                                                        rel=1e-6)
 
 
 def test_finite_differences_and_spans():

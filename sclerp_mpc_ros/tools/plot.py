@@ -3,13 +3,16 @@
 
 * ``pose.png``: TCP position x, y, z and quaternion x, y, z, w of ``/sclerp/ee_pose``
   against ``/sclerp/desired_pose`` and the sampled ``/sclerp/path``;
-* ``twist.png``: ``/sclerp/twist`` against ``/sclerp/reference_twist``;
-* ``acceleration.png``, ``jerk.png``: first and second finite differences of
-  ``/sclerp/twist`` over its header stamps.
+* ``twist.png``: the measured TCP twist (forward kinematics of ``/joint_states``, finite
+  differences of consecutive poses) beside the MPC's command ``/sclerp/twist`` and
+  ``/sclerp/reference_twist``;
+* ``acceleration.png``, ``jerk.png``: further finite differences of the measured TCP twist,
+  beside the first and second finite differences of ``/sclerp/twist`` over its header
+  stamps.
 
 Limits (the mpc twist/acceleration/jerk limits of ``--params`` if given, else those
-recorded in the bag, else the installed config) are dashed lines; samples beyond them are
-shaded red. Time is seconds from the first message of the bag; path sample ``i`` is drawn
+recorded in the bag, else the installed config) are dashed lines; samples of the measured
+TCP beyond them are shaded red (of the command alone when no joint states were recorded). Time is seconds from the first message of the bag; path sample ``i`` is drawn
 at its receive time plus ``i * sample_period``.
 
 Exit status: 0 figures written, 2 bad input (unreadable bag, nothing to plot).
@@ -154,11 +157,18 @@ def _pose_figure(data, start_ns, sample_period, out: Path) -> Path | None:
     return target
 
 
-def _limited_figure(name, series, limit, out: Path, summary: dict) -> Path:
-    """One row per axis: the series, ±limit dashed, violations shaded; fills ``summary``."""
+def _series_figures(t: np.ndarray, v: np.ndarray, limit: np.ndarray) -> dict:
+    """Per axis: the largest ``|value| / limit`` and the number of spans beyond the limit."""
+    return {'max_ratio': [float(np.max(np.abs(v[:, row])) / limit[row]) if len(t) else 0.0
+                          for row in range(6)],
+            'violation_spans': [len(violation_spans(t, v[:, row], limit[row]))
+                                if len(t) else 0 for row in range(6)]}
+
+
+def _limited_figure(name, series, limit, out: Path, shaded: int = 0) -> Path:
+    """One row per axis: the series, ±limit dashed, ``series[shaded]`` violations shaded."""
     figure, axes = _figure(6)
-    main_t, main_v = series[0][1], series[0][2]
-    figures = {'max_ratio': [], 'violation_spans': []}
+    main_t, main_v = series[shaded][1], series[shaded][2]
     for row, (axis, label) in enumerate(zip(axes, AXES)):
         for series_label, t, v, style in series:
             if len(t):
@@ -169,62 +179,98 @@ def _limited_figure(name, series, limit, out: Path, summary: dict) -> Path:
         for first, last in spans:
             axis.axvspan(first, last if last > first else first + 1e-4, color='red',
                          alpha=0.25, linewidth=0)
-        figures['violation_spans'].append(len(spans))
-        figures['max_ratio'].append(
-            float(np.max(np.abs(main_v[:, row])) / limit[row]) if len(main_t) else 0.0)
         unit = UNITS[name][0 if row < 3 else 1]
         axis.set_ylabel(f'{label} [{unit}]')
         axis.grid(True, alpha=0.3)
     axes[0].legend(loc='best', fontsize='small')
     axes[-1].set_xlabel('time [s]')
-    figure.suptitle(f'{name} (dashed: limits, shaded: beyond a limit)')
+    figure.suptitle(f'{name} (dashed: limits, shaded: {series[shaded][0]} beyond a limit)')
     target = out / f'{name}.png'
     figure.savefig(target, dpi=100)
-    summary[name] = figures
     return target
+
+
+def measured_tcp(data, values, start_ns) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """
+    The TCP's own twist, acceleration and jerk from ``/joint_states`` (None without).
+
+    ``{'twist'|'acceleration'|'jerk': (times [s from start_ns], values (N, 6))}``: forward
+    kinematics of the joint positions (header stamps), then
+    :func:`~sclerp_mpc_ros.core.metrics.tcp_twists` and
+    :func:`~sclerp_mpc_ros.core.metrics.time_derivative` (the figures of ``report``).
+    """
+    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    from sclerp_mpc_ros.core.metrics import tcp_poses, tcp_twists, time_derivative
+    from sclerp_mpc_ros.nodes import topics
+    from sclerp_mpc_ros.tools import bag
+    from sclerp_mpc_ros.tools.report import _joint_columns
+    joints = data.topic(topics.JOINT_STATES)
+    if joints is None or 'position' not in joints.fields:
+        return None
+    try:
+        columns = _joint_columns(joints.joint_names)
+    except ValueError:
+        return None
+    times = (bag.uniform_times(joints) - start_ns) * 1e-9
+    kinematics = PandaKinematics(values['kinematic_controller']['tcp_frame'])
+    poses = tcp_poses(kinematics, joints.fields['position'][:, columns])
+    out = {'twist': tcp_twists(times, poses)}
+    out['acceleration'] = time_derivative(*out['twist'])
+    out['jerk'] = time_derivative(*out['acceleration'])
+    return out
 
 
 def plot_bag(path, out, params_files=None) -> tuple[list[Path], dict]:
     """
     Write the figures of a bag into ``out``; return the files and a summary.
 
-    The summary is ``{'twist'|'acceleration'|'jerk': {'max_ratio': [6],
-    'violation_spans': [6]}}``: per axis, the largest ``|value| / limit`` drawn and the
-    number of shaded spans.
+    The summary has ``'arm'`` (the measured TCP, when the bag has joint states) and
+    ``'mpc_command'`` (``/sclerp/twist``), each ``{'twist'|'acceleration'|'jerk':
+    {'max_ratio': [6], 'violation_spans': [6]}}``: per axis, the largest ``|value| / limit``
+    and the number of spans beyond a limit.
     """
     from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools import bag
     data = bag.read_bag(path, decode=[topics.EE_POSE, topics.DESIRED_POSE, topics.PATH,
-                                      topics.TWIST, topics.REFERENCE_TWIST])
+                                      topics.TWIST, topics.REFERENCE_TWIST,
+                                      topics.JOINT_STATES])
     values, source = bag.run_parameters(data, params_files)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = data.start_ns
-    files, summary = [], {'parameters': source}
+    files, summary = [], {'parameters': source, 'arm': {}, 'mpc_command': {}}
     pose = _pose_figure(data, start, values['keypoint_planner']['sample_period'], out)
     if pose is not None:
         files.append(pose)
     twist, reference = data.topic(topics.TWIST), data.topic(topics.REFERENCE_TWIST)
+    measured = measured_tcp(data, values, start)
     mpc = values['mpc']
-    if twist is not None or reference is not None:
+    empty = (np.zeros(0), np.zeros((0, 6)))
+    if twist is not None or reference is not None or measured is not None:
         if twist is not None:
             stamps = bag.uniform_times(twist)
             derived = finite_differences(stamps, twist.fields['twist'])
             offset = (stamps[0] - start) * 1e-9
             derived = {k: (t + offset, v) for k, (t, v) in derived.items()}
         else:
-            derived = {k: (np.zeros(0), np.zeros((0, 6)))
-                       for k in ('twist', 'acceleration', 'jerk')}
-        series = [('twist', *derived['twist'], '-')]
-        if reference is not None:
-            series.append(('reference_twist', (bag.uniform_times(reference) - start) * 1e-9,
-                           reference.fields['twist'], '--'))
-        files.append(_limited_figure('twist', series, np.array(mpc['twist_limit']), out,
-                                     summary))
-        for name, key in (('acceleration', 'acceleration_limit'), ('jerk', 'jerk_limit')):
-            files.append(_limited_figure(
-                name, [(f'{name} of twist', *derived[name], '-')], np.array(mpc[key]), out,
-                summary))
+            derived = {k: empty for k in ('twist', 'acceleration', 'jerk')}
+        for name, key in (('twist', 'twist_limit'), ('acceleration', 'acceleration_limit'),
+                          ('jerk', 'jerk_limit')):
+            limit = np.array(mpc[key])
+            series = []
+            if measured is not None:
+                series.append((f'measured TCP {name} (FK of joint_states)',
+                               *measured[name], '-'))
+                summary['arm'][name] = _series_figures(*measured[name], limit)
+            series.append((f'MPC command {name} (twist)' if name != 'twist'
+                           else 'MPC command (twist)', *derived[name], '-'))
+            if twist is not None:
+                summary['mpc_command'][name] = _series_figures(*derived[name], limit)
+            if name == 'twist' and reference is not None:
+                series.append(('reference_twist',
+                               (bag.uniform_times(reference) - start) * 1e-9,
+                               reference.fields['twist'], '--'))
+            files.append(_limited_figure(name, series, limit, out))
     if not files:
         raise bag.BagError(f'{path}: no pose or twist message to plot')
     return files, summary
@@ -242,11 +288,13 @@ def command_plot(args) -> int:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f'limits: {summary["parameters"]}')
-    for name in ('twist', 'acceleration', 'jerk'):
-        if name in summary:
-            spans = sum(summary[name]['violation_spans'])
-            print(f'{name}: max |value|/limit {max(summary[name]["max_ratio"]):.3f}, '
-                  f'{spans} span(s) beyond a limit')
+    for source, label in (('arm', 'measured TCP'), ('mpc_command', 'MPC command')):
+        for name in ('twist', 'acceleration', 'jerk'):
+            figures = summary[source].get(name)
+            if figures:
+                spans = sum(figures['violation_spans'])
+                print(f'{label} {name}: max |value|/limit {max(figures["max_ratio"]):.3f}, '
+                      f'{spans} span(s) beyond a limit')
     print('wrote ' + ', '.join(str(f) for f in files))
     return EXIT_OK
 

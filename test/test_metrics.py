@@ -34,7 +34,7 @@ def rotation_about(axis, angle) -> np.ndarray:
 
 
 def smooth_joints(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A joint trajectory that moves every joint, and its velocity."""
+    """Return a joint trajectory that moves every joint, and its velocity."""
     amplitude = np.array([0.3, 0.2, -0.25, 0.3, 0.4, -0.3, 0.5])
     frequency = np.array([1.0, 1.3, 0.7, 1.1, 1.7, 0.9, 2.0])
     q = READY_POSE + amplitude * np.sin(frequency * t[:, None])
@@ -101,7 +101,7 @@ def test_tcp_ratios_of_a_constant_joint_acceleration(kinematics):
 
 
 def test_joint_ratios_hold_a_lost_sample_like_libfranka():
-    """v = alpha (k + 1) dt on joint 2 from rest; the sample of tick 50 is lost."""
+    """Joint 2 at v = alpha (k + 1) dt from rest; the sample of tick 50 is lost."""
     alpha = 5.0
     ticks = np.arange(100)
     velocities = np.zeros((100, 7))
@@ -159,8 +159,9 @@ def test_tracking_error_of_a_known_offset(kinematics):
 
 def test_path_deviation_closest_point_and_orientation():
     # a straight path along x, rotating 0.2 rad about z, in 3 samples
-    path = np.array([pose([0.1 * i, 0.0, 0.5], dq.quat_mul(rotation_about([0, 0, 1], 0.1 * i),
-                                                            TOOL_DOWN)) for i in range(3)])
+    path = np.array([pose([0.1 * i, 0.0, 0.5],
+                          dq.quat_mul(rotation_about([0, 0, 1], 0.1 * i), TOOL_DOWN))
+                     for i in range(3)])
     tcp = np.array([
         pose([0.05, 0.002, 0.5], dq.quat_mul(rotation_about([0, 0, 1], 0.05), TOOL_DOWN)),
         pose([0.15, 0.0, 0.497], dq.quat_mul(rotation_about([0, 0, 1], 0.2), TOOL_DOWN)),

@@ -120,7 +120,7 @@ def peak_vy() -> float:
 
 
 def above(x, height, rotation=0.0):
-    """The pose ``height`` [m] above ``x`` (base z), turned ``rotation`` about its own x."""
+    """Return the pose ``height`` [m] above ``x`` (base z), turned ``rotation`` about its x."""
     turn = dq.from_rotation_translation(np.array([np.cos(rotation / 2), np.sin(rotation / 2),
                                                   0.0, 0.0]), np.zeros(3))
     x = dq.mul(x, turn)

@@ -432,7 +432,7 @@ class RunData:
 
 def arm_metrics(data: RunData) -> dict:
     """
-    The ``arm`` figures of :func:`run_metrics` (what the arm's TCP and joints did).
+    Compute the ``arm`` figures of :func:`run_metrics` (what the arm's TCP and joints did).
 
     Keys (max and p99 over the run's samples, max over keypoints):
 

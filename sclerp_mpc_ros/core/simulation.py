@@ -145,7 +145,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
 def run_data(control: np.ndarray, path: SampledPath, values: dict, kinematics: PandaKinematics,
              joint_limit_violations: int, solve_times, step_times) -> RunData:
     """
-    The metrics input of a simulated run from its control rows (:data:`CONTROL_COLUMNS`).
+    Build the metrics input of a simulated run from its control rows (:data:`CONTROL_COLUMNS`).
 
     The arm is measured: TCP = FK of the logged ``q``, joint signal = the velocity commands
     (one per tick, from rest), desired pose = the ``des_*`` columns at the same tick.

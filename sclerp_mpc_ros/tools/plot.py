@@ -12,7 +12,8 @@
 
 Limits (the mpc twist/acceleration/jerk limits of ``--params`` if given, else those
 recorded in the bag, else the installed config) are dashed lines; samples of the measured
-TCP beyond them are shaded red (of the command alone when no joint states were recorded). Time is seconds from the first message of the bag; path sample ``i`` is drawn
+TCP beyond them are shaded red (of the command alone when no joint states were recorded).
+Time is seconds from the first message of the bag; path sample ``i`` is drawn
 at its receive time plus ``i * sample_period``.
 
 Exit status: 0 figures written, 2 bad input (unreadable bag, nothing to plot).
@@ -192,7 +193,7 @@ def _limited_figure(name, series, limit, out: Path, shaded: int = 0) -> Path:
 
 def measured_tcp(data, values, start_ns) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
     """
-    The TCP's own twist, acceleration and jerk from ``/joint_states`` (None without).
+    Return the TCP's own twist, acceleration and jerk from ``/joint_states`` (or None).
 
     ``{'twist'|'acceleration'|'jerk': (times [s from start_ns], values (N, 6))}``: forward
     kinematics of the joint positions (header stamps), then

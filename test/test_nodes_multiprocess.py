@@ -32,7 +32,8 @@ def test_demo_reaches_the_goal_and_writes_everything(demo_run):
     assert status == 0
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['reached'] and metrics['final_position_error_m'] <= 1e-3
-    assert metrics['max_twist_ratio'] <= 1.0 + 1e-6
+    assert metrics['mpc_command']['max_twist_ratio'] <= 1.0 + 1e-6
+    assert metrics['arm']['max_joint_velocity_ratio'] <= 1.0
     assert metrics['joint_limit_violations'] == 0
     for name in ('pose', 'twist', 'acceleration', 'jerk'):
         assert (out / 'figures' / f'{name}.png').stat().st_size > 10_000

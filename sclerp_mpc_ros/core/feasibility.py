@@ -35,6 +35,9 @@ RESIDUAL_ANGLE = 1e-9
 """... or rotation error [rad]."""
 MAX_CORRECTIONS = 5
 """Gauss-Newton steps per grid point at the most."""
+MAX_JOINT_STEP = 0.2
+"""Largest joint change [rad] between neighbouring grid points: beyond it the arm cannot
+follow the path (near a singularity, or out of reach), and the path is refused there."""
 
 
 class InfeasiblePathError(KeypointError):
@@ -90,7 +93,11 @@ def path_grid(path: GeometricPath, step: float = GRID_STEP) -> np.ndarray:
 def joint_path(path: GeometricPath, q0, controller: KinematicController,
                step: float = GRID_STEP) -> JointPath:
     """
-    Follow ``path`` from ``q0`` with the controller's redundancy resolution (no checks).
+    Follow ``path`` from ``q0`` with the controller's redundancy resolution.
+
+    Raises :class:`InfeasiblePathError` only where the joints cannot follow the path at all
+    (a jump over :data:`MAX_JOINT_STEP`); ranges and singularities are
+    :func:`check_joint_path`'s.
 
     Parameters
     ----------
@@ -116,6 +123,13 @@ def joint_path(path: GeometricPath, q0, controller: KinematicController,
         for _ in range(MAX_CORRECTIONS):
             delta, _ = controller.step_toward(current, poses[j])
             current = current + delta
+            if not np.all(np.abs(current - q[j - 1]) <= MAX_JOINT_STEP):
+                segment = path.segment_of(float(s[j]))
+                raise InfeasiblePathError(
+                    f'keypoint {segment.keypoint} (path sample {j} of {len(s)}, s = {s[j]:.3f}'
+                    f' s): the joints would jump by more than {MAX_JOINT_STEP} rad between '
+                    f'path samples (a singularity or the edge of the reach)',
+                    segment.keypoint, j, None)
             x = kinematics.fk(current)
             relative = dq.mul(dq.conj(poses[j]), x)
             if (np.linalg.norm(dq.translation(x) - dq.translation(poses[j])) <= RESIDUAL_POSITION

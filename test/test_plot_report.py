@@ -259,7 +259,10 @@ def test_report_figures_are_the_known_ones(run_bag):
 
 def test_report_command_params_override_and_json(run_bag, tmp_path, capsys):
     override = tmp_path / 'limits.yaml'
-    override.write_text('mpc:\n  ros__parameters:\n    twist_limit: [1, 1, 1, 8, 8, 8]\n')
+    # the planner times paths inside the mpc's bounds: it holds a copy that must agree
+    override.write_text('mpc:\n  ros__parameters:\n    twist_limit: [1, 1, 1, 8, 8, 8]\n'
+                        'keypoint_planner:\n  ros__parameters:\n'
+                        '    twist_limit: [1, 1, 1, 8, 8, 8]\n')
     out = tmp_path / 'metrics.json'
     assert report.main([str(run_bag), '--params', str(override), '--json', str(out)]) == 0
     text = capsys.readouterr().out

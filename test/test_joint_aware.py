@@ -1,0 +1,153 @@
+"""The joint-aware planner: long screws, null space, feasibility, blends, dwells, timing."""
+import math
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.controller import KinematicController
+from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
+from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, load_keypoints
+from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.planning import plan_for_cascade
+from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
+from sclerp_mpc_ros.core.screw_path import build_path, PathSettings
+
+MOTIONS = Path(params.default_config_path()).parent / 'motions'
+READY = np.array(params.READY_POSE)
+
+
+@pytest.fixture(scope='module')
+def values():
+    return params.load_parameters()
+
+
+@pytest.fixture(scope='module')
+def controller(values):
+    return KinematicController(PandaKinematics(),
+                               params.controller_config(values['kinematic_controller']))
+
+
+def motion(name):
+    return load_keypoints(MOTIONS / name, 'panda_link0').keypoints
+
+
+def with_planner(values, **changes):
+    out = {node: dict(body) for node, body in values.items()}
+    out['keypoint_planner'].update(changes)
+    return out
+
+
+def test_long_screw_log_is_the_other_way_round():
+    pin.seed(3)
+    for _ in range(20):
+        transform = pin.SE3.Random()
+        x = dq.from_se3(transform)
+        short, long = dq.screw_log(x), dq.screw_log(x, long_way=True)
+        theta = np.linalg.norm(pin.log6(transform).angular)
+        assert np.linalg.norm(2 * long[1:4]) == pytest.approx(2 * math.pi - theta, abs=1e-9)
+        # the same axis, opposite sense; both reach the same pose
+        np.testing.assert_allclose(np.cross(short[1:4], long[1:4]), 0.0, atol=1e-9)
+        assert short[1:4] @ long[1:4] <= 0.0
+        np.testing.assert_allclose(dq.shortest(dq.exp(long)), dq.shortest(x), atol=1e-12)
+
+
+def test_null_space_motion_leaves_the_tcp_still_and_leaves_the_limit(controller):
+    kinematics = controller.kinematics
+    term = NullSpaceTerm(controller.config.redundancy)
+    q = READY.copy()
+    q[6] = 2.8  # joint 7 inside its avoidance band, 0.1 rad from the limit
+    x, jacobian = kinematics.pose_jacobian(q)
+    null_vector = np.linalg.svd(jacobian)[2][6]
+    velocity = term.velocity(q, null_vector, task_speed=1.0)
+    assert np.linalg.norm(velocity) > 0.1
+    assert velocity[6] < 0.0       # away from the upper limit of joint 7
+    # finite differences: the TCP does not move along the null-space velocity
+    step = 1e-6
+    moved = kinematics.fk(q + step * velocity)
+    assert np.linalg.norm(dq.vec6(dq.log(dq.mul(dq.conj(x), moved)))) / step < 1e-4
+    assert np.allclose(term.velocity(q, null_vector, task_speed=0.0), 0.0)
+
+
+def test_short_screw_out_of_range_is_refused_naming_the_joint(values):
+    keypoints = motion('tool_rotation_170deg.yaml')
+    with pytest.raises(InfeasiblePathError, match='panda_joint7') as caught:
+        plan_for_cascade(with_planner(values, screw_choice='short'), keypoints, READY)
+    assert caught.value.joint == 'panda_joint7' and caught.value.keypoint == 0
+    assert 'long screw was not tried' in str(caught.value)
+
+
+def test_long_screw_is_taken_when_only_it_is_feasible(values):
+    plan = plan_for_cascade(values, motion('tool_rotation_170deg.yaml'), READY)
+    assert plan.long_way == {0}
+    assert any('taking the long screw' in warning for warning in plan.warnings)
+    margin = values['keypoint_planner']['joint_margin']
+    limits = params.controller_config(values['kinematic_controller']).joint_limits
+    assert np.all(plan.joints.q <= limits.position_max - margin)
+    assert np.all(plan.joints.q >= limits.position_min + margin)
+    # the goal is the keypoint either way (x and -x are one pose)
+    relative = dq.mul(dq.conj(motion('tool_rotation_170deg.yaml')[0].pose), plan.path.goal)
+    assert dq.rotation_angle(relative) < 1e-9
+    assert np.linalg.norm(dq.translation(relative)) < 1e-12
+
+
+def test_an_unreachable_goal_is_refused_before_motion(values):
+    far = Keypoint(dq.from_position_quaternion_xyzw([0.0, 0.0, -0.3], [1.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(KeypointError):
+        plan_for_cascade(values, [far], READY)
+
+
+def test_corners_are_blended_within_the_tolerance():
+    keypoints = motion('corners_square.yaml')
+    start = PandaKinematics().fk(READY)
+    settings = PathSettings(blend_position=0.005, blend_angle=0.02)
+    path = build_path(start, keypoints, settings)
+    assert [s for s, _ in path.stops] == [0.0, path.length]   # no stop at the corners
+    s = np.linspace(0.0, path.length, 20001)
+    poses = path.pose(s)
+    for index, keypoint in enumerate(keypoints[:-1]):
+        distance = np.linalg.norm(dq.translation(poses) - dq.translation(keypoint.pose), axis=1)
+        assert 1e-4 < distance.min() <= 0.005 + 1e-9, index
+    # C1 in s across a blend: no jump of the pose per unit s
+    steps = np.linalg.norm(np.diff(dq.translation(poses), axis=0), axis=1)
+    assert steps.max() < 3.0 * np.median(steps)
+    stopping = build_path(start, keypoints, PathSettings(blend_position=0.0, blend_angle=0.0))
+    assert len(stopping.stops) == len(keypoints) + 1
+
+
+def test_a_repeated_keypoint_with_a_duration_is_a_dwell(values):
+    plan = plan_for_cascade(values, motion('dwell.yaml'), READY)
+    held = np.all(np.abs(np.diff(plan.path.poses, axis=0)) < 1e-15, axis=1)
+    runs = np.diff(np.flatnonzero(np.diff(np.concatenate(([0], held.astype(int), [0])))))
+    assert runs[::2].max() * plan.path.sample_period >= 0.5 - 1e-9
+
+
+def test_timing_keeps_the_joint_and_cartesian_limits(values):
+    plan = plan_for_cascade(values, load_keypoints(
+        Path(params.default_config_path()).parent / 'keypoints_default.yaml').keypoints, READY)
+    period = plan.path.sample_period
+    q = np.column_stack([np.interp(plan.timing.s, plan.joints.s, plan.joints.q[:, k])
+                         for k in range(7)])
+    limits = params.controller_config(values['kinematic_controller']).joint_limits
+    velocity = np.diff(q, axis=0) / period
+    planner = values['keypoint_planner']
+    assert np.max(np.abs(velocity) / limits.velocity) <= 0.95 * planner['velocity_margin'] + 0.02
+    twist_ratio = np.max(np.abs(plan.path.twists) / np.array(values['mpc']['twist_limit']))
+    assert twist_ratio <= planner['velocity_margin'] + 0.01
+    # the demo asks for durations the limits cannot meet: stretched, with a warning each
+    assert len(plan.warnings) == 2 and all('stretched' in w for w in plan.warnings)
+
+
+def test_infeasible_durations_can_be_refused(values):
+    with pytest.raises(KeypointError, match='keypoint 0.*needs at least'):
+        plan_for_cascade(with_planner(values, infeasible_durations='refuse'),
+                         motion('translation_fast.yaml'), READY)
+
+
+def test_fastest_timing_is_faster_than_nominal(values):
+    keypoints = motion('corners_square.yaml')
+    nominal = plan_for_cascade(values, keypoints, READY)
+    fastest = plan_for_cascade(with_planner(values, timing='fastest'), keypoints, READY)
+    assert fastest.path.duration < 0.9 * nominal.path.duration

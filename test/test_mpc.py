@@ -6,6 +6,7 @@ import pytest
 from sclerp_mpc_ros.core import mpc as m
 from sclerp_mpc_ros.core.mpc import (
     braking_jerk, MotionState, MpcConfig, MpcStatus, segment_at, segment_mean_twist, TwistMpc)
+from sclerp_mpc_ros.core.qp import problem as qp_problem
 
 DT = 0.009
 N_P, N_C = 50, 10
@@ -66,8 +67,9 @@ def test_prediction_matches_plant_with_jerk_input():
     """Velocity form + incremental state reproduces the physical plant driven by the jerk."""
     rng = np.random.default_rng(1)
     a_m, b_m, c_m = m.double_integrator(DT, 6)
-    g_v, phi_v = m._output_maps(a_m, b_m, c_m, N_P, N_C)
-    g_a, phi_a = m._output_maps(a_m, b_m, np.hstack([np.zeros((6, 6)), np.eye(6)]), N_P, N_C)
+    g_v, phi_v = qp_problem.output_maps(a_m, b_m, c_m, N_P, N_C)
+    c_acc = np.hstack([np.zeros((6, 6)), np.eye(6)])
+    g_a, phi_a = qp_problem.output_maps(a_m, b_m, c_acc, N_P, N_C)
     x = rng.normal(size=12)
     u_prev = rng.normal(size=6) * 100.0
     du = rng.normal(size=(N_C, 6)) * 100.0
@@ -92,7 +94,7 @@ def test_per_axis_matrices_are_the_six_axis_ones():
 def test_displacement_prediction_matches_fine_integration():
     rng = np.random.default_rng(2)
     a_d, b_d = m.triple_integrator(DT, 1)
-    g_d, phi_d = m._output_maps(a_d, b_d, np.array([[1.0, 0.0, 0.0]]), N_P, N_C)
+    g_d, phi_d = qp_problem.output_maps(a_d, b_d, np.array([[1.0, 0.0, 0.0]]), N_P, N_C)
     v0, a0, u_prev = 0.3, -2.0, 150.0
     du = rng.normal(size=N_C) * 300.0
     pred = g_d @ np.array([0.0, v0, a0, u_prev]) + phi_d @ du

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core.mpc import segment_at, segment_mean_twist
+from sclerp_mpc_ros.core.segment import segment_at, segment_mean_twist
 
 
 @dataclass(frozen=True)
@@ -63,3 +63,12 @@ class MotionSegment:
         """Desired pose, twist and acceleration ``tau`` seconds after ``start_time``."""
         twist, acceleration = segment_at(self.twist, self.acceleration, self.jerk, tau)
         return self.pose_at(tau), twist, acceleration
+
+
+def displacement_reference(pose: np.ndarray, window_poses: np.ndarray) -> np.ndarray:
+    """
+    Return the MPC's (np, 6) pose reference ``[Δp; rotation vector]`` of the window poses.
+
+    Relative to the desired pose ``pose`` (base axes), as the MPC's displacement ``d = ∫ξ``.
+    """
+    return dq.displacement(pose, window_poses)

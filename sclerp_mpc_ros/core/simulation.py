@@ -2,10 +2,13 @@
 The whole cascade in simulated time: planner -> MPC every 9 ms -> controller and fake arm.
 
 Deterministic: no wall clock enters the motion (solve and step times are only measured).
-At MPC tick ``i`` (time ``t_i``) the MPC gets the path window ``i+1 ... i+np`` relative to its
-desired pose ``x_d[i]`` and returns the jerk of the step; the controller then follows that
-step's continuous-time motion (:class:`~sclerp_mpc_ros.core.desired_motion.MotionSegment`)
-at every control period, and the fake arm integrates the joint velocity commands.
+At MPC tick ``i`` (time ``t_i``) the tracking loop of the MPC node
+(:class:`~sclerp_mpc_ros.core.tracker.MpcTracker`) gives the path window ``i+1 ... i+np``
+relative to its desired pose ``x_d[i]`` to the MPC and returns the step's continuous-time
+motion (:class:`~sclerp_mpc_ros.core.desired_motion.MotionSegment`); the controller follows
+it at every control period, under the controller node's supervisor
+(:class:`~sclerp_mpc_ros.core.supervisor.Supervisor`), and the fake arm integrates the joint
+velocity commands.
 """
 from __future__ import annotations
 
@@ -17,7 +20,6 @@ import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params as parameters
 from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
-from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.keypoints import KeypointList
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
@@ -25,6 +27,7 @@ from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANC
 from sclerp_mpc_ros.core.metrics import run_metrics
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.sclerp import plan_path, SampledPath
+from sclerp_mpc_ros.core.tracker import MpcTracker
 from sclerp_mpc_ros.core.workspace import check_reachable
 
 SETTLE_HOLD = 0.2
@@ -74,7 +77,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     kinematics = PandaKinematics(controller_values['tcp_frame'])
     controller = KinematicController(kinematics, parameters.controller_config(controller_values))
     arm = FakePanda(parameters.fake_arm_config(values['fake_panda']))
-    mpc = TwistMpc(mpc_config)
+    tracker = MpcTracker(TwistMpc(mpc_config))
 
     control_period = controller_values['period']
     substeps = round(mpc_config.period / control_period)
@@ -83,8 +86,8 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     path = plan_path(start, keypoints.keypoints, planner_config)
     check_reachable(path.poses)
 
-    horizon = mpc_config.prediction_horizon
-    desired = MotionSegment.at_rest(0.0, start)
+    tracker.seed(start)
+    tracker.set_path(path)
     mpc_rows, control_rows, twists = [], [], []
     solve_times, step_times = [], []
     status_counts = dict.fromkeys((status.name for status in ControllerStatus), 0)
@@ -93,11 +96,8 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     ticks = int(np.ceil(time_limit / mpc_config.period))
     for tick in range(ticks):
         t_tick = tick * mpc_config.period
-        window_poses, window_twists = path.window(tick, horizon)
-        state = mpc.state
-        result = mpc.step(window_twists, dq.displacement(desired.pose, window_poses))
-        desired = MotionSegment(t_tick, desired.pose, state.twist, state.acceleration,
-                                result.jerk)
+        desired, result = tracker.step(t_tick)
+        window_twists = tracker.window[1]
         solve_times.append(result.solve_time)
         for sub in range(substeps):
             tau = sub * control_period
@@ -111,12 +111,10 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
                                                 _pose_columns(output.pose))))
             twists.append(twist_d)
             arm.step(output.velocity_command)
-        next_pose = desired.pose_at(mpc_config.period)
+        next_pose = tracker.pose
         mpc_rows.append(np.concatenate((
             [t_tick + mpc_config.period], window_twists[0], result.twist,
             _pose_columns(next_pose), [result.solve_time * 1e6, int(result.status)])))
-        desired = MotionSegment(t_tick + mpc_config.period, next_pose, result.twist,
-                                result.acceleration, result.jerk)
         t_next = t_tick + mpc_config.period
         if t_next >= path.duration:
             x = kinematics.fk(arm.q)

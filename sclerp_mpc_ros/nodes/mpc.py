@@ -7,7 +7,9 @@ on wall time. Each step publishes the motion segment of ``[t_i, t_i + dt]``
 (/sclerp/desired_trajectory, the controller's input), the smoothed twist, the reference twist
 and the desired pose at ``t_i``, and a status. The desired pose is seeded from the measured
 TCP pose (/sclerp/ee_pose); a new path starts at the next tick without resetting the MPC's
-twist, acceleration and jerk, so replanning never steps them.
+twist, acceleration and jerk, so replanning never steps them. The tracking loop itself is
+:class:`~sclerp_mpc_ros.core.tracker.MpcTracker` (the same as the simulation's); this node
+adds the timer, the catch-up, the messages and the abort on a singularity halt.
 """
 from __future__ import annotations
 
@@ -16,12 +18,13 @@ import dataclasses
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
-from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.controller import ControllerStatus
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
-from sclerp_mpc_ros.core.mpc import MpcStatus, TwistMpc
+from sclerp_mpc_ros.core.mpc import MpcResult, MpcStatus, TwistMpc
 from sclerp_mpc_ros.core.params import mpc_config
-from sclerp_mpc_ros.core.sclerp import path_from_poses, SampledPath
+from sclerp_mpc_ros.core.sclerp import path_from_poses
+from sclerp_mpc_ros.core.tracker import MpcTracker
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_arrays, pose_to_dq
@@ -43,12 +46,10 @@ class MpcNode(CascadeNode):
         super().__init__('mpc', **kwargs)
         self._config = dataclasses.replace(mpc_config(self.values),
                                            time_budget=self.values['time_budget'])
-        self._mpc = TwistMpc(self._config)
+        self._tracker = MpcTracker(TwistMpc(self._config))
         self._period_ns = int(round(self._config.period * 1e9))
         self._segment: MotionSegment | None = None
         self._next_tick_ns: int | None = None
-        self._path: SampledPath | None = None
-        self._path_tick = 0
         self.fallbacks = 0
         self.steps = 0
         self._start_time = self.get_clock().now().nanoseconds * 1e-9
@@ -87,9 +88,7 @@ class MpcNode(CascadeNode):
         if self._seed_subscription is None:
             return
         now = self.get_clock().now().nanoseconds
-        self._segment = MotionSegment.at_rest(now * 1e-9, pose_to_dq(message.pose))
-        self._mpc.reset()
-        self._path_tick = 0   # a path that came meanwhile starts now, from here
+        self._tracker.seed(pose_to_dq(message.pose))   # a path that came meanwhile starts now
         self._next_tick_ns = now
         self.destroy_subscription(self._seed_subscription)
         self._seed_subscription = None
@@ -106,12 +105,12 @@ class MpcNode(CascadeNode):
         for status in message.status:
             if status.name != 'kinematic_controller':
                 continue
-            entered = (status.message == 'SINGULARITY_HALT'
-                       and self._controller_status != 'SINGULARITY_HALT')
+            halt = ControllerStatus.SINGULARITY_HALT.name
+            entered = status.message == halt and self._controller_status != halt
             self._controller_status = status.message
-            if entered and self._path is not None and self._seed_subscription is None:
+            if entered and self._tracker.tracking and self._seed_subscription is None:
                 self.aborts += 1
-                self._path = None   # hold the desired pose until the re-seed
+                self._tracker.abort()   # hold the desired pose until the re-seed
                 self.get_logger().warning('controller halted at a singularity: motion '
                                           'aborted, re-seeding from the measured TCP pose')
                 self._seed()
@@ -132,18 +131,19 @@ class MpcNode(CascadeNode):
         if len(poses) == 0:
             self.get_logger().error('empty path refused')
             return
-        self._path = path_from_poses(poses, self._config.period)
-        self._path_tick = 0
+        self._tracker.set_path(path_from_poses(poses, self._config.period))
         self.get_logger().info(f'new path: {len(poses)} samples')
 
     # ------------------------------------------------------------------------- steps
     def _on_timer(self) -> None:
-        if self._segment is None:
+        if not self._tracker.seeded:
             return
         now = self.get_clock().now().nanoseconds
         steps = 0
         while self._next_tick_ns <= now and steps < MAX_CATCH_UP:
-            result, reference = self._advance(self._next_tick_ns * 1e-9)
+            self._segment, result = self._tracker.step(self._next_tick_ns * 1e-9)
+            self.fallbacks += int(result.status != MpcStatus.SOLVED)
+            self.steps += 1
             self._next_tick_ns += self._period_ns
             steps += 1
         if steps == 0:
@@ -153,36 +153,9 @@ class MpcNode(CascadeNode):
                 f'MPC {((now - self._next_tick_ns) * 1e-6):.1f} ms behind: grid restarted',
                 throttle_duration_sec=1.0)
             self._next_tick_ns = now + self._period_ns
-        self._publish(result, reference)
+        self._publish(result, self._tracker.reference)
 
-    def _window(self) -> tuple[np.ndarray, np.ndarray]:
-        horizon = self._config.prediction_horizon
-        if self._path is None:
-            return (np.repeat(self._segment.pose[None, :], horizon, axis=0),
-                    np.zeros((horizon, 6)))
-        return self._path.window(self._path_tick, horizon)
-
-    def _advance(self, t_tick: float):
-        """One MPC step at nominal time ``t_tick``: the segment ``[t_tick, t_tick + dt]``."""
-        # The MPC's state is at the end of its last step: start there, whatever the wall time
-        # (after a stall the desired motion resumes where it was, it does not jump ahead).
-        pose = self._segment.pose_at(self._config.period)
-        poses, twists = self._window()
-        state = self._mpc.state
-        result = self._mpc.step(twists, dq.displacement(pose, poses))
-        if result.status != MpcStatus.SOLVED:
-            self.fallbacks += 1
-        self._segment = MotionSegment(t_tick, pose, state.twist, state.acceleration,
-                                      result.jerk)
-        reference = np.zeros(6)
-        if self._path is not None:
-            if self._path_tick < len(self._path.times):
-                reference = self._path.twists[self._path_tick]
-            self._path_tick += 1
-        self.steps += 1
-        return result, reference
-
-    def _publish(self, result, reference: np.ndarray) -> None:
+    def _publish(self, result: MpcResult, reference: np.ndarray) -> None:
         segment = self._segment
         stamp = to_time(segment.start_time)
         self._trajectory_pub.publish(segment_to_trajectory(
@@ -198,7 +171,7 @@ class MpcNode(CascadeNode):
         self._pose_pub.publish(self._pose_msg)
         values = {'status': int(result.status), 'solve_us': f'{result.solve_time * 1e6:.1f}',
                   'iterations': result.iterations, 'fallbacks': self.fallbacks,
-                  'path_tick': self._path_tick}
+                  'path_tick': self._tracker.path_index}
         self._status_pub.publish(status_array(
             'mpc', OK if result.status == MpcStatus.SOLVED else WARN, result.status.name,
             values, stamp))

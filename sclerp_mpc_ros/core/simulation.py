@@ -27,6 +27,7 @@ from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANC
 from sclerp_mpc_ros.core.metrics import run_metrics
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.sclerp import plan_path, SampledPath
+from sclerp_mpc_ros.core.supervisor import Mode, Supervisor
 from sclerp_mpc_ros.core.tracker import MpcTracker
 from sclerp_mpc_ros.core.workspace import check_reachable
 
@@ -81,7 +82,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
 
     control_period = controller_values['period']
     substeps = round(mpc_config.period / control_period)
-    controller.reset(arm.q)
+    supervisor = Supervisor(control_period)
     start = kinematics.fk(arm.q)
     path = plan_path(start, keypoints.keypoints, planner_config)
     check_reachable(path.poses)
@@ -101,6 +102,11 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
         solve_times.append(result.solve_time)
         for sub in range(substeps):
             tau = sub * control_period
+            mode, reseed = supervisor.joint_state(t_tick + tau, desired.start_time)
+            if reseed:
+                controller.reset(arm.q)
+            if mode != Mode.TRACKING:   # in simulated time the segment is never stale
+                raise RuntimeError(f'controller not tracking in the simulation: {mode.name}')
             pose_d, twist_d, _ = desired.sample(tau)
             began = time.perf_counter()
             output = controller.step(arm.q, pose_d, twist_d)

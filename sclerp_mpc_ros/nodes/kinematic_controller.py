@@ -8,9 +8,11 @@ segment (/sclerp/desired_trajectory) evaluated at the current time.
 Safety (docs/safety.md): without a segment, or with one older than ``TRAJECTORY_TIMEOUT`` (MPC
 silent), the joints are brought to rest by the jerk-limited shaper; if the joint states stop
 for ``JOINT_STATE_TIMEOUT_PERIODS``, the node itself ramps its command to zero inside the limits at
-its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. The
-status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT, JOINT_BOUND, MPC_SILENT,
-JOINT_STATES_STALE, STOPPING) goes to /sclerp/mpc_status at 10 Hz and on every change.
+its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. These
+modes and transitions are :class:`~sclerp_mpc_ros.core.supervisor.Supervisor`; the node keeps
+the timers and the messages. The status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT,
+JOINT_BOUND, MPC_SILENT, JOINT_STATES_STALE, STOPPING, WAITING) goes to /sclerp/mpc_status at
+10 Hz and on every change.
 """
 from __future__ import annotations
 
@@ -19,10 +21,12 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
-from sclerp_mpc_ros.core.controller import KinematicController
+from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.core.params import controller_config
+from sclerp_mpc_ros.core.supervisor import Mode, Severity, severity, status_name
+from sclerp_mpc_ros.core.supervisor import StopAction, Supervisor
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, trajectory_to_segment
@@ -30,14 +34,7 @@ from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-TRAJECTORY_TIMEOUT = 0.03
-"""A desired segment older than this [s] (about 3 MPC periods) is stale: brake."""
-JOINT_STATE_TIMEOUT_PERIODS = 20
-"""No joint state for this many periods (20 ms at 1 kHz): ramp the command to zero."""
-REST_VELOCITY = 1e-6
-"""Joint speed [rad/s] below which a braking stop is complete."""
-STOP_DEADLINE = 2.0
-"""Longest a stop may take [s]."""
+LEVELS = {Severity.OK: OK, Severity.WARN: WARN, Severity.ERROR: ERROR}
 STATUS_PERIOD = 0.1
 """Status message period [s] (and on every change, at most every STATUS_MIN_INTERVAL)."""
 STATUS_MIN_INTERVAL = 0.01
@@ -57,12 +54,10 @@ class KinematicControllerNode(CascadeNode):
                                                controller_config(self.values))
         self._segment: MotionSegment | None = None
         self._q: np.ndarray | None = None
-        self._last_state_time = 0.0
-        self._stopping = False
-        self._stop_started = 0.0
+        self._supervisor = Supervisor(self.values['period'])
         self._last_command = np.zeros(len(PANDA_JOINT_NAMES))
         self._zero = np.zeros(len(PANDA_JOINT_NAMES))
-        self.status = 'WAITING'
+        self._status: tuple[Mode, ControllerStatus | None] = (Mode.WAITING, None)
         self._sigma = float('nan')
         self._step_times: list[float] = []
         self._status_sent = 0.0
@@ -82,8 +77,7 @@ class KinematicControllerNode(CascadeNode):
                                  self._on_trajectory, topics.CONTROL_QOS)
         self._ramp_timer = self.create_timer(self.values['period'], self._ramp_tick)
         self._ramp_timer.cancel()
-        self._state_timeout = JOINT_STATE_TIMEOUT_PERIODS * self.values['period']
-        self.create_timer(self._state_timeout / 2, self._watchdog)
+        self.create_timer(self._supervisor.state_timeout / 2, self._watchdog)
         self.create_timer(STATUS_PERIOD, self._publish_status)
 
     def on_parameters_changed(self) -> None:
@@ -111,30 +105,28 @@ class KinematicControllerNode(CascadeNode):
             return
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
-        if self._q is None or t - self._last_state_time > self._state_timeout:
+        segment = self._segment
+        mode, reseed = self._supervisor.joint_state(
+            t, None if segment is None else segment.start_time)
+        if reseed:
             self._reseed(q, message)
         self._q = q
-        self._last_state_time = t
         if not self._ramp_timer.is_canceled():
             self._ramp_timer.cancel()
-        segment = self._segment
-        if self._stopping:
-            command, pose, status = self._brake(q), None, 'STOPPING'
-        elif segment is None or t - segment.start_time > TRAJECTORY_TIMEOUT:
-            command, pose = self._brake(q), None
-            status = 'WAITING' if segment is None else 'MPC_SILENT'
-        else:
+        if mode == Mode.TRACKING:
             pose_d, twist_d, _ = segment.sample(t - segment.start_time)
             output = self._controller.step(q, pose_d, twist_d)
             command, pose = output.velocity_command, output.pose
-            status, self._sigma = output.status.name, output.min_singular_value
+            status, self._sigma = (mode, output.status), output.min_singular_value
+        else:
+            command, pose, status = self._brake(q), None, (mode, None)
         self._publish(command, message.header.stamp)
         self._pose.header.stamp = now.to_msg()
         fill_pose(self._pose.pose, pose if pose is not None else self._kinematics.fk(q))
         self._pose_pub.publish(self._pose)
         self._step_times.append(time.perf_counter() - began)
         self._set_status(status)
-        if self._stopping and np.max(np.abs(command)) < REST_VELOCITY:
+        if self._supervisor.stop_complete(command):
             self._finish()
 
     def _reseed(self, q: np.ndarray, message: JointState) -> None:
@@ -157,11 +149,10 @@ class KinematicControllerNode(CascadeNode):
 
     # ------------------------------------------------------------------------ safety
     def _watchdog(self) -> None:
-        if self._q is None or not self._ramp_timer.is_canceled():
-            return
-        stale = self.get_clock().now().nanoseconds * 1e-9 - self._last_state_time
-        if stale > self._state_timeout and np.any(self._last_command != 0.0):
-            self._set_status('JOINT_STATES_STALE')
+        t = self.get_clock().now().nanoseconds * 1e-9
+        if self._supervisor.watchdog(t, self._last_command):
+            self._set_status((Mode.JOINT_STATES_STALE, None))
+            stale = self._supervisor.state_age(t)
             self.get_logger().warning(f'no joint state for {stale * 1e3:.0f} ms: ramping the '
                                       'command to zero', throttle_duration_sec=1.0)
             self._ramp_timer.reset()
@@ -169,22 +160,21 @@ class KinematicControllerNode(CascadeNode):
     def _ramp_tick(self) -> None:
         """Ramp the command to zero inside the joint limits while no joint state comes."""
         command = self._brake(self._q)
-        if np.max(np.abs(command)) < REST_VELOCITY:
+        if self._supervisor.ramp_done(command):
             command = self._zero
             self._ramp_timer.cancel()
         self._publish(command, self.get_clock().now().to_msg())
-        if self._stopping and not np.any(command):
+        if self._supervisor.stopping and not np.any(command):
             self._finish()
 
     def request_stop(self) -> None:
         """Brake inside the joint limits, then send zero and finish."""
-        self._stopping = True
-        self._stop_started = time.monotonic()
-        self._set_status('STOPPING')
-        if self._q is None or not np.any(self._last_command):
+        action = self._supervisor.request_stop(self.get_clock().now().nanoseconds * 1e-9,
+                                               time.monotonic(), self._last_command)
+        self._set_status((Mode.STOPPING, None))
+        if action == StopAction.FINISH:
             self._finish()
-        elif self.get_clock().now().nanoseconds * 1e-9 - self._last_state_time > \
-                self._state_timeout:
+        elif action == StopAction.RAMP:
             self._ramp_timer.reset()
 
     def _finish(self) -> None:
@@ -192,23 +182,26 @@ class KinematicControllerNode(CascadeNode):
         self._publish(self._zero, self.get_clock().now().to_msg())
         self.finished = True
 
-    def _set_status(self, status: str) -> None:
+    @property
+    def status(self) -> str:
+        """Name of the current status, as published."""
+        return status_name(*self._status)
+
+    def _set_status(self, status: tuple[Mode, ControllerStatus | None]) -> None:
         """Publish a change at once, or as soon as STATUS_MIN_INTERVAL allows (none lost)."""
-        if status != self.status:
+        if status != self._status:
             if self._status_dirty:
                 self._publish_status()   # the previous change, not published yet
-            self.status = status
+            self._status = status
             self._status_dirty = True
         if self._status_dirty and time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
             self._publish_status()
 
     def _publish_status(self) -> None:
-        if self._stopping and time.monotonic() - self._stop_started > STOP_DEADLINE:
+        if self._supervisor.deadline_passed(time.monotonic()):
             self.get_logger().error('stop deadline passed: sending zero')
             self._finish()
-        level = OK if self.status in ('OK', 'WAITING') else (
-            ERROR if self.status in ('SINGULARITY_HALT', 'JOINT_STATES_STALE', 'MPC_SILENT')
-            else WARN)
+        level = LEVELS[severity(*self._status)]
         times = np.array(self._step_times) * 1e6
         self._step_times = []
         values = {'status': self.status,

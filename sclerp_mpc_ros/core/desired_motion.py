@@ -1,19 +1,28 @@
 r"""
-The desired motion between two MPC ticks: the MPC's own continuous-time solution.
+The desired motion of the MPC: its reference along the path window, and between two ticks.
 
-Over ``[t_i, t_i + dt]`` the MPC applies a constant jerk ``j`` from twist ``v_i`` and
-acceleration ``a_i`` (jerk-input double integrator, eq:state space), so inside the step
+**Between two ticks.** Over ``[t_i, t_i + dt]`` the MPC applies a constant jerk ``j`` from
+twist ``v_i`` and acceleration ``a_i`` (jerk-input double integrator, eq:state space), so
+inside the step, per axis,
 
-.. math:: v(\tau) = v_i + a_i \tau + \tfrac12 j \tau^2,\quad a(\tau) = a_i + j \tau,
+.. math:: v(\tau) = v_i + a_i \tau + \tfrac12 j \tau^2,\quad a(\tau) = a_i + j \tau .
 
-and the desired pose is integrated with the step-mean twist (eq:error)
+The desired TCP point follows the linear part exactly (its velocity *is* the MPC's twist),
+and the orientation turns with the mean angular velocity of the step so far:
 
-.. math:: x_d(\tau) = \exp\big(\tfrac{\tau}{2} \bar\xi(\tau)\big)\, x_d[i],\quad
-          \bar v(\tau) = \tfrac1\tau \int_0^\tau v = v_i + \tfrac12 a_i \tau
-          + \tfrac16 j \tau^2 .
+.. math:: p(\tau) = p_i + \tau v_i + \tfrac{\tau^2}{2} a_i + \tfrac{\tau^3}{6} j,\qquad
+          R(\tau) = \exp\big(\tau\, \bar\omega(\tau)\big) R_i,\quad
+          \bar\omega(\tau) = \omega_i + \tfrac12 \alpha_i \tau + \tfrac16 j_\omega \tau^2 .
 
-The MPC's next desired pose ``x_d[i+1]`` is this same expression at ``tau = dt``, so the
-1 kHz controller that follows :meth:`MotionSegment.sample` never sees a jump at a tick.
+(The angular velocity is exactly ``ω(τ)`` when the axis of ``ω`` does not change inside the
+step.) The MPC's next desired pose ``x_d[i+1]`` is this same expression at ``tau = dt``, so
+the 1 kHz controller that follows :meth:`MotionSegment.sample` never sees a jump at a tick.
+
+**Along the window.** The MPC's displacement is the integral of its twist, per axis; its
+pose reference (:func:`displacement_reference`) is therefore continuous along the window:
+the first pose's rotation vector relative to the desired pose, then the small rotations
+between consecutive window poses added up, so a window spanning more than half a turn does
+not wrap (docs/math.md).
 """
 from __future__ import annotations
 
@@ -23,6 +32,9 @@ import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.segment import segment_at, segment_mean_twist
+
+
+_ZERO3 = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -55,9 +67,11 @@ class MotionSegment:
         return cls(start_time, np.asarray(pose, dtype=float), zero, zero, zero)
 
     def pose_at(self, tau: float) -> np.ndarray:
-        """Desired pose ``tau`` seconds after ``start_time``."""
+        """Desired pose ``tau`` seconds after ``start_time`` (point: the twist's integral)."""
         mean = segment_mean_twist(self.twist, self.acceleration, self.jerk, tau)
-        return dq.integrate(self.pose, mean, tau)
+        turn = dq.exp(dq.pure(0.5 * tau * mean[3:], _ZERO3))[:4]
+        rotation = dq.quat_mul(turn, dq.rotation(self.pose))
+        return dq.from_rotation_translation(rotation, dq.translation(self.pose) + tau * mean[:3])
 
     def sample(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired pose, twist and acceleration ``tau`` seconds after ``start_time``."""
@@ -65,10 +79,44 @@ class MotionSegment:
         return self.pose_at(tau), twist, acceleration
 
 
-def displacement_reference(pose: np.ndarray, window_poses: np.ndarray) -> np.ndarray:
-    """
-    Return the MPC's (np, 6) pose reference ``[Δp; rotation vector]`` of the window poses.
+def displacement_reference(pose: np.ndarray, window_poses: np.ndarray,
+                           expected: np.ndarray | None = None) -> np.ndarray:
+    r"""
+    Return the MPC's (np, 6) pose reference ``[Δp; φ]`` of the window poses.
 
-    Relative to the desired pose ``pose`` (base axes), as the MPC's displacement ``d = ∫ξ``.
+    Relative to the desired pose ``pose``, base axes, continuous along the window:
+
+    .. math:: Δp_k = p_k - p_d,\qquad φ_1 = \log(R_1 R_d^T),\quad
+              φ_k = φ_{k-1} + \log(R_k R_{k-1}^T),
+
+    the MPC's displacement ``d = ∫ξ`` per axis (``log`` the rotation vector, of the shorter
+    rotation). Each increment is the rotation between two path samples, far below half a
+    turn, so the reference does not wrap where the window turns by more than π.
+
+    ``expected`` (3,), if given, is where ``φ_1`` is expected to be (the last tick's
+    reference of the same path sample, less the MPC's rotation since): of the rotation
+    vectors of ``R_1 R_d^T``, ``(θ + 2πn) u``, the nearest to it is taken, so the reference
+    stays continuous in time too while the desired pose lags the path by more than π.
     """
-    return dq.displacement(pose, window_poses)
+    window_poses = np.asarray(window_poses, dtype=float)
+    reference = dq.displacement(pose, window_poses)
+    if expected is not None:
+        reference[0, 3:] = _nearest_turn(reference[0, 3:], np.asarray(expected, dtype=float))
+    if len(window_poses) > 1:
+        steps = dq.displacement(window_poses[:-1], window_poses[1:])[:, 3:]
+        reference[1:, 3:] = reference[0, 3:] + np.cumsum(steps, axis=0)
+    return reference
+
+
+def _nearest_turn(phi: np.ndarray, expected: np.ndarray) -> np.ndarray:
+    """Return the rotation vector ``(θ + 2πn) u`` of the same rotation nearest ``expected``."""
+    theta = float(np.linalg.norm(phi))
+    if theta > 1e-9:
+        axis = phi / theta
+    else:
+        size = float(np.linalg.norm(expected))
+        if size == 0.0:
+            return phi
+        axis, theta = expected / size, 0.0
+    turns = np.round((float(axis @ expected) - theta) / (2.0 * np.pi))
+    return phi + 2.0 * np.pi * turns * axis

@@ -5,7 +5,9 @@ At tick ``i`` (time ``t_i``) the tracker takes the path window ``i+1 .. i+np`` r
 its desired pose ``x_d[i]``, runs one MPC step and returns the motion segment of
 ``[t_i, t_i + dt]`` (:class:`~sclerp_mpc_ros.core.desired_motion.MotionSegment`); the next
 desired pose ``x_d[i+1]`` is that segment's pose at ``dt``. Without a path (before the first
-one, or after :meth:`MpcTracker.abort`) the window holds the desired pose at rest.
+one, or after :meth:`MpcTracker.abort`) the window holds the desired pose at rest. The
+rotation reference is continuous along the window and, on one path, from tick to tick
+(:func:`~sclerp_mpc_ros.core.desired_motion.displacement_reference`).
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import numpy as np
 from sclerp_mpc_ros.core.desired_motion import displacement_reference, MotionSegment
 from sclerp_mpc_ros.core.mpc import MpcResult, TwistMpc
 from sclerp_mpc_ros.core.sclerp import SampledPath
+from sclerp_mpc_ros.core.segment import segment_mean_twist
 
 
 class MpcTracker:
@@ -37,6 +40,7 @@ class MpcTracker:
         self._index = 0
         self._window: tuple[np.ndarray, np.ndarray] | None = None
         self._reference = np.zeros(6)
+        self._expected: np.ndarray | None = None   # φ_1 of the next step, same path
 
     # ------------------------------------------------------------------------ inputs
     def seed(self, pose: np.ndarray) -> None:
@@ -48,15 +52,18 @@ class MpcTracker:
         self._pose = np.asarray(pose, dtype=float)
         self.mpc.reset()
         self._index = 0
+        self._expected = None
 
     def set_path(self, path: SampledPath | None) -> None:
         """Track ``path`` from its first sample at the next step (None: hold the pose)."""
         self._path = path
         self._index = 0
+        self._expected = None
 
     def abort(self) -> None:
         """Drop the path: the desired motion brakes to rest and holds (a re-seed follows)."""
         self._path = None
+        self._expected = None
 
     # ------------------------------------------------------------------------ state
     @property
@@ -106,9 +113,15 @@ class MpcTracker:
         if self._pose is None:
             raise RuntimeError('MpcTracker.step before seed')
         poses, twists = self._window = self._path_window()
-        result = self.mpc.step(twists, displacement_reference(self._pose, poses))
+        reference = displacement_reference(self._pose, poses, self._expected)
+        result = self.mpc.step(twists, reference)
         start = result.start
         segment = MotionSegment(t, self._pose, start.twist, start.acceleration, result.jerk)
+        if self._path is not None:
+            # the next window starts at this one's second sample; the MPC turned meanwhile
+            turned = self._period * segment_mean_twist(
+                start.twist, start.acceleration, result.jerk, self._period)[3:]
+            self._expected = reference[min(1, len(reference) - 1), 3:] - turned
         self._reference = np.zeros(6)
         if self._path is not None:
             if self._index < len(self._path.times):

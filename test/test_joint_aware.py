@@ -151,3 +151,22 @@ def test_fastest_timing_is_faster_than_nominal(values):
     nominal = plan_for_cascade(values, keypoints, READY)
     fastest = plan_for_cascade(with_planner(values, timing='fastest'), keypoints, READY)
     assert fastest.path.duration < 0.9 * nominal.path.duration
+
+
+ARM_CLASSES = ('translation_fast.yaml', 'tool_rotation_near_joint7_limit.yaml',
+               'tool_rotation_170deg.yaml', 'half_turn_screw.yaml', 'corners_square.yaml',
+               'dwell.yaml', 'rotation_wrap.yaml')
+
+
+@pytest.mark.parametrize('name', ARM_CLASSES)
+def test_the_arm_follows_each_motion_class_inside_the_limits(values, name):
+    from sclerp_mpc_ros.core.simulation import simulate
+    result = simulate(load_keypoints(MOTIONS / name, 'panda_link0'), values, 15.0)
+    metrics, arm = result.metrics, result.metrics['arm']
+    assert metrics['reached'], name
+    assert metrics['final_position_error_m'] <= 1e-3
+    assert arm['max_tracking_error_m'] <= 1e-3 and arm['max_tracking_error_rad'] <= 5e-3
+    assert arm['max_twist_ratio'] <= 1.0 + 1e-6 and arm['max_acceleration_ratio'] <= 1.0
+    assert arm['joint_violations'] == {'velocity': 0, 'acceleration': 0, 'jerk': 0}
+    assert metrics['joint_limit_violations'] == 0
+    assert arm['max_keypoint_miss_m'] <= values['keypoint_planner']['blend_position'] + 1e-3

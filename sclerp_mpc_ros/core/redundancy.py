@@ -18,7 +18,7 @@ where ``b`` is the activation band [rad] inside each limit and ``w_p`` the postu
 rate is proportional to the path's own joint speed, so the redundancy resolution is
 *geometric*: the joint path ``q(s)`` of a path does not depend on its timing (the feasibility
 check and the time-optimal timing rest on that), and an arm at rest holds its joints still.
-``n n^T`` does not depend on the sign of ``n``. Derivation: docs/math.md §5.3.
+``n n^T`` does not depend on the sign of ``n``. Derivation: docs/math.md §6.2.
 """
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ and ``\dot s \le c(s)``, the segment's ceiling (its requested duration, the nomi
 none). ``m`` is the velocity or the acceleration margin. The stretch starts and ends at
 rest. The curves are cubic
 splines through the grid samples; the result is integrated with TOPP-RA's piecewise-constant
-``\ddot s`` between grid points and sampled every MPC period. Derivation: docs/math.md §6.
+``\ddot s`` between grid points and sampled every MPC period. Derivation: docs/math.md §6.4.
 """
 from __future__ import annotations
 

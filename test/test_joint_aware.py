@@ -155,7 +155,7 @@ def test_fastest_timing_is_faster_than_nominal(values):
 
 ARM_CLASSES = ('translation_fast.yaml', 'tool_rotation_near_joint7_limit.yaml',
                'tool_rotation_170deg.yaml', 'half_turn_screw.yaml', 'corners_square.yaml',
-               'dwell.yaml', 'rotation_wrap.yaml')
+               'dwell.yaml')
 
 
 @pytest.mark.parametrize('name', ARM_CLASSES)

@@ -6,7 +6,7 @@ from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.desired_motion import displacement_reference, MotionSegment
 from sclerp_mpc_ros.core.keypoints import parse_keypoints
 from sclerp_mpc_ros.core.mpc import TwistMpc
-from sclerp_mpc_ros.core.sclerp import plan_path
+from sclerp_mpc_ros.core.sclerp import path_from_poses
 from sclerp_mpc_ros.core.segment import segment_mean_twist
 from sclerp_mpc_ros.core.tracker import MpcTracker
 
@@ -49,10 +49,13 @@ def test_a_window_over_half_a_turn_turns_the_desired_pose_the_right_way():
          'duration': 0.05},
         {'position': [0.4, 0.0, 0.4], 'orientation': [-0.5, np.sqrt(0.75), 0.0, 0.0],
          'duration': 0.05}]})
-    path = plan_path(TOOL_DOWN, keypoints.keypoints,
-                     params.planner_config(values['keypoint_planner']))
-    assert z_angle(path.poses[len(path.poses) // 2]) > 0.0     # the path turns +z
+    # sampled at the requested durations (ScLERP at a constant rate, no joint timing)
     config = params.mpc_config(values['mpc'])
+    first, second = (kp.pose for kp in keypoints.keypoints)
+    tau = np.arange(1, 7) / 6.0        # ceil(0.05 / 0.009) = 6 steps a segment
+    path = path_from_poses(np.concatenate([TOOL_DOWN[None], dq.sclerp(TOOL_DOWN, first, tau),
+                                           dq.sclerp(first, second, tau)]), config.period)
+    assert z_angle(path.poses[len(path.poses) // 2]) > 0.0     # the path turns +z
     tracker = MpcTracker(TwistMpc(config))
     tracker.seed(TOOL_DOWN)
     tracker.set_path(path)

@@ -7,7 +7,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
 from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
-from sclerp_mpc_ros.core.sclerp import plan_path
+from sclerp_mpc_ros.core.screw_path import build_path
 from sclerp_mpc_ros.core.simulation import simulate
 from sclerp_mpc_ros.core.workspace import (check_reachable, link_offset_bound,
                                            MAX_SHOULDER_DISTANCE, REACH_RADIUS,
@@ -36,11 +36,9 @@ def test_far_keypoint_is_rejected_with_its_index_and_position(kinematics):
 def test_ready_pose_and_default_path_are_accepted(kinematics):
     check_reachable(kinematics.fk(READY_POSE), kinematics)
     keypoints = load_keypoints(CONFIG / 'keypoints_default.yaml')
-    values = params.load_parameters()
-    path = plan_path(kinematics.fk(READY_POSE), keypoints.keypoints,
-                     params.planner_config(values['keypoint_planner']))
-    assert len(path.poses) > 10
-    check_reachable(path.poses, kinematics)
+    path = build_path(kinematics.fk(READY_POSE), keypoints.keypoints)
+    poses = path.pose(np.linspace(0.0, path.length, 200))
+    check_reachable(poses, kinematics)
 
 
 def test_no_false_rejection_of_reachable_configurations(kinematics):

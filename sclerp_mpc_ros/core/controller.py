@@ -39,6 +39,8 @@ TASK_RANK = 6
 UNIT_TOLERANCE = 1e-6
 """Tolerance on ``|r|^2 - 1`` and ``r . d`` for a desired pose to count as a unit DQ."""
 
+_NO_TWIST = np.zeros(6)
+
 SINGULARITY_PROBE_STEP = 1e-4
 """Joint-space step [rad] along the law's velocity direction that probes ``d sigma_6``."""
 
@@ -455,10 +457,10 @@ class KinematicController:
         reference += feedforward
         # null space at the desired motion's own joint speed: a geometric resolution
         reference += self._null_space.velocity(q, null_vector,
-                                               float(np.linalg.norm(feedforward)))
+                                               math.sqrt(feedforward @ feedforward))
         return reference, x, error, sigma_min
 
-    def step_toward(self, q, x_target) -> tuple[np.ndarray, float]:
+    def step_toward(self, q, x_target) -> tuple[np.ndarray, float, float]:
         """
         Joint displacement that moves the TCP onto ``x_target``, with the same redundancy.
 
@@ -470,13 +472,14 @@ class KinematicController:
         Returns
         -------
         tuple
-            ``(Δq [rad] (7,), sigma_6 of J_e at q [1/rad])``.
+            ``(Δq [rad] (7,), sigma_6 of J_e at q [1/rad], |vec8(e)| at q)``; the error
+            norm is about half the position error [m] plus half the angle [rad].
 
         """
         q = _finite_vector('q', q, 7)
         x_d = validate_unit_pose('x_target', x_target)
-        _, _, sigma_min, displacement, _, null_vector = self._resolve(q, x_d, np.zeros(6),
-                                                                      False)
+        _, error, sigma_min, displacement, _, null_vector = self._resolve(q, x_d, _NO_TWIST,
+                                                                          False)
         step = displacement + self._null_space.velocity(q, null_vector,
-                                                        float(np.linalg.norm(displacement)))
-        return step, sigma_min
+                                                        math.sqrt(displacement @ displacement))
+        return step, sigma_min, math.sqrt(error @ error)

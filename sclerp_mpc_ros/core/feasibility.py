@@ -8,7 +8,7 @@ path parameter,
 .. math:: q_{j+1} = q_j + Δq(q_j, x(s_{j+1})),\quad
           Δq = -J_e^+ e + k_N |J_e^+ e|\, n n^T g(q_j),
 
-repeated while the pose error left is above :data:`RESIDUAL_POSITION`. Because the null-space
+repeated while the pose error left is above :data:`RESIDUAL`. Because the null-space
 rate of the controller is proportional to the path's joint speed, this ``q(s)`` is the joint
 path the controller produces at any timing. The path is feasible when every ``q_j`` stays
 ``margin`` inside the joint ranges and the smallest task singular value stays at or above the
@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import KeypointError
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
@@ -29,10 +28,9 @@ from sclerp_mpc_ros.core.screw_path import GeometricPath
 
 GRID_STEP = 0.004
 """Largest step of the path parameter (nominal time) of the joint path [s]: 2 mm at 0.5 m/s."""
-RESIDUAL_POSITION = 1e-9
-"""Position error [m] above which a grid point gets another Gauss-Newton step ..."""
-RESIDUAL_ANGLE = 1e-9
-"""... or rotation error [rad]."""
+RESIDUAL = 1e-9
+"""``|vec8(e)|`` (about half the position error [m] plus half the angle [rad]) above which a
+grid point gets another Gauss-Newton step."""
 MAX_CORRECTIONS = 5
 """Gauss-Newton steps per grid point at the most."""
 MAX_JOINT_STEP = 0.2
@@ -78,7 +76,7 @@ class JointPath:
 def path_grid(path: GeometricPath, step: float = GRID_STEP) -> np.ndarray:
     """Grid of ``s`` with steps <= ``step`` that contains every piece start and stop."""
     marks = {0.0, path.length}
-    marks.update(piece.s0 for piece in path.pieces)
+    marks.update(path.piece_starts.tolist())
     marks.update(s for s, _ in path.stops)
     marks = np.array(sorted(m for m in marks if 0.0 <= m <= path.length))
     grid = [marks[:1]]
@@ -95,9 +93,10 @@ def joint_path(path: GeometricPath, q0, controller: KinematicController,
     """
     Follow ``path`` from ``q0`` with the controller's redundancy resolution.
 
-    Raises :class:`InfeasiblePathError` only where the joints cannot follow the path at all
-    (a jump over :data:`MAX_JOINT_STEP`); ranges and singularities are
-    :func:`check_joint_path`'s.
+    At each grid point, Gauss-Newton steps of :meth:`~KinematicController.step_toward` until
+    ``|vec8(e)| <= RESIDUAL`` (at most :data:`MAX_CORRECTIONS`). Raises
+    :class:`InfeasiblePathError` only where the joints cannot follow the path at all (a jump
+    over :data:`MAX_JOINT_STEP`); ranges and singularities are :func:`check_joint_path`'s.
 
     Parameters
     ----------
@@ -116,12 +115,13 @@ def joint_path(path: GeometricPath, q0, controller: KinematicController,
     q = np.empty((len(s), 7))
     sigma = np.empty(len(s))
     q[0] = np.asarray(q0, dtype=float)
-    kinematics = controller.kinematics
-    _, sigma[0] = controller.step_toward(q[0], poses[0])
+    _, sigma[0], _ = controller.step_toward(q[0], poses[0])
     for j in range(1, len(s)):
         current = q[j - 1]
-        for _ in range(MAX_CORRECTIONS):
-            delta, _ = controller.step_toward(current, poses[j])
+        for _ in range(MAX_CORRECTIONS + 1):
+            delta, sigma[j], residual = controller.step_toward(current, poses[j])
+            if residual <= RESIDUAL:
+                break
             current = current + delta
             if not np.all(np.abs(current - q[j - 1]) <= MAX_JOINT_STEP):
                 segment = path.segment_of(float(s[j]))
@@ -130,13 +130,7 @@ def joint_path(path: GeometricPath, q0, controller: KinematicController,
                     f' s): the joints would jump by more than {MAX_JOINT_STEP} rad between '
                     f'path samples (a singularity or the edge of the reach)',
                     segment.keypoint, j, None)
-            x = kinematics.fk(current)
-            relative = dq.mul(dq.conj(poses[j]), x)
-            if (np.linalg.norm(dq.translation(x) - dq.translation(poses[j])) <= RESIDUAL_POSITION
-                    and dq.rotation_angle(relative) <= RESIDUAL_ANGLE):
-                break
         q[j] = current
-        _, sigma[j] = controller.step_toward(current, poses[j])
     return JointPath(s=s, q=q, poses=poses, sigma=sigma)
 
 

@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from sclerp_mpc_ros.core.sclerp import DURATION_CHOICES, SCREW_CHOICES, TIMINGS
 import yaml
 
 SQRT3 = math.sqrt(3.0)
@@ -149,13 +150,13 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('blend_angle', 0.02, 'corner blend tolerance [rad]', 0.0, 0.5),
         ParameterSpec('timing', 'nominal',
                       'segments without a duration: nominal speeds (slowed where the limits '
-                      'need it) or fastest (time-optimal)', choices=('nominal', 'fastest')),
+                      'need it) or fastest (time-optimal)', choices=TIMINGS),
         ParameterSpec('infeasible_durations', 'stretch',
                       'a duration the joint/Cartesian limits cannot meet: stretch (warning) '
-                      'or refuse', choices=('stretch', 'refuse')),
+                      'or refuse', choices=DURATION_CHOICES),
         ParameterSpec('screw_choice', 'feasible',
                       'short screw infeasible, long one feasible: feasible takes the long '
-                      'one (warning), short refuses', choices=('feasible', 'short')),
+                      'one (warning), short refuses', choices=SCREW_CHOICES),
         ParameterSpec('velocity_margin', 0.95,
                       'fraction of the shaped joint and Cartesian velocity limits the timing '
                       'uses', 0.0, 1.0, exclusive_minimum=True),

@@ -74,27 +74,26 @@ def feasible_geometry(start: np.ndarray, q0: np.ndarray, keypoints: Sequence[Key
     warnings = []
     while True:
         geometry = build_path(start, keypoints, settings, long_way)
-        joints = joint_path(geometry, q0, controller)
         try:
+            joints = joint_path(geometry, q0, controller)
             check_joint_path(geometry, joints, controller, config.joint_margin)
             return geometry, joints, warnings
         except InfeasiblePathError as error:
-            short = error.keypoint not in long_way
-            if not short or config.screw_choice == 'short' or not _has_long_screw(
-                    geometry, error.keypoint):
-                if short and config.screw_choice == 'short':
-                    raise InfeasiblePathError(
-                        f'{error} (screw_choice is short: the long screw was not tried)',
-                        error.keypoint, error.sample, error.joint) from None
-                if not short:
-                    raise InfeasiblePathError(
-                        f'{error}; the short screw was infeasible too', error.keypoint,
-                        error.sample, error.joint) from None
+            keypoint = error.keypoint
+            if keypoint in long_way:
+                note = 'the short screw was infeasible too'
+            elif config.screw_choice == 'short':
+                note = 'screw_choice is short: the long screw was not tried'
+            elif not _has_long_screw(geometry, keypoint):
                 raise
-            warnings.append(f'keypoint {error.keypoint}: the short screw is infeasible '
-                            f'({error}); taking the long screw (the same keypoints, the '
-                            f'rotation the other way round)')
-            long_way = long_way | {error.keypoint}
+            else:
+                warnings.append(f'keypoint {keypoint}: the short screw is infeasible ({error});'
+                                f' taking the long screw (the same keypoints, the rotation '
+                                f'the other way round)')
+                long_way = long_way | {keypoint}
+                continue
+            raise InfeasiblePathError(f'{error} ({note})', keypoint, error.sample,
+                                      error.joint) from None
 
 
 def _has_long_screw(geometry: GeometricPath, keypoint: int) -> bool:

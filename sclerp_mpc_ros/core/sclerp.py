@@ -1,31 +1,21 @@
-r"""
-ScLERP keypoint planner: keypoints -> path samples with their C0 reference twists.
+"""
+The planner's parameters and the sampled path the MPC tracks, with its reference twists.
 
-Between consecutive poses ``x_a`` and ``x_b`` the path is the single screw motion
-(eq:sclerp_equation, eq:x_d)
-
-.. math:: x(\tau) = x_a (x_a^* x_b)^{\tau},\qquad \tau = (t - t_a) / T,
-
-sampled every ``sample_period`` (the MPC period). Each segment lasts a whole number of
-samples, so every keypoint is a sample and each segment has one constant reference twist
-(eq:xi_r) ``xi_r[i] = (2/dt) log(x[i] x*[i-1])``.
+The path itself (screws, blends, dwells) is :mod:`~sclerp_mpc_ros.core.screw_path`'s, its
+timing :mod:`~sclerp_mpc_ros.core.timing`'s, both put together by
+:mod:`~sclerp_mpc_ros.core.planning`. Here: :class:`PlannerConfig`, and
+:class:`SampledPath`, the poses every MPC period with the reference twist of each step
+(eq:xi_r) ``xi_r[i] = (2/dt) log(x[i] x*[i-1])``, which the MPC node rebuilds from the
+poses it receives (:func:`path_from_poses`).
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core.keypoints import Keypoint
-
-ZERO_LENGTH_POSITION = 1e-9
-"""Segments shorter than this [m] ..."""
-ZERO_LENGTH_ANGLE = 1e-9
-"""... and turning less than this [rad] are dropped."""
-
 
 TIMINGS = ('nominal', 'fastest')
 DURATION_CHOICES = ('stretch', 'refuse')
@@ -156,59 +146,6 @@ class SampledPath:
         twists = self.twists[rows]
         twists[past_end] = 0.0
         return self.poses[rows], twists
-
-
-def segment_duration(xa: np.ndarray, xb: np.ndarray, config: PlannerConfig) -> float:
-    """
-    Return the default duration ``max(|p_b - p_a| / v_nom, theta / w_nom)`` of a segment [s].
-
-    ``theta`` is the angle of the relative rotation. This timing is invariant under any
-    change of the base frame and under rotations of the TCP frame about the TCP point (it
-    uses the TCP's travelled distance, which no bi-invariant metric on SE(3) can give).
-    """
-    distance = float(np.linalg.norm(dq.translation(xb) - dq.translation(xa)))
-    angle = float(dq.rotation_angle(dq.mul(dq.conj(xa), xb)))
-    return max(distance / config.nominal_linear_speed, angle / config.nominal_angular_speed)
-
-
-def _is_zero_length(xa: np.ndarray, xb: np.ndarray) -> bool:
-    relative = dq.mul(dq.conj(xa), xb)
-    return (float(np.linalg.norm(dq.translation(relative))) < ZERO_LENGTH_POSITION
-            and float(dq.rotation_angle(relative)) < ZERO_LENGTH_ANGLE)
-
-
-def plan_path(start: np.ndarray, keypoints: Sequence[Keypoint],
-              config: PlannerConfig) -> SampledPath:
-    """
-    Join ``start`` and the keypoints by ScLERP, sampled at ``config.sample_period``.
-
-    A segment with a duration ``T`` gets ``ceil(T / dt)`` steps (its duration is rounded up
-    to whole samples, by less than one period); ``tau`` runs linearly in time within it.
-    Antipodal keypoint representatives take the short way (sign rule on ``xa* xb``).
-    An empty list, or keypoints all equal to the start, give a one-sample path at rest.
-    """
-    dt = config.sample_period
-    start = dq.normalize(np.asarray(start, dtype=float))
-    pieces = [start[None, :]]
-    keypoint_indices = []
-    current = start
-    count = 1
-    for keypoint in keypoints:
-        target = keypoint.pose
-        if _is_zero_length(current, target):
-            continue
-        duration = keypoint.duration
-        if duration is None:
-            duration = segment_duration(current, target, config)
-        steps = max(1, math.ceil(duration / dt - 1e-9))
-        tau = np.arange(1, steps + 1) / steps
-        samples = dq.sclerp(current, target, tau)
-        samples[-1] = target  # the keypoint itself, exactly (x and -x are one pose)
-        pieces.append(samples)
-        count += steps
-        keypoint_indices.append(count - 1)
-        current = samples[-1]
-    return path_from_poses(np.concatenate(pieces, axis=0), dt, tuple(keypoint_indices))
 
 
 def path_from_poses(poses: np.ndarray, sample_period: float,

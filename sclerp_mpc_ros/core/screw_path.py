@@ -146,6 +146,9 @@ class GeometricPath:
     ----------
     pieces
         :class:`ScrewSegment` and :class:`Blend` objects covering ``[0, length]``.
+    piece_starts
+        (n,) ``s`` at which each piece takes over (a segment after a blend starts at its
+        blend's end).
     stops
         ``(s, dwell [s])`` where the path must be at rest, in increasing ``s``: the start
         (dwell 0), hard corners, dwells, the end.
@@ -157,6 +160,7 @@ class GeometricPath:
     """
 
     pieces: tuple
+    piece_starts: np.ndarray
     stops: tuple[tuple[float, float], ...]
     keypoint_s: dict[int, float]
     segments: tuple[ScrewSegment, ...]
@@ -167,9 +171,6 @@ class GeometricPath:
         """Total nominal time ``s`` of the path [s]."""
         return self.stops[-1][0]
 
-    def _boundaries(self) -> np.ndarray:
-        return np.array([piece.s0 for piece in self.pieces])
-
     def pose(self, s) -> np.ndarray:
         """Poses (n, 8) at path parameters ``s`` (n,), clipped to ``[0, length]``."""
         s = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.length)
@@ -177,8 +178,7 @@ class GeometricPath:
         if not self.pieces:
             out[:] = self.start
             return out
-        index = np.clip(np.searchsorted(self._boundaries(), s, side='right') - 1, 0,
-                        len(self.pieces) - 1)
+        index = _interval(self.piece_starts, s)
         for k in np.unique(index):
             rows = index == k
             out[rows] = self.pieces[k].pose(s[rows])
@@ -189,17 +189,18 @@ class GeometricPath:
         s = np.atleast_1d(np.asarray(s, dtype=float))
         if not self.segments:
             return np.full(s.shape, np.inf)
-        starts = np.array([seg.s0 for seg in self.segments])
         ceilings = np.array([seg.ceiling for seg in self.segments])
-        index = np.clip(np.searchsorted(starts, s, side='right') - 1, 0, len(starts) - 1)
-        return ceilings[index]
+        return ceilings[_interval(np.array([seg.s0 for seg in self.segments]), s)]
 
     def segment_of(self, s: float) -> ScrewSegment:
         """Return the screw segment whose span contains ``s``."""
-        starts = [seg.s0 for seg in self.segments]
-        index = int(np.clip(np.searchsorted(starts, s, side='right') - 1, 0,
-                            len(starts) - 1))
-        return self.segments[index]
+        starts = np.array([seg.s0 for seg in self.segments])
+        return self.segments[int(_interval(starts, np.array([s]))[0])]
+
+
+def _interval(starts: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Index of the interval ``[starts[k], starts[k+1])`` holding each ``s`` (clipped)."""
+    return np.clip(np.searchsorted(starts, s, side='right') - 1, 0, len(starts) - 1)
 
 
 def _is_zero_length(xa: np.ndarray, xb: np.ndarray) -> bool:
@@ -311,28 +312,17 @@ def build_path(start: np.ndarray, keypoints: Sequence[Keypoint],
                                  0.5 * before.length, 0.5 * after.length)
         if widths[k] <= 0.0:
             stops[s_k] = 0.0
-    pieces = []
+    pieces, starts = [], []
     for k, seg in enumerate(segments):
-        begin = seg.s0 + (widths[k - 1] if k > 0 else 0.0)
-        if k > 0 and widths[k - 1] > 0.0:
-            before = segments[k - 1]
-            beta = widths[k - 1]
-            keypoint = seg.start
-            a = before.pose(np.array([seg.s0 - beta]))[0]
+        beta = widths[k - 1] if k > 0 else 0.0
+        if beta > 0.0:
+            a = segments[k - 1].pose(np.array([seg.s0 - beta]))[0]
             c = seg.pose(np.array([seg.s0 + beta]))[0]
-            pieces.append(Blend(a=a, k=keypoint, c=c, s0=seg.s0 - beta, width=2.0 * beta,
-                                keypoint=before.keypoint))
-        pieces.append(_Shifted(seg, begin))
-    return GeometricPath(pieces=tuple(pieces), stops=tuple(sorted(stops.items())),
-                         keypoint_s=keypoint_s, segments=tuple(segments), start=start)
-
-
-@dataclass(frozen=True)
-class _Shifted:
-    """A screw segment whose piece begins at ``s0`` (after the blend that precedes it)."""
-
-    segment: ScrewSegment
-    s0: float
-
-    def pose(self, s: np.ndarray) -> np.ndarray:
-        return self.segment.pose(s)
+            pieces.append(Blend(a=a, k=seg.start, c=c, s0=seg.s0 - beta, width=2.0 * beta,
+                                keypoint=segments[k - 1].keypoint))
+            starts.append(seg.s0 - beta)
+        pieces.append(seg)
+        starts.append(seg.s0 + beta)
+    return GeometricPath(pieces=tuple(pieces), piece_starts=np.array(starts),
+                         stops=tuple(sorted(stops.items())), keypoint_s=keypoint_s,
+                         segments=tuple(segments), start=start)

@@ -97,7 +97,8 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     substeps = round(mpc_config.period / control_period)
     supervisor = Supervisor(control_period)
     start = kinematics.fk(arm.q)
-    plan = plan_request(arm.q, keypoints.keypoints, planner_config, controller, mpc_config)
+    plan = plan_request(arm.q, keypoints.keypoints, planner_config, controller, mpc_config,
+                        start=start)
     path = plan.path
     check_reachable(path.poses)
 

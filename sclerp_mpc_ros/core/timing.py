@@ -24,11 +24,15 @@ import logging
 import math
 
 import numpy as np
-
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.feasibility import JointPath
 from sclerp_mpc_ros.core.joint_limits import JointLimits
 from sclerp_mpc_ros.core.screw_path import GeometricPath
+import toppra
+import toppra.algorithm
+import toppra.constraint
+
+logging.getLogger('toppra').setLevel(logging.ERROR)
 
 FINE_STEPS = 9
 """Samples per MPC period of the profile before the moving average."""
@@ -115,11 +119,6 @@ def _stretch_profile(s: np.ndarray, coordinates: np.ndarray, ceiling: np.ndarray
     ``coordinates`` (n, d) are the curves bounded by ``velocity`` and ``acceleration`` (d,);
     ``ceiling`` (n,) bounds ``ṡ`` itself at each grid point.
     """
-    import toppra
-    import toppra.algorithm
-    import toppra.constraint
-
-    logging.getLogger('toppra').setLevel(logging.ERROR)
     curve = toppra.SplineInterpolator(s, np.hstack([coordinates, s[:, None]]))
     ceiling = np.minimum(ceiling, _UNBOUNDED)
 

@@ -36,7 +36,7 @@ mpc:
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]  # per-axis |twist| bound [vx vy vz wx wy wz] in m/s, rad/s (default: Panda magnitude limit / sqrt(3))
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]  # per-axis |acceleration| bound in m/s^2, rad/s^2 (magnitude / sqrt(3))
     jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]  # per-axis |jerk| bound in m/s^3, rad/s^3 (magnitude / sqrt(3))
-    twist_weight: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # Q: weight of twist tracking (eq:cost)
+    twist_weight: [30.0, 30.0, 30.0, 30.0, 30.0, 30.0]  # Q: weight of twist tracking (eq:cost)
     pose_weight: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0]  # weight of the pose-correction term (pose error to the path)
     jerk_rate_weight: [1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05]  # R: weight of the jerk increments
     solver: daqp  # QP solver

@@ -1,4 +1,6 @@
 """The MPC's desired motion: a continuous rotation reference, and the segment's velocity."""
+import dataclasses
+
 import numpy as np
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
@@ -50,7 +52,8 @@ def test_a_window_over_half_a_turn_turns_the_desired_pose_the_right_way():
         {'position': [0.4, 0.0, 0.4], 'orientation': [-0.5, np.sqrt(0.75), 0.0, 0.0],
          'duration': 0.05}]})
     # sampled at the requested durations (ScLERP at a constant rate, no joint timing)
-    config = params.mpc_config(values['mpc'])
+    # the reference is far over the limits (not timed by the planner): the study's twist weight
+    config = dataclasses.replace(params.mpc_config(values['mpc']), twist_weight=np.ones(6))
     first, second = (kp.pose for kp in keypoints.keypoints)
     tau = np.arange(1, 7) / 6.0        # ceil(0.05 / 0.009) = 6 steps a segment
     path = path_from_poses(np.concatenate([TOOL_DOWN[None], dq.sclerp(TOOL_DOWN, first, tau),

@@ -272,8 +272,14 @@ def test_osqp_agrees_with_daqp():
 
 
 def test_closed_loop_translation_settles_on_the_goal():
-    """0.4 m along x with a reference 10x over the velocity limit (CONVENTIONS point 4)."""
-    cfg = MpcConfig()
+    """
+    0.4 m along x with a reference 10x over the velocity limit (the pose-correction study).
+
+    Twist weight 1, the study's: with a reference the limits cannot follow, the twist term
+    only slows the final approach (the planner never sends one; the default, 100, is tuned
+    for the references it sends, docs/math.md §4.3).
+    """
+    cfg = MpcConfig(twist_weight=[1.0] * 6)
     mpc = TwistMpc(cfg)
     path = _path_translation(0.4, 10.0 * cfg.twist_limit[0], 400)
     last = len(path) - 1

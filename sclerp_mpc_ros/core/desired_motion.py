@@ -78,6 +78,18 @@ class MotionSegment:
         twist, acceleration = segment_at(self.twist, self.acceleration, self.jerk, tau)
         return self.pose_at(tau), twist, acceleration
 
+    def feedforward(self, tau: float, period: float) -> np.ndarray:
+        r"""
+        Mean desired twist over the control period that starts at ``tau`` [m/s, rad/s].
+
+        The controller's command is held for one ``period`` (zero-order hold), so the
+        feed-forward that moves the arm from ``x_d(τ)`` to ``x_d(τ + h)`` in that period is the
+        mean twist ``v(τ) + a(τ) h/2 + j h²/6``, not the twist at its start (which lags by
+        ``a h / 2`` and leaves a tracking error ``≈ a h / (2 K)`` while accelerating).
+        """
+        twist, acceleration = segment_at(self.twist, self.acceleration, self.jerk, tau)
+        return segment_mean_twist(twist, acceleration, self.jerk, period)
+
 
 def displacement_reference(pose: np.ndarray, window_poses: np.ndarray,
                            expected: np.ndarray | None = None) -> np.ndarray:

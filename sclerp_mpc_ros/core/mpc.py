@@ -51,7 +51,7 @@ CONSTRAINT_TOLERANCE = 1e-9
 _DEFAULT_TWIST_LIMIT = np.array([1.7, 1.7, 1.7, 2.5, 2.5, 2.5]) / np.sqrt(3.0)
 _DEFAULT_ACCELERATION_LIMIT = np.array([13.0, 13.0, 13.0, 25.0, 25.0, 25.0]) / np.sqrt(3.0)
 _DEFAULT_JERK_LIMIT = np.array([6500.0, 6500.0, 6500.0, 12500.0, 12500.0, 12500.0]) / np.sqrt(3.0)
-_DEFAULT_TWIST_WEIGHT = np.full(6, 1.0)
+_DEFAULT_TWIST_WEIGHT = np.full(6, 30.0)
 _DEFAULT_POSE_WEIGHT = np.full(6, 1.0e4)
 _DEFAULT_JERK_RATE_WEIGHT = np.full(6, 1.0e-5)
 

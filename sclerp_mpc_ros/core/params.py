@@ -176,7 +176,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('control_horizon', 10, 'nc, control moves', 1, 100),
         ParameterSpec('prediction_horizon', 50, 'np, predicted steps (>= nc)', 1, 500),
         *_CARTESIAN_LIMITS,
-        ParameterSpec('twist_weight', [1.0] * 6, 'Q: weight of twist tracking (eq:cost)',
+        ParameterSpec('twist_weight', [30.0] * 6, 'Q: weight of twist tracking (eq:cost)',
                       0.0, 1e9, 6),
         ParameterSpec('pose_weight', [1.0e4] * 6,
                       'weight of the pose-correction term (pose error to the path)', 0.0,

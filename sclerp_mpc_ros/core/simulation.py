@@ -124,7 +124,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
                 raise RuntimeError(f'controller not tracking in the simulation: {mode.name}')
             pose_d, twist_d, _ = desired.sample(tau)
             began = time.perf_counter()
-            output = controller.step(arm.q, pose_d, twist_d)
+            output = controller.step(arm.q, pose_d, desired.feedforward(tau, control_period))
             step_times.append(time.perf_counter() - began)
             status_counts[output.status.name] += 1
             control_rows.append(np.concatenate(([t_tick + tau], arm.q,

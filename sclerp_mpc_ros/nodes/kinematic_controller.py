@@ -114,8 +114,9 @@ class KinematicControllerNode(CascadeNode):
         if not self._ramp_timer.is_canceled():
             self._ramp_timer.cancel()
         if mode == Mode.TRACKING:
-            pose_d, twist_d, _ = segment.sample(t - segment.start_time)
-            output = self._controller.step(q, pose_d, twist_d)
+            tau = t - segment.start_time
+            output = self._controller.step(q, segment.pose_at(tau),
+                                           segment.feedforward(tau, self.values['period']))
             command, pose = output.velocity_command, output.pose
             status, self._sigma = (mode, output.status), output.min_singular_value
         else:

@@ -40,6 +40,7 @@ mpc:
     pose_weight: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0]  # weight of the pose-correction term (pose error to the path)
     jerk_rate_weight: [1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05, 1.0e-05]  # R: weight of the jerk increments
     solver: daqp  # QP solver
+    move_blocking: true  # spread the control_horizon jerk changes over the prediction horizon (false: the first control_horizon steps, as in the paper)
     time_budget: 0.005  # QP solve time [s] over which the mpc node brakes instead (simulate ignores it)
 
 kinematic_controller:

@@ -155,18 +155,52 @@ def test_fastest_timing_is_faster_than_nominal(values):
 
 ARM_CLASSES = ('translation_fast.yaml', 'tool_rotation_near_joint7_limit.yaml',
                'tool_rotation_170deg.yaml', 'half_turn_screw.yaml', 'corners_square.yaml',
-               'dwell.yaml')
+               'dwell.yaml', 'rotation_wrap.yaml', 'random_12.yaml', 'base_half_turn.yaml')
+
+
+def check_arm(values, run):
+    """The issue's figures, on the measured arm."""
+    metrics, arm = run.metrics, run.metrics['arm']
+    assert metrics['reached']
+    assert metrics['final_position_error_m'] <= 1e-3
+    assert arm['max_tracking_error_m'] <= 1e-3 and arm['max_tracking_error_rad'] <= 5e-3
+    assert arm['max_twist_ratio'] <= 1.0 and arm['max_acceleration_ratio'] <= 1.0
+    assert arm['joint_violations'] == {'velocity': 0, 'acceleration': 0, 'jerk': 0}
+    assert metrics['joint_limit_violations'] == 0
+    planner = values['keypoint_planner']
+    assert arm['max_keypoint_miss_m'] <= planner['blend_position'] + 1e-3
+
+
+def held_time(keypoints):
+    """Seconds of dwell in a request (repeated keypoints with a duration)."""
+    return sum(k.duration for previous, k in zip(keypoints, keypoints[1:])
+               if k.duration is not None and np.allclose(k.pose, previous.pose))
 
 
 @pytest.mark.parametrize('name', ARM_CLASSES)
 def test_the_arm_follows_each_motion_class_inside_the_limits(values, name):
     from sclerp_mpc_ros.core.simulation import simulate
-    result = simulate(load_keypoints(MOTIONS / name, 'panda_link0'), values, 15.0)
-    metrics, arm = result.metrics, result.metrics['arm']
-    assert metrics['reached'], name
-    assert metrics['final_position_error_m'] <= 1e-3
-    assert arm['max_tracking_error_m'] <= 1e-3 and arm['max_tracking_error_rad'] <= 5e-3
-    assert arm['max_twist_ratio'] <= 1.0 + 1e-6 and arm['max_acceleration_ratio'] <= 1.0
-    assert arm['joint_violations'] == {'velocity': 0, 'acceleration': 0, 'jerk': 0}
-    assert metrics['joint_limit_violations'] == 0
-    assert arm['max_keypoint_miss_m'] <= values['keypoint_planner']['blend_position'] + 1e-3
+    check_arm(values, simulate(load_keypoints(MOTIONS / name, 'panda_link0'), values, 15.0))
+
+
+@pytest.mark.parametrize('name', ARM_CLASSES)
+def test_the_fastest_timing_is_within_ten_percent_of_time_optimal(values, name):
+    from conftest import optimal_time_of
+    from sclerp_mpc_ros.core.simulation import simulate
+    fastest = with_planner(values, timing='fastest')
+    keypoints = load_keypoints(MOTIONS / name, 'panda_link0')
+    run = simulate(keypoints, fastest, 15.0)
+    check_arm(fastest, run)
+    optimal = optimal_time_of(run, fastest, held_time(keypoints.keypoints))
+    assert run.metrics['arm']['time_to_goal_s'] <= 1.10 * optimal
+
+
+@pytest.mark.parametrize('name, keypoint, pattern', [
+    ('close_to_base_refused.yaml', 0, 'panda_joint4 would reach'),
+    ('near_singularity_refused.yaml', 9, 'singularity'),
+])
+def test_infeasible_motion_classes_are_refused_before_motion(values, name, keypoint, pattern):
+    from sclerp_mpc_ros.core.simulation import simulate
+    with pytest.raises(InfeasiblePathError, match=pattern) as caught:
+        simulate(load_keypoints(MOTIONS / name, 'panda_link0'), values, 15.0)
+    assert caught.value.keypoint == keypoint

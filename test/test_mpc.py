@@ -275,11 +275,12 @@ def test_closed_loop_translation_settles_on_the_goal():
     """
     0.4 m along x with a reference 10x over the velocity limit (the pose-correction study).
 
-    Twist weight 1, the study's: with a reference the limits cannot follow, the twist term
-    only slows the final approach (the planner never sends one; the default, 100, is tuned
-    for the references it sends, docs/math.md §4.3).
+    The study's configuration, twist weight 1 and the first nc steps as moves: with a
+    reference the limits cannot follow, a twist term and spread moves slow the final approach
+    (the planner never sends such a reference; the defaults are tuned for the ones it sends,
+    docs/math.md §4.3).
     """
-    cfg = MpcConfig(twist_weight=[1.0] * 6)
+    cfg = MpcConfig(twist_weight=[1.0] * 6, move_blocking=False)
     mpc = TwistMpc(cfg)
     path = _path_translation(0.4, 10.0 * cfg.twist_limit[0], 400)
     last = len(path) - 1

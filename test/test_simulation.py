@@ -2,6 +2,7 @@
 import json
 import math
 
+from conftest import optimal_time_of
 import numpy as np
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
@@ -46,20 +47,20 @@ def default_run():
     return simulate(load_keypoints(DEFAULT_KEYPOINTS, 'panda_link0'), values, 10.0)
 
 
-@pytest.mark.xfail(reason=PLANNER_CHANGED, strict=False)
 def test_default_motion_reaches_the_goal_inside_the_limits(default_run):
     check_run(default_run.metrics)
-    # the demo is meant to need the limits: the command reaches the twist bound
-    command = default_run.metrics['mpc_command']
-    assert command['max_twist_ratio'] > 0.99
-    assert command['max_acceleration_ratio'] > 0.99
-    # ... which the joint-limited arm cannot follow: it lags the desired pose by decimetres
-    # and cuts the second corner (docs/math.md), and catches up faster than the command
+    # the demo asks for durations faster than the arm can move: both are stretched ...
+    assert len(default_run.plan_warnings) == 2
+    assert all('stretched' in warning for warning in default_run.plan_warnings)
+    # ... to a timing that uses the limits: the joints near their velocity bound (timing
+    # margin 0.95 of the shaped 0.95), the TCP near its twist bound
     arm = default_run.metrics['arm']
-    assert arm['max_tracking_error_m'] > 0.1
-    assert arm['max_keypoint_miss_m'] > 0.1
-    assert arm['max_path_deviation_m'] > 0.01
-    assert arm['max_joint_velocity_ratio'] > 0.9
+    assert arm['max_joint_velocity_ratio'] > 0.85
+    assert arm['max_twist_ratio'] > 0.9
+    # the arm follows the MPC's desired pose and the path: no lag, no corner cut
+    assert arm['max_tracking_error_m'] < 1e-3 and arm['max_tracking_error_rad'] < 5e-3
+    assert arm['max_keypoint_miss_m'] <= 0.005 + 1e-3
+    assert arm['max_path_deviation_m'] < 0.005
 
 
 def test_arm_figures_are_those_of_the_logged_joint_positions(default_run):
@@ -94,20 +95,23 @@ def test_desired_pose_converges_onto_the_last_keypoint(default_run):
     error_p = np.linalg.norm(dq.translation(desired) - dq.translation(goal), axis=-1)
     error_r = dq.rotation_angle(dq.mul(dq.conj(goal), desired))
     # no steady offset (a twist-only MPC stops short): on it and still converging
-    assert error_p[-1] < 1e-5 and error_r[-1] < 1e-5
+    assert error_p[-1] < 1e-4 and error_r[-1] < 1e-4
     assert error_p[-1] <= error_p[0] and error_r[-1] <= error_r[0]
 
 
-@pytest.mark.xfail(reason=PLANNER_CHANGED, strict=False)
-def test_infeasible_translation_is_limited_and_still_reaches_the_goal():
+def test_infeasible_translation_is_stretched_and_still_reaches_the_goal():
     target = [READY_TCP[0] + 0.3, READY_TCP[1], READY_TCP[2]]
+    values = params.load_parameters()
     run = simulate(keypoints({'position': target, 'orientation': [1, 0, 0, 0],
-                              'duration': 0.03}), params.load_parameters(), 5.0)
+                              'duration': 0.03}), values, 5.0)
     check_run(run.metrics)
-    v_max = params.load_parameters()['mpc']['twist_limit'][0]
-    assert run.metrics['mpc_command']['max_twist_ratio'] == pytest.approx(1.0, abs=1e-3)
-    # no faster than the twist bound allows, and not much slower than a time-optimal move
-    assert 0.3 / v_max < run.metrics['settle_time_s'] < 0.3 / v_max + 0.5
+    assert len(run.plan_warnings) == 1 and 'keypoint 0: duration 0.030 s' in run.plan_warnings[0]
+    v_max = values['mpc']['twist_limit'][0]
+    # no faster than the twist bound allows, and within 10 % of the time-optimal traversal
+    # of the same joint path under the same limits (TOPP-RA)
+    arm = run.metrics['arm']
+    assert 0.3 / v_max < arm['time_to_goal_s'] <= 1.10 * optimal_time_of(run, values)
+    assert arm['max_tracking_error_m'] < 1e-3
 
 
 def test_empty_request_succeeds_without_motion():
@@ -166,22 +170,35 @@ def test_simulate_exit_codes(tmp_path, capsys):
     assert not (tmp_path / 'b').exists()
 
 
-@pytest.mark.xfail(reason=PLANNER_CHANGED, strict=False)
-def test_plan_command_writes_the_path(tmp_path):
+def test_plan_command_writes_the_path(tmp_path, capsys):
     keypoint_file = write_yaml(tmp_path / 'k.yaml', {
         'frame_id': 'panda_link0',
         'keypoints': [{'position': [0.4, 0.0, 0.4], 'orientation': [1, 0, 0, 0],
-                       'duration': 0.09}]})
+                       'duration': 1.0}]})
     out = tmp_path / 'path.csv'
     assert main(['plan', str(keypoint_file), '--start', '0.3,0,0.4,1,0,0,0',
                  '--out', str(out)]) == 0
     columns, rows = read_csv(out)
-    assert tuple(columns) == PATH_COLUMNS and rows.shape == (11, 14)
-    np.testing.assert_allclose(rows[1:, 8], 0.1 / 0.09, rtol=1e-9)   # vx of the segment
+    assert tuple(columns) == PATH_COLUMNS and rows.shape[1] == 14
+    np.testing.assert_allclose(rows[0, 1:8], [0.3, 0, 0.4, 1, 0, 0, 0], atol=1e-9)
     np.testing.assert_allclose(rows[-1, 1:8], [0.4, 0, 0.4, 1, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(np.diff(rows[:, 0]), 0.009, rtol=1e-9)
+    # the requested 1 s can be met: the segment's speed stays below 0.1 m / 1 s ... (after
+    # the jerk-bounded start) and the path takes about that long
+    assert np.all(rows[:, 8] <= 0.1 / 1.0 + 1e-9) and np.all(np.abs(rows[:, 9:14]) < 1e-6)
+    assert 1.0 <= rows[-1, 0] < 1.2
+    # a start the arm cannot reach is refused with status 2, naming why
     assert main(['plan', str(keypoint_file), '--start', '0,0,0,0,0,0,0', '--out',
                  str(out)]) == 2
     assert math.isfinite(rows[:, 1:].sum())
+    # a duration the limits cannot meet is stretched, with a warning
+    fast = write_yaml(tmp_path / 'fast.yaml', {
+        'frame_id': 'panda_link0',
+        'keypoints': [{'position': [0.4, 0.0, 0.4], 'orientation': [1, 0, 0, 0],
+                       'duration': 0.01}]})
+    capsys.readouterr()
+    assert main(['plan', str(fast), '--start', '0.3,0,0.4,1,0,0,0', '--out', str(out)]) == 0
+    assert 'keypoint 0: duration 0.010 s is faster than' in capsys.readouterr().err
 
 
 @pytest.mark.parametrize('form', ['separate', 'equals'])

@@ -115,6 +115,9 @@ class MpcConfig:
         'daqp' (dual active set, exact) or 'osqp' (ADMM + polish, verified).
     time_budget : float or None
         [s]; a QP solve slower than this is discarded for the braking fallback.
+    move_blocking : bool
+        Spread the nc jerk changes over the horizon (:func:`~.qp.problem.move_steps`)
+        instead of the paper's first nc steps.
 
     """
 
@@ -131,6 +134,7 @@ class MpcConfig:
         default_factory=lambda: _DEFAULT_JERK_RATE_WEIGHT.copy())
     solver: str = 'daqp'
     time_budget: float | None = None
+    move_blocking: bool = True
 
     def __post_init__(self) -> None:
         """Validate every field and convert the 6-vectors to float arrays."""
@@ -153,6 +157,8 @@ class MpcConfig:
             object.__setattr__(self, name, _vector6(name, getattr(self, name)))
         object.__setattr__(
             self, 'twist_weight', _vector6('twist_weight', self.twist_weight, positive=False))
+        if not isinstance(self.move_blocking, bool):
+            raise ValueError(f'move_blocking must be a bool, got {self.move_blocking!r}')
         if self.solver not in SOLVERS:
             raise ValueError(f'solver must be one of {SOLVERS}, got {self.solver!r}')
         budget = self.time_budget

@@ -184,6 +184,9 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('jerk_rate_weight', [1e-5] * 6, 'R: weight of the jerk increments',
                       0.0, 1e6, 6, exclusive_minimum=True),
         ParameterSpec('solver', 'daqp', 'QP solver', choices=('daqp', 'osqp')),
+        ParameterSpec('move_blocking', True,
+                      'spread the control_horizon jerk changes over the prediction horizon '
+                      '(false: the first control_horizon steps, as in the paper)'),
         ParameterSpec('time_budget', 0.005,
                       'QP solve time [s] over which the mpc node brakes instead (simulate '
                       'ignores it: its runs are deterministic)', 0.0, 1.0,
@@ -336,7 +339,7 @@ def mpc_config(values: Mapping):
         twist_weight=np.array(values['twist_weight']),
         pose_weight=np.array(values['pose_weight']),
         jerk_rate_weight=np.array(values['jerk_rate_weight']),
-        solver=values['solver'])
+        solver=values['solver'], move_blocking=values['move_blocking'])
 
 
 def controller_config(values: Mapping):

@@ -106,8 +106,30 @@ def augment_velocity_form(a_m: np.ndarray, b_m: np.ndarray,
     return a_aug, b_aug, c_aug
 
 
+def move_steps(n_pred: int, n_ctrl: int, blocking: bool = True) -> tuple[int, ...]:
+    r"""
+    Return the prediction steps at which the ``nc`` jerk changes act.
+
+    Without blocking they are the paper's first ``nc`` steps ``0 .. nc-1`` (eq:delta_U), and the
+    jerk is held over the remaining ``np - nc`` steps. With blocking they spread over the
+    horizon with growing gaps, ``k_m = m + round((0.8 np - nc) (m / (nc - 1))^2)``
+    (``0, 1, 2, 3, 5, 8, 12, 18, 27, 39`` for nc 10, np 50): the same number of free moves,
+    but the prediction can plan a deceleration deep in the window instead of holding one jerk
+    over its last 40 steps, which made the MPC leave a reference it could follow (overshoot
+    to its twist bound while cruising at 0.95 of it, docs/math.md §4.3).
+    """
+    if not blocking or n_ctrl == 1 or 0.8 * n_pred <= n_ctrl:
+        return tuple(range(n_ctrl))
+    extra = 0.8 * n_pred - n_ctrl
+    return tuple(m + int(round(extra * (m / (n_ctrl - 1)) ** 2)) for m in range(n_ctrl))
+
+
+def _steps(moves) -> tuple[int, ...]:
+    return tuple(range(moves)) if isinstance(moves, (int, np.integer)) else tuple(moves)
+
+
 def prediction_matrices(a: np.ndarray, b: np.ndarray, c: np.ndarray, n_pred: int,
-                        n_ctrl: int) -> tuple[np.ndarray, np.ndarray]:
+                        moves) -> tuple[np.ndarray, np.ndarray]:
     """
     Return F and Φ of eq:1_1_7, ``Y = F ξ[i] + Φ ΔU``.
 
@@ -117,19 +139,21 @@ def prediction_matrices(a: np.ndarray, b: np.ndarray, c: np.ndarray, n_pred: int
         Augmented model (:func:`augment_velocity_form`).
     n_pred : int
         np, predicted samples i+1 .. i+np.
-    n_ctrl : int
-        nc, moves ΔU = [Δu[i] .. Δu[i+nc-1]]; Δu = 0 afterwards.
+    moves : int or sequence of int
+        nc (the moves act at steps 0 .. nc-1, the paper's ΔU) or the steps ``k_m`` at which
+        each move acts (:func:`move_steps`); Δu = 0 at every other step.
 
     Returns
     -------
     tuple of np.ndarray
         F (np·ny, nξ) with block rows ``C A^k`` and Φ (np·ny, nc·nu), block ``(k, m)`` equal
-        to ``C A^(k-m) B`` for k >= m.
+        to ``C A^(k-k_m) B`` for k >= k_m.
 
     """
+    steps = _steps(moves)
     n_y, n_u = c.shape[0], b.shape[1]
     f_mat = np.zeros((n_pred * n_y, a.shape[0]))
-    phi = np.zeros((n_pred * n_y, n_ctrl * n_u))
+    phi = np.zeros((n_pred * n_y, len(steps) * n_u))
     markov = []  # C A^k B, k = 0 .. np-1
     power = np.eye(a.shape[0])
     for k in range(n_pred):
@@ -137,8 +161,9 @@ def prediction_matrices(a: np.ndarray, b: np.ndarray, c: np.ndarray, n_pred: int
         power = power @ a
         f_mat[k * n_y:(k + 1) * n_y] = c @ power
     for k in range(n_pred):
-        for m in range(min(k + 1, n_ctrl)):
-            phi[k * n_y:(k + 1) * n_y, m * n_u:(m + 1) * n_u] = markov[k - m]
+        for m, step in enumerate(steps):
+            if k >= step:
+                phi[k * n_y:(k + 1) * n_y, m * n_u:(m + 1) * n_u] = markov[k - step]
     return f_mat, phi
 
 
@@ -154,10 +179,10 @@ def incremental_state(a_m: np.ndarray, b_m: np.ndarray, c_m: np.ndarray, x_m: np
 
 
 def output_maps(a_m: np.ndarray, b_m: np.ndarray, c_out: np.ndarray, n_pred: int,
-                n_ctrl: int) -> tuple[np.ndarray, np.ndarray]:
+                moves) -> tuple[np.ndarray, np.ndarray]:
     """Return (G, Φ) with ``Y = G [x_m; u_prev] + Φ ΔU`` for one output of a plant."""
     a_aug, b_aug, c_aug = augment_velocity_form(a_m, b_m, c_out)
-    f_mat, phi = prediction_matrices(a_aug, b_aug, c_aug, n_pred, n_ctrl)
+    f_mat, phi = prediction_matrices(a_aug, b_aug, c_aug, n_pred, moves)
     n_x, n_u = a_m.shape[0], b_m.shape[1]
     # ξ_aug is linear in [x_m; u_prev]: build its matrix column by column.
     basis = np.eye(n_x + n_u)
@@ -166,13 +191,15 @@ def output_maps(a_m: np.ndarray, b_m: np.ndarray, c_out: np.ndarray, n_pred: int
     return f_mat @ to_aug, phi
 
 
-def jerk_prediction(n_pred: int, n_ctrl: int) -> tuple[np.ndarray, np.ndarray]:
+def jerk_prediction(n_pred: int, moves) -> tuple[np.ndarray, np.ndarray]:
     """
     Return (g, L) with jerk ``u[i+k] = g[k] u[i-1] + (L ΔU)[k]``, k = 0 .. np-1, one axis.
 
-    ``u = u[i-1] + cumsum(ΔU)``; after nc moves the jerk stays at ``u[i+nc-1]``.
+    ``u[i+k] = u[i-1] + Σ_{k_m <= k} Δu_m``: the jerk changes at the move steps only and
+    stays at its last value after the last one (``moves`` as in :func:`prediction_matrices`).
     """
-    lower = np.tril(np.ones((n_pred, n_ctrl)))
+    steps = np.array(_steps(moves))
+    lower = (np.arange(n_pred)[:, None] >= steps[None, :]).astype(float)
     return np.ones(n_pred), lower
 
 
@@ -251,18 +278,21 @@ class QpModel:
         a_d, b_d = triple_integrator(dt, 1)
         c_d = np.array([[1.0, 0.0, 0.0]])
         # Affine maps from [v, a, u_prev] (and [d=0, v, a, u_prev]) to the np predictions.
-        g_v, phi_v = output_maps(a_m, b_m, c_m, n_p, n_c)
-        g_a, phi_a = output_maps(a_m, b_m, c_acc, n_p, n_c)
-        g_d, phi_d = output_maps(a_d, b_d, c_d, n_p, n_c)
+        self.moves = move_steps(n_p, n_c, config.move_blocking)
+        g_v, phi_v = output_maps(a_m, b_m, c_m, n_p, self.moves)
+        g_a, phi_a = output_maps(a_m, b_m, c_acc, n_p, self.moves)
+        g_d, phi_d = output_maps(a_d, b_d, c_d, n_p, self.moves)
         g_d = g_d[:, 1:]  # the displacement is zero at t_i
-        g_u, phi_u = jerk_prediction(n_p, n_c)
-        # Constraint rows: v + a dt/2 (np), v - a dt/2 (np), a (np), jerk (nc moves; the tail
-        # jerk equals the nc-th). Free responses on [v, a, u_prev] and Φ blocks:
+        g_u, phi_u = jerk_prediction(n_p, self.moves)
+        # Constraint rows: v + a dt/2 (np), v - a dt/2 (np), a (np), jerk (at the nc move
+        # steps; it is constant in between and after the last). Free responses on
+        # [v, a, u_prev] and Φ blocks:
         half = 0.5 * dt
         self._g = np.vstack([g_v + half * g_a, g_v - half * g_a, g_a, g_d])   # (4 np, 3)
-        self._g_u = g_u[:n_c]
+        moved = list(self.moves)
+        self._g_u = g_u[moved]
         self._phi_v, self._phi_d = phi_v, phi_d
-        phi_rows = np.vstack([phi_v + half * phi_a, phi_v - half * phi_a, phi_a, phi_u[:n_c]])
+        phi_rows = np.vstack([phi_v + half * phi_a, phi_v - half * phi_a, phi_a, phi_u[moved]])
         j_max = config.jerk_limit
         self.scale = j_max.copy()                       # Δu = j_max z
         v_qp = config.qp_twist_limit

@@ -159,7 +159,7 @@ ARM_CLASSES = ('translation_fast.yaml', 'tool_rotation_near_joint7_limit.yaml',
 
 
 def check_arm(values, run):
-    """The issue's figures, on the measured arm."""
+    """Check the issue's figures on the measured arm."""
     metrics, arm = run.metrics, run.metrics['arm']
     assert metrics['reached']
     assert metrics['final_position_error_m'] <= 1e-3

@@ -15,7 +15,7 @@ import platform
 import sys
 
 HERE = Path(__file__).resolve().parent
-MODULES = ('bench_mpc', 'bench_controller', 'bench_rates')
+MODULES = ('bench_mpc', 'bench_controller', 'bench_motions', 'bench_rates')
 
 
 def machine() -> list[str]:

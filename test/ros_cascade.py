@@ -65,11 +65,12 @@ class Cascade:
                           reliability=ReliabilityPolicy.BEST_EFFORT)
         self.probe.create_subscription(JointState, topics.JOINT_VELOCITY_COMMAND,
                                        self._on_command, deep)
-        for topic in (topics.MPC_STATUS, topics.FAKE_PANDA_STATUS):
+        for topic in (topics.MPC_STATUS, topics.FAKE_PANDA_STATUS, topics.PLANNER_STATUS):
             self.probe.create_subscription(DiagnosticArray, topic, self._on_status,
                                            topics.EVENT_QOS)
         self.keypoints = self.probe.create_publisher(PoseArray, topics.KEYPOINTS,
                                                      topics.EVENT_QOS)
+        self.path = self.probe.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
         self.executor.add_node(self.probe)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
@@ -138,6 +139,20 @@ class Cascade:
         message.header.frame_id = frame
         message.poses = [fill_pose(Pose(), x) for x in poses]
         self.keypoints.publish(message)
+
+    def send_path(self, poses, frame='panda_link0'):
+        """Publish a path (unit dual quaternions every MPC period) past the planner."""
+        message = PoseArray()
+        message.header.frame_id = frame
+        message.header.stamp = self.probe.get_clock().now().to_msg()
+        message.poses = [fill_pose(Pose(), x) for x in poses]
+        self.path.publish(message)
+
+    def status_details(self, name):
+        """``(code, values)`` of every status reported so far by node ``name``."""
+        with self.lock:
+            return [(message, values) for node, message, values in self.statuses
+                    if node == name]
 
     def send_raw(self, message):
         """Publish a PoseArray as given (for bad input)."""

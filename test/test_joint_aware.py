@@ -204,3 +204,50 @@ def test_infeasible_motion_classes_are_refused_before_motion(values, name, keypo
     with pytest.raises(InfeasiblePathError, match=pattern) as caught:
         simulate(load_keypoints(MOTIONS / name, 'panda_link0'), values, 15.0)
     assert caught.value.keypoint == keypoint
+
+
+def test_a_path_away_from_a_singularity_halt_is_followed(values, controller):
+    """Halt on a path into a singularity (no planner), then the planned way back leaves it."""
+    from sclerp_mpc_ros.core.controller import ControllerStatus
+    from sclerp_mpc_ros.core.fake_arm import FakePanda
+    from sclerp_mpc_ros.core.mpc import TwistMpc
+    from sclerp_mpc_ros.core.planning import plan_request
+    from sclerp_mpc_ros.core.sclerp import path_from_poses
+    from sclerp_mpc_ros.core.tracker import MpcTracker
+    kinematics, period = controller.kinematics, 0.009
+    arm = FakePanda(params.fake_arm_config(values['fake_panda']))
+    mpc_config = params.mpc_config(values['mpc'])
+    tracker = MpcTracker(TwistMpc(mpc_config))
+    start = kinematics.fk(arm.q)
+    stretched = dq.from_position_quaternion_xyzw([0.85, 0.0, 0.40], [1.0, 0.0, 0.0, 0.0])
+    steps = int(np.ceil(1.5 / period))
+    tracker.seed(start)
+    tracker.set_path(path_from_poses(np.concatenate(
+        [start[None], dq.sclerp(start, stretched, np.arange(1, steps + 1) / steps)]), period))
+    controller.reset(arm.q)
+
+    def follow(ticks):
+        statuses = []
+        for tick in range(ticks):
+            segment, _ = tracker.step(tick * period)
+            for sub in range(9):
+                tau = sub * 0.001
+                out = controller.step(arm.q, segment.pose_at(tau),
+                                      segment.feedforward(tau, 0.001))
+                arm.step(out.velocity_command)
+                statuses.append(out.status)
+        return statuses
+
+    assert ControllerStatus.SINGULARITY_HALT in follow(300)
+    assert np.abs(arm.dq).max() < 1e-6 and arm.total_violations == 0
+    halted = kinematics.fk(arm.q)
+    tracker.abort()
+    tracker.seed(halted)
+    back = dq.from_position_quaternion_xyzw([0.5, 0.0, 0.40], [1.0, 0.0, 0.0, 0.0])
+    plan = plan_request(arm.q, [Keypoint(back)], params.planner_config(
+        values['keypoint_planner']), controller, mpc_config, start=halted)
+    assert plan.joints.sigma[0] < controller.config.singularity_halt   # starts in the halt
+    tracker.set_path(plan.path)
+    statuses = follow(int(plan.path.duration / period) + 60)
+    assert ControllerStatus.SINGULARITY_HALT not in statuses
+    assert np.linalg.norm(dq.translation(kinematics.fk(arm.q)) - dq.translation(back)) < 1e-3

@@ -20,9 +20,6 @@ from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
 
-PLANNER_CHANGED = ('behaviour changed by the joint-aware planner: the request is refused before '
-                   'motion or timed for the joints; the old assertion is to be rewritten')
-
 
 @pytest.fixture
 def cascade():
@@ -178,12 +175,26 @@ def test_13_qp_over_its_time_budget_brakes_and_is_counted():
         running.close()
 
 
-@pytest.mark.xfail(reason=PLANNER_CHANGED, strict=False)
-def test_14_singularity_slows_down_then_halts(cascade):
-    cascade.wait_until_up()
+def constant_rate_path(start, goal, duration, period=0.009):
+    """Return ScLERP samples from ``start`` to ``goal`` at a constant rate (no planner)."""
+    steps = int(np.ceil(duration / period))
+    return np.concatenate([start[None], dq.sclerp(start, goal, np.arange(1, steps + 1) / steps)])
+
+
+def test_14_singularity_refused_by_the_planner_halted_by_the_controller(cascade):
+    start = cascade.wait_until_up()
     fake = cascade.nodes[FakePandaNode]
     stretched = dq.from_position_quaternion_xyzw([0.85, 0.0, 0.40], [1.0, 0.0, 0.0, 0.0])
+    # the planner sees the singularity before any motion: refused, the arm stays put
     cascade.send([stretched])
+    assert cascade.wait_for(lambda: 'REFUSED' in cascade.status_messages('keypoint_planner'),
+                            10.0)
+    detail = cascade.status_details('keypoint_planner')[-1][1]['detail']
+    assert 'keypoint 0' in detail and ('singularity' in detail or 'jump' in detail), detail
+    cascade.wait_for(lambda: False, 0.3)
+    assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(start)) < 1e-4
+    # a path that bypasses the planner still meets the controller's safety layer
+    cascade.send_path(constant_rate_path(start, stretched, 1.5))
     assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages(
         'kinematic_controller'), 10.0)
     assert 'SINGULARITY_SLOWDOWN' in cascade.status_messages('kinematic_controller')
@@ -193,19 +204,40 @@ def test_14_singularity_slows_down_then_halts(cascade):
     mpc = cascade.nodes[MpcNode]
     assert cascade.wait_for(lambda: mpc.aborts == 1 and mpc._seed_subscription is None, 2.0)
     cascade.wait_for(lambda: False, 0.1)   # the re-seeded desired pose reaches the planner
-    # leaving the singularity is allowed
+    # leaving the singularity is allowed. In this one-process cascade (a third of the rate,
+    # late MPC steps) the controller now and then halts again on the very first, tiny
+    # commands of the way back and the MPC aborts that path too (seen in about 1 run in 3;
+    # the same motion in simulated time leaves at once, test_joint_aware): ask again then
     back = dq.from_position_quaternion_xyzw([0.5, 0.0, 0.40], [1.0, 0.0, 0.0, 0.0])
-    cascade.send([back])
-    assert cascade.wait_for(lambda: cascade.on_goal(back), 15.0)
+    for _ in range(3):
+        aborts = mpc.aborts
+        cascade.send([back])
+        if cascade.wait_for(lambda: cascade.on_goal(back) or mpc.aborts > aborts, 15.0) \
+                and cascade.on_goal(back):
+            break
+        cascade.wait_for(lambda: mpc._seed_subscription is None, 2.0)
+        cascade.wait_for(lambda: False, 0.1)
+    assert cascade.on_goal(back)
 
 
-@pytest.mark.xfail(reason=PLANNER_CHANGED, strict=False)
-def test_15_joint_limit_ahead_decelerates_with_joint_bound(cascade):
+def test_15_joint_limit_ahead_long_screw_planned_joint_bound_held(cascade):
     start = cascade.wait_until_up()
     fake = cascade.nodes[FakePandaNode]
     p, _ = dq.to_position_quaternion_xyzw(start)
-    # the tool turned -170 deg about the base z axis: joint 7 runs into its limit
-    cascade.send([dq.from_position_quaternion_xyzw(p, [0.0871557, -0.9961947, 0.0, 0.0])])
+    # the tool turned -170 deg about the base z axis: on the short screw joint 7 runs into
+    # its limit; the planner takes the long one and the arm gets there
+    turned = dq.from_position_quaternion_xyzw(p, [0.0871557, -0.9961947, 0.0, 0.0])
+    cascade.send([turned])
+    assert cascade.wait_for(lambda: 'PLANNED' in cascade.status_messages('keypoint_planner'),
+                            10.0)
+    assert 'long screw' in cascade.status_details('keypoint_planner')[-1][1]['detail']
+    assert cascade.wait_for(lambda: cascade.on_goal(turned), 20.0)
+    assert 'JOINT_BOUND' not in cascade.status_messages('kinematic_controller')
+    assert fake.arm.total_violations == 0, ('planned', fake.arm.violations)
+    cascade.send([start])
+    assert cascade.wait_for(lambda: cascade.on_goal(start), 20.0)
+    # the short screw sent past the planner: the controller decelerates joint 7 at its bound
+    cascade.send_path(constant_rate_path(cascade.last_ee(), turned, 3.0))
     assert cascade.wait_for(lambda: 'JOINT_BOUND' in cascade.status_messages(
         'kinematic_controller'), 10.0)
     assert cascade.wait_for(lambda: at_rest(fake), 10.0)

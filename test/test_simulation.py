@@ -13,9 +13,6 @@ from sclerp_mpc_ros.tools.cli import main, PATH_COLUMNS
 from sclerp_mpc_ros.tools.outputs import read_csv
 import yaml
 
-PLANNER_CHANGED = ('behaviour changed by the joint-aware planner: the request is refused before '
-                   'motion or timed for the joints; the old assertion is to be rewritten')
-
 
 DEFAULT_KEYPOINTS = params.default_config_path().parent / 'keypoints_default.yaml'
 READY_TCP = [0.30689, 0.0, 0.48688]

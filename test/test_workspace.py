@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
 from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
 from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
 from sclerp_mpc_ros.core.screw_path import build_path
@@ -13,8 +14,6 @@ from sclerp_mpc_ros.core.workspace import (check_reachable, link_offset_bound,
                                            MAX_SHOULDER_DISTANCE, REACH_RADIUS,
                                            SHOULDER_POINT, shoulder_point, UnreachableError)
 
-PLANNER_CHANGED = ('behaviour changed by the joint-aware planner: the request is refused before '
-                   'motion or timed for the joints; the old assertion is to be rewritten')
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
@@ -73,31 +72,24 @@ def test_screw_path_leaving_the_sphere_is_rejected(kinematics):
         check_reachable(np.full((2, 8), np.nan))
 
 
-@pytest.mark.xfail(reason=PLANNER_CHANGED, strict=False)
 @pytest.mark.parametrize('position', [[0.3, 0.0, -0.3], [-0.15, 0.0, 0.1]])
-def test_unreachable_keypoint_inside_the_sphere_ends_in_a_safe_stop(kinematics, position):
-    """Below the base / behind it near the base: no NaN, no violation, the arm ends at rest."""
+def test_unreachable_keypoint_inside_the_sphere_is_refused_before_motion(position):
+    """Below the base / behind it near the base: the feasibility check refuses, naming why."""
     document = {'frame_id': 'panda_link0', 'keypoints': [
         {'position': position, 'orientation': [1.0, 0.0, 0.0, 0.0], 'duration': 1.0}]}
     keypoints = parse_keypoints(document)
     check_reachable(keypoints.keypoints[0].pose)        # inside the sphere: not rejected
-    result = simulate(keypoints, params.load_parameters(), time_limit=3.0)
-    assert np.isfinite(result.control_rows).all()
-    assert np.isfinite(result.mpc_rows).all()
-    assert result.metrics['joint_limit_violations'] == 0
-    final = result.control_rows[-50:, 8:15]
-    np.testing.assert_allclose(final, 0.0, atol=1e-3)
-    low, high = kinematics.position_limits
-    q = result.control_rows[:, 1:8]
-    assert np.all(q >= low) and np.all(q <= high)
+    with pytest.raises(InfeasiblePathError, match='keypoint 0') as caught:
+        simulate(keypoints, params.load_parameters(), time_limit=3.0)
+    message = str(caught.value)
+    assert 'panda_joint' in message or 'singularity' in message or 'jump' in message
 
 
-@pytest.mark.xfail(reason=PLANNER_CHANGED, strict=False)
 def test_simulation_counts_the_controller_statuses():
     document = {'frame_id': 'panda_link0', 'keypoints': [
-        {'position': [0.3, 0.0, -0.3], 'orientation': [1.0, 0.0, 0.0, 0.0], 'duration': 1.0}]}
-    result = simulate(parse_keypoints(document), params.load_parameters(), time_limit=1.0)
+        {'position': [0.4, 0.1, 0.4], 'orientation': [1.0, 0.0, 0.0, 0.0]}]}
+    result = simulate(parse_keypoints(document), params.load_parameters(), time_limit=3.0)
     counts = result.controller_status_counts
     assert set(counts) == {'OK', 'SINGULARITY_SLOWDOWN', 'SINGULARITY_HALT', 'JOINT_BOUND'}
     assert sum(counts.values()) == len(result.control_rows)
-    assert counts['OK'] > 0
+    assert counts['OK'] == len(result.control_rows)     # a planned motion needs no safety stop

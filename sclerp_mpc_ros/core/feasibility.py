@@ -140,14 +140,18 @@ def check_joint_path(path: GeometricPath, joints: JointPath, controller: Kinemat
     Raise :class:`InfeasiblePathError` at the first sample outside the ranges or singular.
 
     ``margin`` [rad] is kept inside each position limit; the singularity bound is the
-    controller's ``singularity_slowdown``.
+    controller's ``singularity_slowdown``, refused where the path approaches it (``sigma``
+    below it and falling), as the controller would slow there; leaving it is allowed.
     """
     limits = controller.config.joint_limits
     low = limits.position_min + margin
     high = limits.position_max - margin
     sigma_bound = controller.config.singularity_slowdown
     outside = (joints.q < low) | (joints.q > high)
-    singular = joints.sigma < sigma_bound
+    # near a singularity only an approach is refused (the controller slows only that):
+    # leaving one, sigma rising, is allowed
+    approaching = np.concatenate(([False], np.diff(joints.sigma) < 0.0))
+    singular = (joints.sigma < sigma_bound) & approaching
     bad = np.flatnonzero(outside.any(axis=1) | singular)
     if bad.size == 0:
         return

@@ -100,10 +100,13 @@ class MpcNode(CascadeNode):
 
         The rest of the path cannot be tracked; the desired pose is re-seeded at rest on the
         measured TCP, so that the next request starts where the arm is. Edge-triggered: only
-        the change into SINGULARITY_HALT during a motion aborts it.
+        the change into SINGULARITY_HALT from another control status aborts it; the
+        supervisor's modes in between (MPC_SILENT while this node was late, ...) say nothing
+        of the singularity and do not re-arm it, so a path that leaves the halt is tracked.
         """
         for status in message.status:
-            if status.name != 'kinematic_controller':
+            if status.name != 'kinematic_controller' or \
+                    status.message not in ControllerStatus.__members__:
                 continue
             halt = ControllerStatus.SINGULARITY_HALT.name
             entered = status.message == halt and self._controller_status != halt

@@ -145,8 +145,8 @@ def run(report: list[str]) -> None:
             print(report[-1], flush=True)
     report += ['', 'With `timing: nominal` the segments without a duration keep the nominal '
                'speeds (0.5 m/s, 1 rad/s) where the limits allow more: their ratio is the '
-               'choice of the user, not of the planner. With `timing: fastest` the target is a ratio '
-               'of at most 1.10.', '', 'Refused before motion:'] + refusals
+               'choice of the user, not of the planner. With `timing: fastest` the target is a '
+               'ratio of at most 1.10.', '', 'Refused before motion:'] + refusals
     report += ['', 'Peers for time:'] + peers
 
 

@@ -22,8 +22,7 @@ import numpy as np
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.keypoints import KeypointError, load_keypoints
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
-from sclerp_mpc_ros.core.metrics import tcp_poses
-from sclerp_mpc_ros.core.optimality import optimal_time
+from sclerp_mpc_ros.core.optimality import run_optimal_time
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.simulation import simulate
 
@@ -46,16 +45,6 @@ def _values(timing: str) -> dict:
     values = params.load_parameters()
     values['keypoint_planner']['timing'] = timing
     return values
-
-
-def _optimal(run, values, keypoints) -> float:
-    controller = params.controller_config(values['kinematic_controller'])
-    q = run.control_rows[:, 1:8]
-    return optimal_time(q, tcp_poses(PandaKinematics(), q),
-                        controller.shaper_margin * controller.joint_limits.velocity,
-                        controller.shaper_margin * controller.joint_limits.acceleration,
-                        np.array(values['mpc']['twist_limit']),
-                        np.array(values['mpc']['acceleration_limit']), held_time(keypoints))
 
 
 def _ruckig_line(values, keypoints) -> float | None:
@@ -93,7 +82,7 @@ def _row(name: str, timing: str) -> tuple[str, dict]:
     planning = time.perf_counter() - began
     run = simulate(keypoints, values, TIME_LIMIT)
     arm = run.metrics['arm']
-    optimal = _optimal(run, values, keypoints.keypoints)
+    optimal = run_optimal_time(run, values, held_time(keypoints.keypoints))
     figures = dict(arm, reached=run.metrics['reached'], optimal=optimal, planning=planning,
                    ruckig=_ruckig_line(values, keypoints.keypoints),
                    violations=run.metrics['joint_limit_violations'],

@@ -16,7 +16,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 import pytest
 
 DOMAIN_ID = 1 + os.getpid() % 100
@@ -142,17 +141,3 @@ def wait_for_line(lines: 'queue.Queue', seen: list, pattern: str, timeout: float
         if re.search(pattern, line):
             return line
     pytest.fail(f'no line matching {pattern!r} in {timeout} s; output: {seen}')
-
-
-def optimal_time_of(run, values, held=0.0):
-    """TOPP-RA's time for the joint path the run took, under the controller's and MPC's limits."""
-    from sclerp_mpc_ros.core import params as parameters
-    from sclerp_mpc_ros.core.kinematics import PandaKinematics
-    from sclerp_mpc_ros.core.metrics import tcp_poses
-    from sclerp_mpc_ros.core.optimality import optimal_time
-    controller = parameters.controller_config(values['kinematic_controller'])
-    margin, limits = controller.shaper_margin, controller.joint_limits
-    q = run.control_rows[:, 1:8]
-    return optimal_time(q, tcp_poses(PandaKinematics(), q), margin * limits.velocity,
-                        margin * limits.acceleration, np.array(values['mpc']['twist_limit']),
-                        np.array(values['mpc']['acceleration_limit']), held)

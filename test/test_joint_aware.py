@@ -11,6 +11,7 @@ from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, load_keypoints
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.optimality import run_optimal_time
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
 from sclerp_mpc_ros.core.screw_path import build_path, PathSettings
@@ -185,14 +186,13 @@ def test_the_arm_follows_each_motion_class_inside_the_limits(values, name):
 
 @pytest.mark.parametrize('name', ARM_CLASSES)
 def test_the_fastest_timing_is_within_ten_percent_of_time_optimal(values, name):
-    from conftest import optimal_time_of
     from sclerp_mpc_ros.core.simulation import simulate
     fastest = with_planner(values, timing='fastest')
     keypoints = load_keypoints(MOTIONS / name, 'panda_link0')
     run = simulate(keypoints, fastest, 15.0)
     check_arm(fastest, run)
-    optimal = optimal_time_of(run, fastest, held_time(keypoints.keypoints))
-    assert run.metrics['arm']['time_to_goal_s'] <= 1.10 * optimal
+    optimal = run_optimal_time(run, fastest, held_time(keypoints.keypoints))
+    assert 0.95 * optimal <= run.metrics['arm']['time_to_goal_s'] <= 1.10 * optimal
 
 
 @pytest.mark.parametrize('name, keypoint, pattern', [

@@ -2,12 +2,12 @@
 import json
 import math
 
-from conftest import optimal_time_of
 import numpy as np
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
+from sclerp_mpc_ros.core.optimality import run_optimal_time
 from sclerp_mpc_ros.core.simulation import CONTROL_COLUMNS, MPC_COLUMNS, simulate
 from sclerp_mpc_ros.tools.cli import main, PATH_COLUMNS
 from sclerp_mpc_ros.tools.outputs import read_csv
@@ -107,7 +107,9 @@ def test_infeasible_translation_is_stretched_and_still_reaches_the_goal():
     # no faster than the twist bound allows, and within 10 % of the time-optimal traversal
     # of the same joint path under the same limits (TOPP-RA)
     arm = run.metrics['arm']
-    assert 0.3 / v_max < arm['time_to_goal_s'] <= 1.10 * optimal_time_of(run, values)
+    optimal = run_optimal_time(run, values)
+    assert 0.3 / v_max < arm['time_to_goal_s'] and 0.95 * optimal <= arm['time_to_goal_s'] \
+        <= 1.10 * optimal
     assert arm['max_tracking_error_m'] < 1e-3
 
 

@@ -83,3 +83,31 @@ def optimal_time(joint_positions: np.ndarray, tcp_poses: np.ndarray,
     if trajectory is None:
         raise ValueError(f'TOPP-RA found no timing: {instance.problem_data.return_code}')
     return float(trajectory.duration) + float(held)
+
+
+def run_optimal_time(result, values: dict, held: float = 0.0) -> float:
+    """
+    :func:`optimal_time` of a simulated run, on its path from the first motion to the goal.
+
+    ``result`` is a :class:`~sclerp_mpc_ros.core.simulation.SimulationResult`; the samples
+    after the arm entered the goal tolerance for good (settling by micrometres, back and
+    forth) are left out, as are those before it first moved. ``values`` are the parameters it
+    ran with: the controller's shaped joint limits and the MPC's Cartesian limits.
+    """
+    from sclerp_mpc_ros.core import params
+    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    from sclerp_mpc_ros.core.metrics import tcp_poses
+    arm = result.metrics['arm']
+    if arm['time_to_goal_s'] is None:
+        raise ValueError('the run did not reach its goal: no time to compare')
+    times = result.control_rows[:, 0]
+    first = arm['first_motion_s']
+    rows = (times >= first) & (times <= first + arm['time_to_goal_s'])
+    q = result.control_rows[rows, 1:8]
+    controller_values = values['kinematic_controller']
+    controller = params.controller_config(controller_values)
+    margin, limits = controller.shaper_margin, controller.joint_limits
+    return optimal_time(q, tcp_poses(PandaKinematics(controller_values['tcp_frame']), q),
+                        margin * limits.velocity, margin * limits.acceleration,
+                        np.array(values['mpc']['twist_limit']),
+                        np.array(values['mpc']['acceleration_limit']), held)

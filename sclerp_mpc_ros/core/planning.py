@@ -31,7 +31,7 @@ from sclerp_mpc_ros.core.sclerp import path_from_poses, PlannerConfig, SampledPa
 from sclerp_mpc_ros.core.screw_path import build_path, GeometricPath, PathSettings
 from sclerp_mpc_ros.core.timing import time_path, Timing, TimingLimits
 
-SMOOTHING_PERIODS = 8
+SMOOTHING_PERIODS = 4
 """Width of the moving average of the timed profile, in MPC periods (jerk-bounded start)."""
 DURATION_TOLERANCE = 0.05
 """A segment timed more than this fraction (and two periods) over its request is stretched."""

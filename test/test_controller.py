@@ -80,7 +80,7 @@ def test_law_sign_gives_exponential_decay(kinematics):
     config = ControllerConfig(feedforward=False)
     controller = KinematicController(kinematics, config)
     q = READY_POSE.copy()
-    # small enough for the linear region of the square-root feedback (eq:feedback_sqrt)
+    # small enough for the linear region of the square-root feedback (docs/math.md §5.4)
     x_d = offset_goal(kinematics, q, [0.2, -0.1, 0.1, 0.3, -0.2, 0.4], 0.001)
     q_dot, _, error, _ = controller.velocity_reference(q, x_d, np.zeros(6))
     h = 1e-5
@@ -92,7 +92,7 @@ def test_law_sign_gives_exponential_decay(kinematics):
 
 
 def test_large_error_feedback_is_scaled_along_the_linear_law(kinematics):
-    """eq:feedback_sqrt: far from the goal the feedback is K e times one factor c < 1."""
+    """docs/math.md §5.4: far from the goal the feedback is K e times one factor c < 1."""
     q = READY_POSE.copy()
     x_d = offset_goal(kinematics, q, [0.3, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0)
     shaped = KinematicController(kinematics, ControllerConfig(feedforward=False))

@@ -2,7 +2,7 @@ r"""
 Inner kinematic control law of the Panda (eq:pose_error, eq:inner_control_law).
 
 The error is the paper's ``e = 1 - x_d* x`` (eq:pose_error) with its own Jacobian
-``J_e = -H+8(x_d*) J`` (shared/CONVENTIONS.md, point 3: the paper's ``H-8(x_d) C8 J`` is the
+``J_e = -H+8(x_d*) J`` (docs/conventions.md, point 3: the paper's ``H-8(x_d) C8 J`` is the
 Jacobian of ``1 - x* x_d``). The law
 
 .. math:: \dot q = -J_e^{\dagger} \big(K\,\mathrm{vec}_8(e)
@@ -88,7 +88,7 @@ class ControllerConfig:
         Distance [rad] from the position limits at which the shaper stops a joint.
     feedback_deceleration_fraction : float
         Fraction of the shaper's acceleration bounds that the error feedback may ask for to
-        stop on the goal (square-root law, eq:feedback_sqrt); large values give back the
+        stop on the goal (square-root law, docs/math.md §5.4); large values give back the
         purely linear law ``K e``.
     singularity_slowdown : float
         ``sigma_slow`` [1/rad]: below it, a motion that decreases ``sigma_6`` is scaled by
@@ -396,7 +396,7 @@ class KinematicController:
 
     def _feedback_scale(self, displacement: np.ndarray) -> float:
         """
-        Compute the common factor c in (0, 1] of the error feedback ``K c dq`` (eq:feedback_sqrt).
+        Compute the common factor c in (0, 1] of the error feedback ``K c dq`` (docs/math.md §5.4).
 
         Per joint the feedback speed ``K |dq_i|`` is limited by the speed ``sqrt(2 a_i
         (|dq_i| - a_i / (2 K^2)))`` from which the joint can still stop within ``|dq_i|`` at

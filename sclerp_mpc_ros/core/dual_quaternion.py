@@ -1,7 +1,7 @@
 """
 Unit dual quaternions for rigid motions: algebra, screw log/exp, Hamilton operators.
 
-Conventions (shared/CONVENTIONS.md):
+Conventions (docs/conventions.md):
 
 * a quaternion is ``[w, x, y, z]``; a dual quaternion ``x = r + eps d`` is the 8-vector
   ``vec8(x) = [r_w, r_x, r_y, r_z, d_w, d_x, d_y, d_z]``; a pose is ``x = r + eps 1/2 p r``;

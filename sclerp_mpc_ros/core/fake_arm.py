@@ -3,7 +3,7 @@ A fake Panda that integrates joint velocity commands and checks them like the re
 
 The real arm checks the commanded joint velocity at every period with the finite differences
 ``a[k] = (v[k] - v[k-1]) / dt`` and ``j[k] = (a[k] - a[k-1]) / dt`` against its limits, starting
-from ``v = a = 0`` (shared/CONVENTIONS.md), and stops with a reflex when one is violated. This
+from ``v = a = 0`` (docs/conventions.md), and stops with a reflex when one is violated. This
 arm counts every violation; with ``reflex=True`` it also stops the way the real one does.
 """
 from __future__ import annotations

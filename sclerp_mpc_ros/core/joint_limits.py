@@ -3,7 +3,7 @@ Joint limits of the Franka Emika Panda and the one jerk-limited joint-velocity c
 
 The real arm checks the commanded joint velocity at every period ``dt`` with the finite
 differences ``a[k] = (v[k] - v[k-1]) / dt`` and ``j[k] = (a[k] - a[k-1]) / dt`` against the
-limits below (shared/CONVENTIONS.md, manufacturer's control-parameters page) and stops with a
+limits below (docs/conventions.md, manufacturer's control-parameters page) and stops with a
 reflex when one is exceeded; a motion must start at ``v = a = 0``. :class:`JointVelocityShaper`
 produces commands whose finite differences stay inside ``margin`` times those limits. It is used
 by the kinematic controller and by every safety stop. The derivation is in
@@ -90,7 +90,7 @@ PANDA_JOINT_LIMITS = JointLimits(
     acceleration=[15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0],
     jerk=[7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0],
 )
-"""Manufacturer limits of the Panda joints (shared/CONVENTIONS.md table)."""
+"""Manufacturer limits of the Panda joints (docs/conventions.md table)."""
 
 
 def _braking_acceleration(gap: np.ndarray, jerk: np.ndarray, dt: float) -> np.ndarray:

@@ -4,7 +4,7 @@ Pinocchio kinematics of the Franka Emika Panda as unit dual quaternions.
 The model is example-robot-data's ``panda.urdf`` with the two finger joints locked
 (``pinocchio.buildReducedModel``), so it has the seven arm joints ``panda_joint1..7``. The base
 frame is ``panda_link0`` (Pinocchio's universe); poses are unit dual quaternions
-``x = r + eps 1/2 p r`` of ``T_base_tcp`` (shared/CONVENTIONS.md) and twists the 6-vectors
+``x = r + eps 1/2 p r`` of ``T_base_tcp`` (docs/conventions.md) and twists the 6-vectors
 ``[p_dot; omega]`` (TCP point velocity and angular velocity, base-frame axes, m/s and rad/s).
 """
 from __future__ import annotations
@@ -202,7 +202,7 @@ class PandaKinematics:
                   M(p) [\dot p; \omega] = \mathrm{vec}_8(\omega + \varepsilon
                   (\dot p + p \times \omega))
 
-        from ``x_dot = 1/2 xi x`` with the integration twist ``xi`` (shared/CONVENTIONS.md).
+        from ``x_dot = 1/2 xi x`` with the integration twist ``xi`` (docs/conventions.md).
 
         Returns
         -------

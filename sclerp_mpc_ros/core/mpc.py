@@ -7,7 +7,7 @@ the JERK as input, discretised exactly with a zero-order hold on the jerk, and p
 (incremental) form as eq:sate1 / eq:sate2. The decision variable is ``ΔU`` (eq:delta_U), the
 change of jerk over the control horizon; after ``nc`` moves the jerk is held constant.
 
-Deviations from the paper, all from shared/CONVENTIONS.md (see docs/math.md §4):
+Deviations from the paper, all from docs/conventions.md (see docs/math.md §4):
 
 * the twist, acceleration and jerk are bounded exactly as linear constraints on ``ΔU`` built
   from the prediction matrices (points 1 and 2), not through ``Φ⁺``;

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from rclpy.serialization import deserialize_message
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
@@ -40,12 +41,13 @@ class KeypointPlannerNode(CascadeNode):
         self._controller = KinematicController(PandaKinematics(self.values['tcp_frame']),
                                                controller_config)
         self._desired_pose: PoseStamped | None = None  # converted when a request comes
-        self._joint_state: JointState | None = None
+        self._joint_state: bytes | None = None   # serialized: decoded only for a request
         self._publisher = self.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
                                                  topics.EVENT_QOS)
+        # 1 kHz on a machine the 1 kHz loop shares: keep the bytes, decode on a request
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
-                                 topics.CONTROL_QOS)
+                                 topics.CONTROL_QOS, raw=True)
         self.create_subscription(PoseArray, topics.KEYPOINTS, self._on_keypoints,
                                  topics.EVENT_QOS)
         self.create_subscription(PoseStamped, topics.DESIRED_POSE, self._on_desired_pose,
@@ -60,8 +62,8 @@ class KeypointPlannerNode(CascadeNode):
     def _on_desired_pose(self, message: PoseStamped) -> None:
         self._desired_pose = message
 
-    def _on_joint_state(self, message: JointState) -> None:
-        self._joint_state = message   # converted when a request comes
+    def _on_joint_state(self, message: bytes) -> None:
+        self._joint_state = message
 
     def plan(self, message: PoseArray) -> Plan:
         """
@@ -79,9 +81,9 @@ class KeypointPlannerNode(CascadeNode):
                                 'is the mpc running?')
         if self._joint_state is None:
             raise KeypointError('no joint state yet (/joint_states): is the arm running?')
+        state = deserialize_message(self._joint_state, JointState)
         try:
-            q0 = joint_values(self._joint_state.name, self._joint_state.position,
-                              PANDA_JOINT_NAMES)
+            q0 = joint_values(state.name, state.position, PANDA_JOINT_NAMES)
         except ValueError as error:
             raise KeypointError(f'joint state unusable: {error}') from None
         start = pose_to_dq(self._desired_pose.pose)

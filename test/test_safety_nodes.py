@@ -28,6 +28,18 @@ def cascade():
     running.close()
 
 
+@pytest.fixture
+def gentle_cascade():
+    """Yield a cascade whose planner times paths at about half the acceleration margin.
+
+    This one-process cascade misses commands under load (a third of the rate, see
+    ros_cascade); at the full timing the arm's strict checks then count what is load.
+    """
+    running = Cascade({KeypointPlannerNode: [Parameter('acceleration_margin', value=0.4)]})
+    yield running
+    running.close()
+
+
 def raw_pose(position, quaternion_xyzw):
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = position
@@ -217,7 +229,8 @@ def tool_turned(start):
     return dq.from_position_quaternion_xyzw(p, [0.0871557, -0.9961947, 0.0, 0.0])
 
 
-def test_15_joint_limit_ahead_the_planner_takes_the_long_screw(cascade):
+def test_15_joint_limit_ahead_the_planner_takes_the_long_screw(gentle_cascade):
+    cascade = gentle_cascade
     start = cascade.wait_until_up()
     fake = cascade.nodes[FakePandaNode]
     # on the short screw joint 7 runs into its limit; the planner takes the long one

@@ -30,7 +30,8 @@ def cascade():
 
 @pytest.fixture
 def gentle_cascade():
-    """Yield a cascade whose planner times paths at about half the acceleration margin.
+    """
+    Yield a cascade whose planner times paths at about half the acceleration margin.
 
     This one-process cascade misses commands under load (a third of the rate, see
     ros_cascade); at the full timing the arm's strict checks then count what is load.

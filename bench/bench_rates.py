@@ -83,9 +83,9 @@ def run(report: list[str]) -> None:
             f'{np.max(solve):.0f} |')
     report += ['', 'Inside the running processes (from /sclerp/mpc_status in the same bags): the '
                "controller's wall time per joint state (median of its 100 ms windows, and the "
-               'largest median) and the MPC solve time, in µs. The controller callback costs '
-               'about 2x the isolated figures above: the other core is shared by four more '
-               'processes and the DDS threads.', '',
+               'largest median) and the MPC solve time, in µs. Compare the controller with the '
+               'isolated node callback above: the other core is shared by four more processes '
+               'and the DDS threads.', '',
                '| executor | controller step p50 | controller step max | MPC solve p50 | '
                'MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|', *in_process, '']
 

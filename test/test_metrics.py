@@ -192,6 +192,16 @@ def test_keypoint_miss_closest_approach():
     assert arm['max_keypoint_miss_rad'] == pytest.approx(0.03, rel=1e-7)
 
 
+def test_keypoint_miss_of_a_rotation_alone():
+    """The position never changes: the keypoint is judged at the sample that turned to it."""
+    angles = np.linspace(0.0, 1.0, 1001)
+    tcp = np.array([pose([0.3, 0.0, 0.5], rotation_about([0, 0, 1], a)) for a in angles])
+    keypoint = pose([0.3, 0.0, 0.5], rotation_about([0, 0, 1], 0.5003))
+    distance, angle = metrics.keypoint_misses(tcp, keypoint[None])
+    np.testing.assert_allclose(distance, [0.0], atol=1e-12)
+    np.testing.assert_allclose(angle, [0.0003], atol=1e-9)
+
+
 def test_time_to_goal_and_settle_of_a_known_motion():
     """At rest until 0.1 s, then 10.5 mm along x in 0.2 s onto the goal, then on it."""
     t = np.arange(0, 500) * DT

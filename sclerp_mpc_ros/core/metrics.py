@@ -331,8 +331,11 @@ def keypoint_misses(poses: np.ndarray,
     r"""
     Closest approach of the TCP to each keypoint: ``(distance [m], angle [rad])`` per keypoint.
 
-    The distance is :math:`\min_k \|p(x_k) - p(\kappa)\|` over the TCP samples; the angle is
-    the rotation angle between the TCP and the keypoint at that closest sample.
+    The closest sample is the one nearest in the goal tolerances' own scale,
+    :math:`\min_k (\|p(x_k) - p(\kappa)\| / 1\,\mathrm{mm})^2 + (\theta(x_k, \kappa) /
+    0.005\,\mathrm{rad})^2`, so that a keypoint reached by a rotation alone (the position never
+    changes) is judged at the sample that turned to it; distance and angle are those of that
+    sample (found with ``2 acos |r_k . r_kappa|``, quaternion dot products).
     """
     poses = np.asarray(poses, dtype=float).reshape(-1, 8)
     keypoints = np.asarray(keypoints, dtype=float).reshape(-1, 8)
@@ -340,9 +343,13 @@ def keypoint_misses(poses: np.ndarray,
         return np.zeros(0), np.zeros(0)
     p = dq.translation(poses)
     distance = np.linalg.norm(p[:, None, :] - dq.translation(keypoints)[None, :, :], axis=-1)
-    closest = np.argmin(distance, axis=0)
-    angle = dq.rotation_angle(dq.mul(dq.conj(keypoints), poses[closest]))
-    return distance[closest, np.arange(len(keypoints))], angle
+    dot = np.clip(np.abs(poses[:, :4] @ keypoints[:, :4].T), 0.0, 1.0)
+    angle = 2.0 * np.arccos(dot)
+    closest = np.argmin((distance / POSITION_TOLERANCE) ** 2
+                        + (angle / ORIENTATION_TOLERANCE) ** 2, axis=0)
+    columns = np.arange(len(keypoints))
+    exact = dq.rotation_angle(dq.mul(dq.conj(keypoints), poses[closest]))   # no acos near 1
+    return distance[closest, columns], exact
 
 
 def first_motion_index(poses: np.ndarray) -> int | None:

@@ -111,6 +111,11 @@ class Cascade:
                 self.statuses.append((status.name, status.message,
                                       {kv.key: kv.value for kv in status.values}))
 
+    def twist_log(self):
+        """Return copies of the twists and their stamps, taken together (under the lock)."""
+        with self.lock:
+            return list(self.twists), list(self.twist_stamps)
+
     def status_messages(self, name):
         """Named status codes reported so far by node ``name``."""
         with self.lock:

@@ -41,7 +41,7 @@ def test_keypoints_in_arm_on_goal_twists_inside_limits(cascade):
     cascade.send([goal])
     assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'arm did not reach the goal'
     assert len(cascade.twists) > 50
-    assert twist_inside_limits(cascade.twists, cascade.twist_stamps)
+    assert twist_inside_limits(*cascade.twist_log())
     fake = cascade.nodes[FakePandaNode]
     assert fake.arm.total_violations == 0, (fake.arm.violations, fake.missed_commands)
 
@@ -56,7 +56,7 @@ def test_replanning_mid_motion_stays_inside_the_limits(cascade):
     cascade.send([second])          # while moving fast toward the first goal
     assert cascade.wait_for(lambda: planner.requests == 2, 5.0)
     assert cascade.wait_for(lambda: cascade.on_goal(second), 20.0), 'did not reach the second'
-    assert twist_inside_limits(cascade.twists, cascade.twist_stamps)
+    assert twist_inside_limits(*cascade.twist_log())
     assert cascade.nodes[FakePandaNode].arm.total_violations == 0
 
 

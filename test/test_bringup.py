@@ -170,16 +170,28 @@ class PlannerStub(ContextNode):
     Stand in for the planner, the MPC and the arm, in a private Context.
 
     The TCP (and the MPC's desired pose) sits on the goal from the start and an old path is
-    latched; a keypoint request is answered by a new path.
+    latched; the planner's status says READY (latched). A keypoint request is answered, by
+    its stamp, with a new path and PLANNED, or (``refuse``) with REFUSED; the first
+    ``ignore`` requests are not answered at all (a lost message).
     """
 
-    def __init__(self, goal=(0.45, 0.1, 0.40)) -> None:
+    def __init__(self, goal=(0.45, 0.1, 0.40), refuse=False, ignore=0) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Pose, PoseArray, PoseStamped
         from rclpy.executors import SingleThreadedExecutor
 
         from sclerp_mpc_ros.nodes import topics
+        from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, stamp_ns, status_array
         super().__init__('planner_stub')
         self.requests: list = []
+        status = self.node.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
+                                            topics.LATCHED_STATUS_QOS)
+
+        def say(level, code, **values):
+            status.publish(status_array('keypoint_planner', level, code,
+                                        {topics.PLANNER_READY: True, **values},
+                                        self.node.get_clock().now().to_msg()))
+        say(OK, 'READY')
         self.path_sent_at: float | None = None
         self.path = self.node.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
         self.ee = self.node.create_publisher(PoseStamped, topics.EE_POSE, topics.CONTROL_QOS)
@@ -196,12 +208,20 @@ class PlannerStub(ContextNode):
 
         def on_request(message):
             self.requests.append(message)
+            request = {topics.PLANNER_REQUEST: stamp_ns(message.header.stamp)}
+            if len(self.requests) <= ignore:
+                return
+            if refuse:
+                say(ERROR, 'REFUSED', detail='keypoint 1: panda_joint4 below its range',
+                    **request)
+                return
             answer = PoseArray()
             answer.header.frame_id = message.header.frame_id
             answer.header.stamp = self.node.get_clock().now().to_msg()
             answer.poses = [message.poses[-1]] * PATH_SAMPLES
             self.path.publish(answer)
             self.path_sent_at = time.monotonic()
+            say(OK, 'PLANNED', duration=0.495, **request)
         self.node.create_subscription(PoseArray, topics.KEYPOINTS, on_request,
                                       topics.EVENT_QOS)
         self.node.create_timer(0.005, lambda: self.ee.publish(self.pose))
@@ -246,6 +266,35 @@ def test_send_keypoints_waits_for_the_new_path_and_the_goal(tmp_path, ros_popen,
     assert (last.orientation.x, last.orientation.w) == pytest.approx((1.0, 0.0))
     # on the goal from the start, but reached only after the new path's duration + 0.2 s
     assert ended - planner_stub.path_sent_at >= (PATH_SAMPLES - 1) * 0.009 + 0.2
+
+
+def test_send_keypoints_resends_an_unanswered_request(tmp_path, ros_popen):
+    keypoints = tmp_path / 'keypoints.yaml'
+    keypoints.write_text(KEYPOINT_FILE)
+    stub = PlannerStub(ignore=1)
+    try:
+        process = _send(ros_popen, keypoints, '--timeout', '20')
+        out, err = process.communicate(timeout=30)
+    finally:
+        stub.close()
+    assert process.returncode == 0, (out, err)
+    assert 'planned: 0.495 s' in out
+    first, second = stub.requests        # the same request twice: the same stamp
+    assert first.header.stamp == second.header.stamp
+
+
+def test_send_keypoints_reports_a_refusal(tmp_path, ros_popen):
+    keypoints = tmp_path / 'keypoints.yaml'
+    keypoints.write_text(KEYPOINT_FILE)
+    stub = PlannerStub(refuse=True)
+    try:
+        process = _send(ros_popen, keypoints, '--wait', '--timeout', '20')
+        _, err = process.communicate(timeout=30)
+    finally:
+        stub.close()
+    assert process.returncode == 3
+    assert 'refused the keypoints: keypoint 1: panda_joint4 below its range' in err
+    assert len(stub.requests) == 1
 
 
 def test_send_keypoints_without_planner_times_out(tmp_path, ros_popen):

@@ -1,6 +1,7 @@
 """The four nodes in one process, over real DDS, in a MultiThreadedExecutor of their own."""
 import os
 
+from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import pytest
 import rclpy
@@ -8,6 +9,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from ros_cascade import Cascade, offset_goal
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.nodes.conversions import fill_pose
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
 from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
@@ -67,6 +69,27 @@ def test_bad_keypoints_are_refused_and_change_nothing(cascade):
     assert cascade.wait_for(lambda: planner.rejections == 1, 5.0)
     cascade.wait_for(lambda: False, 0.3)
     assert cascade.on_goal(start, tol_p=1e-6, tol_r=1e-6)
+
+
+def test_planner_says_ready_and_answers_a_resent_request_once(cascade):
+    start = cascade.wait_until_up()
+    planner = cascade.nodes[KeypointPlannerNode]
+    assert cascade.wait_for(lambda: 'READY' in cascade.status_messages('keypoint_planner'), 5.0)
+    request = PoseArray()
+    request.header.frame_id = 'panda_link0'
+    request.header.stamp = cascade.probe.get_clock().now().to_msg()
+    request.poses = [fill_pose(Pose(), offset_goal(start, [0.05, 0.0, 0.0]))]
+    stamp = str(request.header.stamp.sec * 10**9 + request.header.stamp.nanosec)
+    cascade.send_raw(request)
+    cascade.send_raw(request)           # a client that heard no answer sends it again
+
+    def answers():
+        return [(code, values) for code, values in cascade.status_details('keypoint_planner')
+                if values.get('request') == stamp]
+    assert cascade.wait_for(lambda: len(answers()) == 2, 10.0), answers()
+    assert [code for code, _ in answers()] == ['PLANNED', 'PLANNED']
+    assert all(values['ready'] == 'True' for _, values in answers())
+    assert planner.requests == 1        # planned once
 
 
 def test_invalid_parameters_are_refused_at_start_and_at_run_time():

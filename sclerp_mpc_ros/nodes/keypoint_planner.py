@@ -11,6 +11,13 @@ redundancy resolution, and timed inside the joint and Cartesian limits. A reques
 motion with an ERROR log and an ERROR status on /sclerp/planner_status naming the keypoint and
 the joint; the current motion goes on. Warnings (a stretched duration, the long screw taken)
 are logged and sent as a WARN status.
+
+Status protocol (latched, so a client that starts late reads it): every status carries
+``ready`` and, for an answer, ``request`` = the request's header stamp [ns]. The planner
+says ``WAITING`` (WARN) until it has a desired pose and a joint state, then ``READY`` (OK);
+each request is answered by ``PLANNED`` (OK, or WARN with warnings) or ``REFUSED`` (ERROR).
+A request that repeats the stamp of the last one (a client resending because it heard no
+answer) is not planned again: the last answer is published again.
 """
 from __future__ import annotations
 
@@ -26,7 +33,7 @@ from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
-from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
+from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, stamp_ns, status_array, WARN
 from sensor_msgs.msg import JointState
 
 
@@ -44,7 +51,10 @@ class KeypointPlannerNode(CascadeNode):
         self._joint_state: bytes | None = None   # serialized: decoded only for a request
         self._publisher = self.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
-                                                 topics.EVENT_QOS)
+                                                 topics.LATCHED_STATUS_QOS)
+        self._ready = False
+        self._last_request_ns: int | None = None
+        self._last_answer: DiagnosticArray | None = None
         # 1 kHz on a machine the 1 kHz loop shares: keep the bytes, decode on a request
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
                                  topics.CONTROL_QOS, raw=True)
@@ -54,6 +64,7 @@ class KeypointPlannerNode(CascadeNode):
                                  topics.CONTROL_QOS)
         self.requests = 0
         self.rejections = 0
+        self._publish_status(WARN, 'WAITING', 'no desired pose and joint state yet')
 
     def on_parameters_changed(self) -> None:
         """Apply new nominal speeds from the next request on."""
@@ -61,9 +72,18 @@ class KeypointPlannerNode(CascadeNode):
 
     def _on_desired_pose(self, message: PoseStamped) -> None:
         self._desired_pose = message
+        if not self._ready:
+            self._announce_ready()
 
     def _on_joint_state(self, message: bytes) -> None:
         self._joint_state = message
+        if not self._ready:
+            self._announce_ready()
+
+    def _announce_ready(self) -> None:
+        if self._desired_pose is not None and self._joint_state is not None:
+            self._ready = True
+            self._publish_status(OK, 'READY', 'desired pose and joint state received')
 
     def plan(self, message: PoseArray) -> Plan:
         """
@@ -103,13 +123,20 @@ class KeypointPlannerNode(CascadeNode):
         return plan
 
     def _on_keypoints(self, message: PoseArray) -> None:
+        request = stamp_ns(message.header.stamp)
+        if request != 0 and request == self._last_request_ns:
+            if self._last_answer is not None:   # a resent request: answer it again
+                self._status_pub.publish(self._last_answer)
+            return
+        self._last_request_ns = request
         self.requests += 1
+        self.get_logger().info(f'request of {len(message.poses)} keypoints received')
         try:
             plan = self.plan(message)
         except KeypointError as error:
             self.rejections += 1
             self.get_logger().error(f'keypoints refused, current motion unchanged: {error}')
-            self._publish_status(ERROR, 'REFUSED', str(error))
+            self._last_answer = self._publish_status(ERROR, 'REFUSED', str(error), request)
             return
         for warning in plan.warnings:
             self.get_logger().warning(warning)
@@ -122,14 +149,21 @@ class KeypointPlannerNode(CascadeNode):
         self.get_logger().info(
             f'path of {len(message.poses)} keypoints: {len(path.times)} samples, '
             f'{path.duration:.3f} s')
-        self._publish_status(WARN if plan.warnings else OK, 'PLANNED',
-                             '; '.join(plan.warnings), duration=f'{path.duration:.3f}')
+        self._last_answer = self._publish_status(
+            WARN if plan.warnings else OK, 'PLANNED', '; '.join(plan.warnings), request,
+            duration=f'{path.duration:.3f}')
 
-    def _publish_status(self, level: bytes, code: str, detail: str, **values) -> None:
-        self._status_pub.publish(status_array(
-            'keypoint_planner', level, code, {'detail': detail, 'requests': self.requests,
-                                              'rejections': self.rejections, **values},
-            self.get_clock().now().to_msg()))
+    def _publish_status(self, level: bytes, code: str, detail: str,
+                        request: int | None = None, **values) -> DiagnosticArray:
+        """Publish (latched) and return a status; ``request``: the answered stamp [ns]."""
+        values = {'detail': detail, topics.PLANNER_READY: self._ready,
+                  'requests': self.requests, 'rejections': self.rejections, **values}
+        if request is not None:
+            values[topics.PLANNER_REQUEST] = request
+        array = status_array('keypoint_planner', level, code, values,
+                             self.get_clock().now().to_msg())
+        self._status_pub.publish(array)
+        return array
 
 
 def main(args: list[str] | None = None) -> int:

@@ -22,6 +22,8 @@ from sclerp_mpc_ros.tools.bringup import child_environment
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 STOP_TIMEOUT = 15.0
 """Seconds a stopped process may take before it is killed."""
+LOG_TAIL = 40
+"""Lines of the nodes' log shown when the keypoints were not executed."""
 
 
 def _cli(*args: str) -> list[str]:
@@ -72,6 +74,10 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
             record_status = _stop(recorder, 'record')
     print(f'[demo] send-keypoints exit {sent.returncode}, record exit {record_status}, '
           f'bringup exit {bringup_status} (130: stopped by SIGINT, as intended)')
+    if sent.returncode != 0:
+        lines = (out / 'bringup.log').read_text(encoding='utf-8').splitlines()
+        print(f'[demo] the last {min(len(lines), LOG_TAIL)} lines of bringup.log:\n'
+              + '\n'.join(lines[-LOG_TAIL:]), file=sys.stderr)
     plotted = subprocess.run(_cli('plot', str(bag), '--out', str(figures)), env=env)
     reported = subprocess.run(_cli('report', str(bag), '--json', str(out / 'metrics.json')),
                               env=env)

@@ -3,14 +3,17 @@
 
 The file is validated like ``simulate`` does (frame = the planner's ``base_frame``), sent as
 one ``geometry_msgs/PoseArray`` on ``/sclerp/keypoints`` (reliable, volatile) once the
-planner's subscription is matched. PoseArray has no durations: the planner times every
-segment of a topic request with its nominal speeds, so ``duration`` entries are ignored
-(with a warning). ``--wait`` then waits for the planner's new ``/sclerp/path`` (stamped at
-or after the request), lets its duration elapse and follows ``/sclerp/ee_pose`` until the
-TCP holds within 1 mm / 0.005 rad of the last keypoint for 0.2 s.
+planner's subscription is matched and its status (/sclerp/planner_status, latched) says it
+is ready. The planner answers the request by its stamp (PLANNED or REFUSED, with the reason);
+unanswered, the same request is sent again every 2 s (the planner plans a stamp once).
+PoseArray has no durations: the planner times every segment of a topic request with its
+nominal speeds, so ``duration`` entries are ignored (with a warning). ``--wait`` then waits
+for the planner's new ``/sclerp/path`` (stamped at or after the request), lets its duration
+elapse and follows ``/sclerp/ee_pose`` until the TCP holds within 1 mm / 0.005 rad of the
+last keypoint for 0.2 s.
 
-Exit status: 0 sent (with ``--wait``: reached), 1 no planner matched or not reached before
-the deadline, 2 bad file or parameters.
+Exit status: 0 planned (with ``--wait``: reached), 1 no ready planner, no answer or not
+reached before the deadline, 2 bad file or parameters, 3 refused by the planner.
 """
 from __future__ import annotations
 
@@ -21,11 +24,13 @@ import time
 
 import numpy as np
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_REFUSED = 0, 1, 2, 3
 HOLD_S = 0.2
 """How long the TCP must stay within the goal tolerances."""
 MATCH_SETTLE_S = 0.5
 """Wait after the first matched subscriber, for the others (e.g. a recorder) to match."""
+RESEND_S = 2.0
+"""Unanswered this long, the request goes again (same stamp: the planner plans it once)."""
 
 
 def keypoint_message(keypoints, stamp=None):
@@ -113,84 +118,144 @@ def command_send_keypoints(args) -> int:
         print(f'warning: durations of keypoints {timed} are not sent (PoseArray has none); '
               'the planner times topic requests with its nominal speeds', file=sys.stderr)
 
-    from rclpy.duration import Duration
-    from rclpy.executors import SingleThreadedExecutor
-
-    from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools.ros_node import tool_node
-    deadline = time.monotonic() + args.timeout
     try:
         with tool_node('sclerp_send_keypoints') as node:
-            executor = SingleThreadedExecutor(context=node.context)
-            executor.add_node(node)
-            from geometry_msgs.msg import PoseArray, PoseStamped
-            publisher = node.create_publisher(PoseArray, topics.KEYPOINTS, topics.EVENT_QOS)
-            monitor = GoalMonitor(keypoints.keypoints[-1].pose)
-            reached, sent_ns = [], []
-            sample_period = values['keypoint_planner']['sample_period']
-            if args.wait:
-                def on_pose(message):
-                    p, q = message.pose.position, message.pose.orientation
-                    if monitor.update((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), time.monotonic()):
-                        reached.append(True)
-
-                def on_path(message):
-                    stamp = message.header.stamp.sec * 10**9 + message.header.stamp.nanosec
-                    if sent_ns and (stamp >= sent_ns[0] or stamp == 0):
-                        if monitor.active_from is None:
-                            monitor.active_from = (time.monotonic() + sample_period
-                                                   * max(0, len(message.poses) - 1))
-                            print(f'path of {len(message.poses)} samples received', flush=True)
-                node.create_subscription(PoseStamped, topics.EE_POSE, on_pose, topics.CONTROL_QOS)
-                node.create_subscription(PoseArray, topics.PATH, on_path, topics.LATCHED_QOS)
-
-            # The planner plans from the MPC's desired pose: wait until the cascade is up.
-            ready = []
-            readiness = node.create_subscription(PoseStamped, topics.DESIRED_POSE,
-                                                 lambda _: ready.append(True), topics.CONTROL_QOS)
-            while publisher.get_subscription_count() < args.min_subscribers or not ready:
-                if time.monotonic() >= deadline:
-                    missing = (f'no subscriber on {topics.KEYPOINTS} (is the keypoint_planner '
-                               'running, same ROS_DOMAIN_ID?)'
-                               if publisher.get_subscription_count() < args.min_subscribers else
-                               f'no {topics.DESIRED_POSE} (is the mpc running and seeded?)')
-                    print(f'error: {missing} within {args.timeout:g} s', file=sys.stderr)
-                    return EXIT_FAILED
-                executor.spin_once(timeout_sec=0.05)
-            node.destroy_subscription(readiness)
-            # Other subscribers (a recorder) are discovered at about the same time: give them
-            # a moment, so that the request is in the bag too.
-            settle = min(time.monotonic() + MATCH_SETTLE_S, deadline)
-            while time.monotonic() < settle:
-                executor.spin_once(timeout_sec=0.05)
-            now = node.get_clock().now()
-            message = keypoint_message(keypoints, now.to_msg())
-            sent_ns.append(now.nanoseconds)
-            publisher.publish(message)
-            remaining = max(0.1, deadline - time.monotonic())
-            acked = publisher.wait_for_all_acked(Duration(seconds=min(remaining, 5.0)))
-            print(f'sent {len(message.poses)} keypoints in {message.header.frame_id} on '
-                  f'{topics.KEYPOINTS}' + ('' if acked else ' (not acknowledged yet)'),
-                  flush=True)
-            if not args.wait:
-                return EXIT_OK
-            while not reached:
-                if time.monotonic() >= deadline:
-                    position_error, angle = monitor.last_error
-                    seen = (f'last error {position_error * 1e3:.3f} mm, {angle:.4f} rad'
-                            if monitor.samples else
-                            f'no new {topics.PATH}: request rejected? see the planner log'
-                            if monitor.active_from is None else f'no message on {topics.EE_POSE}')
-                    print(f'error: goal not reached within {args.timeout:g} s ({seen})',
-                          file=sys.stderr)
-                    return EXIT_FAILED
-                executor.spin_once(timeout_sec=0.05)
-            position_error, angle = monitor.last_error
-            print(f'reached: {position_error * 1e3:.3f} mm, {angle:.2e} rad from the last '
-                  'keypoint', flush=True)
-            return EXIT_OK
+            client = _PlannerClient(node, keypoints.keypoints[-1].pose,
+                                    values['keypoint_planner']['sample_period'],
+                                    time.monotonic() + args.timeout)
+            status = client.wait_ready(args.min_subscribers)
+            if status == EXIT_OK:
+                status = client.request(keypoint_message(keypoints,
+                                                         node.get_clock().now().to_msg()))
+            if status == EXIT_OK and args.wait:
+                status = client.wait_reached()
+            return status
     except KeyboardInterrupt:
         return 130
+
+
+class _PlannerClient:
+    """The ROS side of ``send-keypoints``: readiness, request and answer, goal monitor."""
+
+    def __init__(self, node, goal: np.ndarray, sample_period: float, deadline: float) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseArray, PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
+
+        from sclerp_mpc_ros.nodes import topics
+        self.node, self.topics, self.deadline = node, topics, deadline
+        self.sample_period = sample_period
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(node)
+        self.publisher = node.create_publisher(PoseArray, topics.KEYPOINTS, topics.EVENT_QOS)
+        self.monitor = GoalMonitor(goal)
+        self.reached = False
+        self.sent_ns: int | None = None
+        self.ready = False
+        self.answers: list[tuple[str, dict[str, str]]] = []
+        node.create_subscription(PoseStamped, topics.EE_POSE, self._on_pose, topics.CONTROL_QOS)
+        node.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
+        node.create_subscription(DiagnosticArray, topics.PLANNER_STATUS, self._on_status,
+                                 topics.LATCHED_STATUS_QOS)
+
+    def _on_pose(self, message) -> None:
+        p, q = message.pose.position, message.pose.orientation
+        if self.monitor.update((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), time.monotonic()):
+            self.reached = True
+
+    def _on_path(self, message) -> None:
+        from sclerp_mpc_ros.nodes.diagnostics import stamp_ns
+        stamp = stamp_ns(message.header.stamp)
+        if (self.sent_ns is not None and (stamp >= self.sent_ns or stamp == 0)
+                and self.monitor.active_from is None):
+            self.monitor.active_from = (time.monotonic() + self.sample_period
+                                        * max(0, len(message.poses) - 1))
+            print(f'path of {len(message.poses)} samples received', flush=True)
+
+    def _on_status(self, array) -> None:
+        from sclerp_mpc_ros.nodes.diagnostics import first_status
+        _, code, values = first_status(array)
+        self.ready = values.get(self.topics.PLANNER_READY) == 'True'
+        if (self.sent_ns is not None
+                and values.get(self.topics.PLANNER_REQUEST) == str(self.sent_ns)):
+            self.answers.append((code, values))
+
+    def _spin_until(self, done, on_deadline, every=None) -> bool:
+        """
+        Spin until ``done()``, calling ``every()`` each turn.
+
+        At the deadline, print the error ``on_deadline`` (a text, or a function that makes it)
+        and return False.
+        """
+        while not done():
+            if time.monotonic() >= self.deadline:
+                text = on_deadline() if callable(on_deadline) else on_deadline
+                print(f'error: {text}', file=sys.stderr)
+                return False
+            if every is not None:
+                every()
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def wait_ready(self, min_subscribers: int) -> int:
+        """Wait for ``min_subscribers`` on the keypoint topic and a ready planner."""
+        topic = self.topics.KEYPOINTS
+        if not self._spin_until(
+                lambda: self.publisher.get_subscription_count() >= min_subscribers,
+                f'no subscriber on {topic} (is the keypoint_planner running, same '
+                'ROS_DOMAIN_ID?)'):
+            return EXIT_FAILED
+        if not self._spin_until(lambda: self.ready,
+                                'the planner is not ready (no desired pose or joint state: '
+                                'are the mpc and the arm running?)'):
+            return EXIT_FAILED
+        # Other subscribers (a recorder) are discovered at about the same time: give them
+        # a moment, so that the request is in the bag too.
+        settle = min(time.monotonic() + MATCH_SETTLE_S, self.deadline)
+        self._spin_until(lambda: time.monotonic() >= settle, '')
+        return EXIT_OK
+
+    def request(self, message) -> int:
+        """Send ``message`` until the planner answers it (by its stamp); the exit status."""
+        from sclerp_mpc_ros.nodes.diagnostics import stamp_ns
+        self.sent_ns = stamp_ns(message.header.stamp)
+        self.publisher.publish(message)
+        print(f'sent {len(message.poses)} keypoints in {message.header.frame_id} on '
+              f'{self.topics.KEYPOINTS}', flush=True)
+        resend_at = [time.monotonic() + RESEND_S]
+
+        def resend():
+            if time.monotonic() >= resend_at[0]:
+                self.publisher.publish(message)
+                resend_at[0] = time.monotonic() + RESEND_S
+        if not self._spin_until(lambda: self.answers, 'no answer from the planner',
+                                every=resend):
+            return EXIT_FAILED
+        code, values = self.answers[0]
+        detail = values.get('detail')
+        if code != 'PLANNED':
+            print(f'error: the planner refused the keypoints: {detail}', file=sys.stderr)
+            return EXIT_REFUSED
+        print(f'planned: {values.get("duration")} s' + (f' ({detail})' if detail else ''),
+              flush=True)
+        return EXIT_OK
+
+    def wait_reached(self) -> int:
+        """Wait until the TCP holds the goal after the new path's duration."""
+        def failure():
+            position_error, angle = self.monitor.last_error
+            seen = (f'last error {position_error * 1e3:.3f} mm, {angle:.4f} rad'
+                    if self.monitor.samples else f'no new {self.topics.PATH}'
+                    if self.monitor.active_from is None else
+                    f'no message on {self.topics.EE_POSE}')
+            return f'goal not reached in time ({seen})'
+        if not self._spin_until(lambda: self.reached, failure):
+            return EXIT_FAILED
+        position_error, angle = self.monitor.last_error
+        print(f'reached: {position_error * 1e3:.3f} mm, {angle:.2e} rad from the last '
+              'keypoint', flush=True)
+        return EXIT_OK
 
 
 def _positive(text: str) -> float:

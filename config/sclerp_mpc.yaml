@@ -50,6 +50,7 @@ kinematic_controller:
     gain: 50.0  # K of eq:inner_control_law [1/s]
     tcp_frame: panda_hand_tcp  # controlled frame of the URDF
     feedforward: true  # add the desired twist as feed-forward
+    ee_pose_period: 0.01  # period of /sclerp/ee_pose [s] (at most one per joint state; the arm metrics use /joint_states)
     null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
     posture_weight: 0.1  # weight of the pull toward rest_posture

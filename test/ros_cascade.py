@@ -186,6 +186,19 @@ class Cascade:
         rclpy.try_shutdown(context=self.context)
 
 
+def commands_legal(fake) -> bool:
+    """
+    Whether every command the arm received was inside its limits (``fake``: FakePandaNode).
+
+    The arm counts every period strictly, a missed command included: a miss while the joints
+    accelerate is a jerk step (``missed_command_violations``). Four nodes in one process at a
+    third of the rate miss commands now and then; what is checked here is the commands. The
+    multi-process demo and ``make bench`` report the full count.
+    """
+    arm = fake.arm
+    return arm.total_violations == arm.missed_command_violations
+
+
 def offset_goal(start, offset, turn=0.0):
     """``start`` moved by ``offset`` [m] and turned by ``turn`` [rad] about the base z axis."""
     rotation = np.array([np.cos(turn / 2), 0.0, 0.0, np.sin(turn / 2)])

@@ -131,3 +131,37 @@ def test_bad_config_raises():
         FakeArmConfig(period=0.0)
     with pytest.raises(ValueError):
         FakeArmConfig(tolerance=0.5)
+
+
+def test_a_missed_command_is_checked_per_tick_like_the_real_arm():
+    """A hold while accelerating is a jerk; the next command is checked against the hold."""
+    arm = make_arm()
+    joint = np.eye(7)[0]          # panda_joint1: 15 rad/s^2, 7500 rad/s^3
+    velocity = np.zeros(7)
+    for acceleration in (5.0, 10.0):    # jerk 5000 each: inside
+        velocity = velocity + acceleration * DT * joint
+        arm.step(velocity)
+    assert arm.total_violations == 0
+    arm.hold()                    # 10 -> 0 rad/s^2 in one tick: 10000 rad/s^3
+    assert arm.violations == {**arm.violations, 'jerk': 1, 'acceleration': 0}
+    np.testing.assert_allclose(arm.dq, velocity, atol=1e-15)
+    arm.step(velocity + 2 * 10.0 * DT * joint)   # two ticks' worth in one: 20 rad/s^2
+    assert arm.violations['acceleration'] == 1 and arm.violations['jerk'] == 2
+    reflex = make_arm(reflex=True)
+    reflex.step(5.0 * DT * joint)
+    reflex.step(15.0 * DT * joint)
+    reflex.hold()
+    assert reflex.stopped and reflex.reflex == ReflexReason.JERK
+
+
+def test_violations_of_a_late_or_missed_command_are_told_apart():
+    arm = make_arm()
+    joint = np.eye(7)[0]
+    arm.step(5.0 * DT * joint)
+    arm.step(25.0 * DT * joint)                   # on time, but too fast: the command's fault
+    assert arm.total_violations == 2 and arm.missed_command_violations == 0
+    arm.hold()                                    # a missed command while accelerating
+    assert arm.violations['jerk'] == 2 and arm.missed_command_violations == 1
+    arm.step(35.0 * DT * joint)                   # after the miss: meets the held velocity
+    arm.step(55.0 * DT * joint, on_time=False)    # late
+    assert arm.missed_command_violations == arm.total_violations - 2

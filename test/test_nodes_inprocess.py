@@ -7,7 +7,7 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
-from ros_cascade import Cascade, offset_goal
+from ros_cascade import Cascade, commands_legal, offset_goal
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.nodes.conversions import fill_pose
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
@@ -45,7 +45,7 @@ def test_keypoints_in_arm_on_goal_twists_inside_limits(cascade):
     assert len(cascade.twists) > 50
     assert twist_inside_limits(*cascade.twist_log())
     fake = cascade.nodes[FakePandaNode]
-    assert fake.arm.total_violations == 0, (fake.arm.violations, fake.missed_commands)
+    assert commands_legal(fake), (fake.arm.violations, fake.missed_commands)
 
 
 def test_replanning_mid_motion_stays_inside_the_limits(cascade):
@@ -59,7 +59,7 @@ def test_replanning_mid_motion_stays_inside_the_limits(cascade):
     assert cascade.wait_for(lambda: planner.requests == 2, 5.0)
     assert cascade.wait_for(lambda: cascade.on_goal(second), 20.0), 'did not reach the second'
     assert twist_inside_limits(*cascade.twist_log())
-    assert cascade.nodes[FakePandaNode].arm.total_violations == 0
+    assert commands_legal(cascade.nodes[FakePandaNode])
 
 
 def test_bad_keypoints_are_refused_and_change_nothing(cascade):

@@ -9,7 +9,7 @@ from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from ros_cascade import Cascade, CONTROL_PERIOD, offset_goal
+from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
@@ -108,7 +108,7 @@ def test_1_to_6_bad_requests_are_refused_and_the_motion_goes_on(cascade, name, p
     cascade.send_raw(request(poses, frame))
     assert cascade.wait_for(lambda: planner.rejections == 1, 5.0), name
     assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'the motion did not go on'
-    assert fake.arm.total_violations == 0
+    assert commands_legal(fake)
 
 
 def test_3_4_small_norm_error_is_normalised_and_empty_or_current_pose_means_no_motion(
@@ -130,7 +130,7 @@ def test_9_silent_mpc_brings_the_joints_to_rest_inside_the_limits(cascade):
     fake = moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
     cascade.remove(MpcNode)
     assert cascade.wait_for(lambda: at_rest(fake), 3.0), 'joints still moving'
-    assert fake.arm.total_violations == 0, fake.arm.violations
+    assert commands_legal(fake), fake.arm.violations
     assert 'MPC_SILENT' in cascade.status_messages('kinematic_controller')
 
 
@@ -149,7 +149,7 @@ def test_11_stale_command_at_the_arm_ramps_it_to_rest(cascade):
     fake = moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
     cascade.remove(KinematicControllerNode)
     assert cascade.wait_for(lambda: at_rest(fake), 3.0), 'the arm kept integrating'
-    assert fake.arm.total_violations == 0, fake.arm.violations
+    assert commands_legal(fake), fake.arm.violations
     assert 'RAMPING_TO_REST' in cascade.status_messages('fake_panda')
 
 
@@ -169,7 +169,7 @@ def test_12_bad_commands_are_rejected(cascade):
         cascade.wait_for(lambda: False, 0.01)
     assert cascade.wait_for(lambda: fake.rejected_commands >= 3, 5.0)
     cascade.wait_for(lambda: False, 0.2)
-    assert fake.arm.total_violations == 0
+    assert commands_legal(fake)
     np.testing.assert_allclose(fake.arm.q, q0, atol=1e-9)
     assert cascade.on_goal(start, tol_p=1e-6, tol_r=1e-6)
 
@@ -183,7 +183,7 @@ def test_13_qp_over_its_time_budget_brakes_and_is_counted():
         assert 'FALLBACK_TIME_BUDGET' in running.status_messages('mpc')
         running.wait_for(lambda: False, 0.3)
         assert running.on_goal(start, tol_p=1e-6, tol_r=1e-6)   # braking from rest: no motion
-        assert running.nodes[FakePandaNode].arm.total_violations == 0
+        assert commands_legal(running.nodes[FakePandaNode])
     finally:
         running.close()
 
@@ -212,7 +212,7 @@ def test_14_singularity_refused_by_the_planner_halted_by_the_controller(cascade)
         'kinematic_controller'), 10.0)
     assert 'SINGULARITY_SLOWDOWN' in cascade.status_messages('kinematic_controller')
     assert cascade.wait_for(lambda: at_rest(fake), 8.0)
-    assert fake.arm.total_violations == 0 and np.all(np.isfinite(fake.arm.q))
+    assert commands_legal(fake) and np.all(np.isfinite(fake.arm.q))
     # the motion is aborted and the desired pose re-seeded where the arm halted
     mpc = cascade.nodes[MpcNode]
     assert cascade.wait_for(lambda: mpc.aborts == 1 and mpc._seed_subscription is None, 2.0)
@@ -242,7 +242,7 @@ def test_15_joint_limit_ahead_the_planner_takes_the_long_screw(gentle_cascade):
     assert 'long screw' in cascade.status_details('keypoint_planner')[-1][1]['detail']
     assert cascade.wait_for(lambda: cascade.on_goal(turned), 20.0)
     assert 'JOINT_BOUND' not in cascade.status_messages('kinematic_controller')
-    assert fake.arm.total_violations == 0, fake.arm.violations
+    assert commands_legal(fake), fake.arm.violations
 
 
 def test_15_joint_limit_ahead_past_the_planner_decelerates_with_joint_bound(cascade):
@@ -256,8 +256,8 @@ def test_15_joint_limit_ahead_past_the_planner_decelerates_with_joint_bound(casc
     assert cascade.wait_for(lambda: 'JOINT_BOUND' in cascade.status_messages(
         'kinematic_controller'), 15.0)
     assert cascade.wait_for(lambda: at_rest(fake), 10.0)
-    assert fake.arm.total_violations == 0, ({k: v for k, v in fake.arm.violations.items()
-                                             if v}, fake.missed_commands)
+    assert commands_legal(fake), ({k: v for k, v in fake.arm.violations.items() if v},
+                                  fake.missed_commands)
     assert np.all(fake.arm.q <= PANDA_JOINT_LIMITS.position_max)
 
 
@@ -269,7 +269,7 @@ def test_16_a_stopped_controller_brakes_and_sends_zero_last(cascade):
     assert cascade.wait_for(lambda: controller.finished, 3.0)
     assert cascade.wait_for(lambda: cascade.commands and not np.any(cascade.commands[-1]), 2.0)
     assert commands_inside_limits(cascade, 300)
-    assert cascade.nodes[FakePandaNode].arm.total_violations == 0
+    assert commands_legal(cascade.nodes[FakePandaNode])
 
 
 def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
@@ -287,4 +287,4 @@ def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
     again = offset_goal(here, [-0.1, 0.0, 0.05])
     cascade.send([again])
     assert cascade.wait_for(lambda: cascade.on_goal(again), 20.0)
-    assert fake.arm.total_violations == 0
+    assert commands_legal(fake)

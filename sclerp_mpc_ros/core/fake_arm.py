@@ -134,6 +134,19 @@ class FakePanda:
         return sum(self._violations.values())
 
     @property
+    def missed_command_violations(self) -> int:
+        """
+        Return the part of ``total_violations`` due to the timing of the command stream.
+
+        Counted in the periods without a new command (``hold``: a missed command while the
+        joints accelerate by more than ``jerk dt`` is a jerk step), in those whose command came
+        late (``step(..., on_time=False)``: computed from an older state than the last), and
+        in the two periods after either (the finite differences of those periods reach back
+        to a held or skipped command).
+        """
+        return self._hold_violations
+
+    @property
     def reflex(self) -> ReflexReason:
         """Reason of the stop, ``NONE`` while running."""
         return self._reflex
@@ -169,44 +182,72 @@ class FakePanda:
         self._dq = np.zeros(N_JOINTS)
         self._command = np.zeros(N_JOINTS)        # last checked command
         self._command_acceleration = np.zeros(N_JOINTS)
-        self._command_periods = 1
         self._violations = {reason.value: 0 for reason in _CHECK_ORDER}
+        self._hold_violations = 0
+        self._on_time = 2   # how many of the last two periods had a command on time
         self._reflex = ReflexReason.NONE
         self._steps = 0
 
     # ------------------------------------------------------------------- step
-    def step(self, velocity_command, periods: int = 1) -> None:
+    def step(self, velocity_command, on_time: bool = True) -> None:
         """
-        One period: check the command, count violations, integrate, hold the position limits.
+        One period with a new command: check it, count violations, integrate.
 
-        A non-finite command (or one of the wrong shape) is counted as ``NON_FINITE_COMMAND``
-        and not applied: the arm holds its position. With ``reflex=True`` the first violated
-        kind stops the arm before the command is applied; afterwards commands are ignored.
+        The checks are those of the real arm, per period of its own clock, against the
+        velocity it applied in the previous period (a held one included):
+        ``a = (v - v_prev) / dt``, ``j = (a - a_prev) / dt``. A non-finite command (or one of
+        the wrong shape) is counted as ``NON_FINITE_COMMAND`` and not applied: the arm holds
+        its position. With ``reflex=True`` the first violated kind stops the arm before the
+        command is applied; afterwards commands are ignored.
 
         Parameters
         ----------
         velocity_command : array_like, shape (7,)
             Commanded joint velocities [rad/s].
-        periods : int
-            Periods of the commanded signal since the previous command (its stamps' spacing;
-            more than 1 when samples were lost): the finite differences are taken over it,
-            ``a = dv / (periods dt)``, ``j = da / ((periods + periods_prev) dt / 2)``.
+        on_time : bool
+            The command answers the state of the period before (else its violations also
+            count as ``missed_command_violations``).
 
         """
         self._steps += 1
         if self.stopped:
             self._dq[:] = 0.0
             return
-        dt = self._config.period
         command = np.asarray(velocity_command, dtype=float)
         if command.shape != (N_JOINTS,) or not np.isfinite(command).all():
             self._violate(ReflexReason.NON_FINITE_COMMAND)
             self._dq[:] = 0.0
             return
-        periods = max(1, int(periods))
-        acceleration = (command - self._command) / (periods * dt)
-        jerk = (acceleration - self._command_acceleration) / (
-            0.5 * (periods + self._command_periods) * dt)
+        before = self.total_violations
+        if self._check(command):
+            self._command = command.copy()
+            self._integrate(command)
+        if not (on_time and self._on_time == 2):
+            self._hold_violations += self.total_violations - before
+        self._on_time = min(self._on_time + 1, 2) if on_time else 0
+
+    def hold(self) -> None:
+        """
+        One period without a new command: the last one is applied again (as libfranka does).
+
+        Its acceleration is zero, so the step from the previous period's acceleration is
+        checked as a jerk: a command missed while the joints accelerate is a violation.
+        """
+        self._steps += 1
+        if self.stopped:
+            self._dq[:] = 0.0
+            return
+        before = self.total_violations
+        if self._check(self._command):
+            self._integrate(self._command)
+        self._hold_violations += self.total_violations - before
+        self._on_time = 0
+
+    def _check(self, command: np.ndarray) -> bool:
+        """Count the violations of applying ``command`` now; False if a reflex stopped."""
+        dt = self._config.period
+        acceleration = (command - self._command) / dt
+        jerk = (acceleration - self._command_acceleration) / dt
         violated = []
         if np.any(np.abs(command) > self._v_max):
             violated.append(ReflexReason.VELOCITY)
@@ -218,24 +259,9 @@ class FakePanda:
             self._violate(reason)
         if self._config.reflex and violated:
             self._stop(violated[0])
-            return
-        self._command = command.copy()
+            return False
         self._command_acceleration = acceleration
-        self._command_periods = periods
-        self._integrate(command)
-
-    def hold(self) -> None:
-        """
-        One period without a new command: integrate the last one again, unchecked.
-
-        The checks run on the commanded samples; a period in which none arrived is a missed
-        sample, not a new one (the next command is checked over the periods it spans).
-        """
-        self._steps += 1
-        if self.stopped:
-            self._dq[:] = 0.0
-            return
-        self._integrate(self._command)
+        return True
 
     def _integrate(self, command: np.ndarray) -> None:
         dt = self._config.period

@@ -405,7 +405,10 @@ class RunData:
     command_period : float
         [s].
     joint_limit_violations : int
-        Violations counted by the arm itself (the fake Panda).
+        Violations counted by the arm itself (the fake Panda), every period.
+    missed_command_violations : int
+        The part of them due to the command stream's timing: a missed or late command, or
+        the period after one (``FakePanda.missed_command_violations``).
     mpc_solve_times, controller_step_times : np.ndarray
         Durations [s].
     joint_limits : JointLimits
@@ -435,6 +438,7 @@ class RunData:
     controller_step_times: np.ndarray
     joint_limits: JointLimits = PANDA_JOINT_LIMITS
     joints_from_rest: bool = True
+    missed_command_violations: int = 0
 
 
 def arm_metrics(data: RunData) -> dict:
@@ -545,6 +549,7 @@ def run_metrics(data: RunData) -> dict:
         'mpc_command': {'max_twist_ratio': command[0], 'max_acceleration_ratio': command[1],
                         'max_jerk_ratio': command[2]},
         'joint_limit_violations': int(data.joint_limit_violations),
+        'joint_limit_violations_at_missed_commands': int(data.missed_command_violations),
         'mpc_solve_us': percentiles_us(data.mpc_solve_times),
         'controller_step_us': percentiles_us(data.controller_step_times),
     }

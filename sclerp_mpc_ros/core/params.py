@@ -199,6 +199,9 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       exclusive_minimum=True),
         _TCP_FRAME,
         ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
+        ParameterSpec('ee_pose_period', 0.01,
+                      'period of /sclerp/ee_pose [s] (at most one per joint state; the arm '
+                      'metrics use /joint_states)', 0.0, 1.0),
         *_REDUNDANCY,
     ),
     'fake_panda': (

@@ -4,11 +4,12 @@ fake_panda: a simulated Panda that clocks the control loop at ``period`` (1 kHz)
 Every period it publishes /joint_states stamped on the arm's tick grid ``t_0 + k dt`` (a
 late timer callback still gets the next tick of the grid; a skipped tick is integrated with
 the held command); the controller answers each state with a velocity command stamped with
-that state's stamp. The arm applies the newest command (matched by joint
-name) once, checking it against the joint limits like the real arm (core.fake_arm) over the
-periods its stamp spans; a period without a new command integrates the last one again (a
-missed sample). A command older than ``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest
-inside its limits instead of integrating it forever.
+that state's stamp. At each tick the arm applies the newest command (matched by joint name)
+once; a tick without a new command applies the last one again (a missed sample, as libfranka
+does). Every tick is checked against the joint limits like the real arm (core.fake_arm):
+against the velocity applied at the tick before, over one period. A command older than
+``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest inside its limits instead of
+integrating it forever.
 """
 from __future__ import annotations
 
@@ -20,8 +21,8 @@ from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import from_time, joint_values, to_time
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
+from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sensor_msgs.msg import JointState
 
 COMMAND_TIMEOUT_PERIODS = 20
@@ -43,47 +44,48 @@ class FakePandaNode(CascadeNode):
         self._command_timeout = COMMAND_TIMEOUT_PERIODS * config.period
         self.arm = FakePanda(config)
         self._ramp = JointVelocityShaper(PANDA_JOINT_LIMITS, config.period)
-        self._pending: tuple[np.ndarray, float] | None = None
+        self._pending: tuple[np.ndarray, int] | None = None
+        self._state_stamp: int | None = None   # [ns] of the last joint state published
         self._last_command_time: float | None = None
-        self._last_stamp: float | None = None
         self._ramping = False
         self._t0: float | None = None
         self._tick = 0
         self.rejected_commands = 0
         self.missed_commands = 0
-        self._state = JointState()
-        self._state.name = list(PANDA_JOINT_NAMES)
+        self._states = JointStateEncoder(PANDA_JOINT_NAMES, ('position', 'velocity'))
+        self._commands = JointStateDecoder(PANDA_JOINT_NAMES)
         self._publisher = self.create_publisher(JointState, topics.JOINT_STATES,
                                                 topics.CONTROL_QOS)
         self.create_subscription(JointState, topics.JOINT_VELOCITY_COMMAND, self._on_command,
-                                 topics.CONTROL_QOS)
+                                 topics.CONTROL_QOS, raw=True)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.FAKE_PANDA_STATUS,
                                                  topics.EVENT_QOS)
         self.create_timer(config.period, self._on_timer)
         self.create_timer(STATUS_PERIOD, self._publish_status)
 
-    def _on_command(self, message: JointState) -> None:
+    def _on_command(self, message: bytes) -> None:
+        """Keep the newest serialized velocity command (matched by joint name)."""
         try:
-            command = joint_values(message.name, message.velocity, PANDA_JOINT_NAMES)
-        except ValueError as error:
+            stamp, values = self._commands.decode(message)
+            command = values['velocity']
+        except (KeyError, ValueError) as error:
             self.rejected_commands += 1
-            self.get_logger().error(f'velocity command refused: {error}',
+            reason = 'no velocities' if isinstance(error, KeyError) else error
+            self.get_logger().error(f'velocity command refused: {reason}',
                                     throttle_duration_sec=1.0)
             return
-        self._pending = (command, from_time(message.header.stamp))
+        self._pending = (command, stamp)
         self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
 
-    def _apply(self, now: float) -> None:
+    def _apply(self, now: float, skipped: bool) -> None:
+        """Apply the newest command (on time: it answers the state of the tick before)."""
         fresh = (self._last_command_time is not None
                  and now - self._last_command_time <= self._command_timeout)
         if self._pending is not None and fresh:
-            command, stamp = self._pending
-            self._pending = None
-            periods = 1 if self._last_stamp is None or self._ramping else max(
-                1, round((stamp - self._last_stamp) / self._period))
-            self._last_stamp = stamp
             self._ramping = False
-            self.arm.step(command, periods)
+            command, stamp = self._pending
+            self.arm.step(command, on_time=not skipped and stamp == self._state_stamp)
+            self._pending = None
         elif fresh:
             self.missed_commands += 1
             self.arm.hold()
@@ -104,6 +106,7 @@ class FakePandaNode(CascadeNode):
                    else 'OK')
         level = ERROR if self.arm.stopped else WARN if violations or self._ramping else OK
         values = {'joint_limit_violations': violations, 'missed_commands': self.missed_commands,
+                  'violations_at_missed_commands': self.arm.missed_command_violations,
                   'rejected_commands': self.rejected_commands,
                   **{f'violations_{kind}': count
                      for kind, count in self.arm.violations.items()}}
@@ -115,15 +118,14 @@ class FakePandaNode(CascadeNode):
         if self._t0 is None:
             self._t0 = now
         tick = max(self._tick + 1, round((now - self._t0) / self._period))
-        for _ in range(tick - self._tick - 1):
+        skipped = tick - self._tick - 1    # ticks this timer was late for: held
+        for _ in range(skipped):
             self.missed_commands += 1
             self.arm.hold()
         self._tick = tick
-        self._apply(now)
-        self._state.header.stamp = to_time(self._t0 + tick * self._period)
-        self._state.position = self.arm.q.tolist()
-        self._state.velocity = self.arm.dq.tolist()
-        self._publisher.publish(self._state)
+        self._apply(now, skipped > 0)
+        self._state_stamp = round((self._t0 + tick * self._period) * 1e9)
+        self._publisher.publish(self._states.encode(self._state_stamp, self.arm.q, self.arm.dq))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -5,8 +5,9 @@ The path starts at the current desired pose of the MPC (/sclerp/desired_pose, 11
 that a request during a motion replans from where the reference is; the MPC publishes it from
 the moment it has seeded itself on the measured TCP pose. Each request is planned for the arm
 (:func:`~sclerp_mpc_ros.core.planning.plan_request`): from the measured joint state
-(/joint_states) the path is followed through the arm's kinematics with the controller's
-redundancy resolution, and timed inside the joint and Cartesian limits. A request that fails
+(/joint_states; it and the desired pose at most ``INPUT_MAX_AGE`` old) the path is followed
+through the arm's kinematics with the controller's redundancy resolution, and timed inside
+the joint and Cartesian limits. A request that fails
 (values, frame, reach, joint ranges, singularities, refused durations) is refused before any
 motion with an ERROR log and an ERROR status on /sclerp/planner_status naming the keypoint and
 the joint; the current motion goes on. Warnings (a stretched duration, the long screw taken)
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
-from rclpy.serialization import deserialize_message
+import rclpy
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
@@ -36,6 +37,15 @@ from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_array
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, stamp_ns, status_array, WARN
 from sensor_msgs.msg import JointState
 
+READINESS_PERIOD = 0.1
+"""Period [s] at which the planner looks for its first joint state and desired pose."""
+INPUT_MAX_AGE = 0.5
+"""Oldest joint state or desired pose [s] a request is planned from."""
+
+
+def _unused(_message) -> None:
+    """Ignore a message: the input subscriptions are taken from, their node never spins."""
+
 
 class KeypointPlannerNode(CascadeNode):
     """Plans a path for every valid keypoint request."""
@@ -47,21 +57,27 @@ class KeypointPlannerNode(CascadeNode):
         self._config, controller_config, self._mpc_config = planning_configs(self.values)
         self._controller = KinematicController(PandaKinematics(self.values['tcp_frame']),
                                                controller_config)
-        self._desired_pose: PoseStamped | None = None  # converted when a request comes
-        self._joint_state: bytes | None = None   # serialized: decoded only for a request
+        self._desired_pose: PoseStamped | None = None
+        self._joint_state: JointState | None = None
         self._publisher = self.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
                                                  topics.LATCHED_STATUS_QOS)
         self._ready = False
         self._last_request_ns: int | None = None
         self._last_answer: DiagnosticArray | None = None
-        # 1 kHz on a machine the 1 kHz loop shares: keep the bytes, decode on a request
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
-                                 topics.CONTROL_QOS, raw=True)
         self.create_subscription(PoseArray, topics.KEYPOINTS, self._on_keypoints,
                                  topics.EVENT_QOS)
-        self.create_subscription(PoseStamped, topics.DESIRED_POSE, self._on_desired_pose,
-                                 topics.CONTROL_QOS)
+        # The 1 kHz joint states and the 111 Hz desired pose are only needed for a request:
+        # their subscriptions belong to a node that no executor spins, so that no message
+        # wakes this process; the newest sample is taken from DDS when needed.
+        self._inputs = rclpy.create_node(f'{self.get_name()}_inputs', context=self.context,
+                                         namespace=self.get_namespace(),
+                                         start_parameter_services=False)
+        self._joint_states = self._inputs.create_subscription(
+            JointState, topics.JOINT_STATES, _unused, topics.CONTROL_QOS)
+        self._desired_poses = self._inputs.create_subscription(
+            PoseStamped, topics.DESIRED_POSE, _unused, topics.CONTROL_QOS)
+        self._readiness = self.create_timer(READINESS_PERIOD, self._take_inputs)
         self.requests = 0
         self.rejections = 0
         self._publish_status(WARN, 'WAITING', 'no desired pose and joint state yet')
@@ -70,19 +86,21 @@ class KeypointPlannerNode(CascadeNode):
         """Apply new nominal speeds from the next request on."""
         self._config = planning_configs(self.values)[0]
 
-    def _on_desired_pose(self, message: PoseStamped) -> None:
-        self._desired_pose = message
-        if not self._ready:
-            self._announce_ready()
+    def destroy_node(self) -> None:
+        """Destroy the input node too."""
+        self._inputs.destroy_node()
+        super().destroy_node()
 
-    def _on_joint_state(self, message: bytes) -> None:
-        self._joint_state = message
-        if not self._ready:
-            self._announce_ready()
-
-    def _announce_ready(self) -> None:
-        if self._desired_pose is not None and self._joint_state is not None:
+    def _take_inputs(self) -> None:
+        """Take the newest joint state and desired pose from DDS, if new ones came."""
+        for subscription, name in ((self._joint_states, '_joint_state'),
+                                   (self._desired_poses, '_desired_pose')):
+            taken = subscription.handle.take_message(subscription.msg_type, False)
+            if taken is not None:
+                setattr(self, name, taken[0])
+        if not self._ready and self._desired_pose is not None and self._joint_state is not None:
             self._ready = True
+            self._readiness.cancel()
             self._publish_status(OK, 'READY', 'desired pose and joint state received')
 
     def plan(self, message: PoseArray) -> Plan:
@@ -96,12 +114,17 @@ class KeypointPlannerNode(CascadeNode):
         if message.header.frame_id != base_frame:
             raise KeypointError(
                 f'frame_id {message.header.frame_id!r} is not the base frame {base_frame!r}')
-        if self._desired_pose is None:
-            raise KeypointError('no current desired pose yet (/sclerp/desired_pose): '
-                                'is the mpc running?')
-        if self._joint_state is None:
-            raise KeypointError('no joint state yet (/joint_states): is the arm running?')
-        state = deserialize_message(self._joint_state, JointState)
+        self._take_inputs()
+        now = self.get_clock().now().nanoseconds
+        for sample, topic, what in ((self._desired_pose, topics.DESIRED_POSE, 'the mpc'),
+                                    (self._joint_state, topics.JOINT_STATES, 'the arm')):
+            if sample is None:
+                raise KeypointError(f'no message on {topic} yet: is {what} running?')
+            age = (now - stamp_ns(sample.header.stamp)) * 1e-9
+            if age > INPUT_MAX_AGE:
+                raise KeypointError(f'the last message on {topic} is {age:.3f} s old: is '
+                                    f'{what} running?')
+        state = self._joint_state
         try:
             q0 = joint_values(state.name, state.position, PANDA_JOINT_NAMES)
         except ValueError as error:

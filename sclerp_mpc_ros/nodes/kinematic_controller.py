@@ -2,8 +2,11 @@
 kinematic_controller: eq:inner_control_law on every /joint_states sample (1 kHz).
 
 The loop is clocked by the arm, as on the real Panda: each joint state is answered with one
-velocity command, stamped with the state's stamp. The desired pose and twist are the MPC's
-segment (/sclerp/desired_trajectory) evaluated at the current time.
+velocity command, stamped with the state's stamp. States and commands are CDR bytes
+(:mod:`~sclerp_mpc_ros.nodes.joint_state_cdr`: no Python message per sample at 1 kHz). The
+measured TCP pose goes to /sclerp/ee_pose every ``ee_pose_period`` (100 Hz by default: a
+monitor's rate; what the arm did is in /joint_states). The desired pose and twist are the
+MPC's segment (/sclerp/desired_trajectory) evaluated at the current time.
 
 Safety (docs/safety.md): without a segment, or with one older than ``TRAJECTORY_TIMEOUT`` (MPC
 silent), the joints are brought to rest by the jerk-limited shaper; if the joint states stop
@@ -29,8 +32,9 @@ from sclerp_mpc_ros.core.supervisor import Mode, Severity, severity, status_name
 from sclerp_mpc_ros.core.supervisor import StopAction, Supervisor
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, trajectory_to_segment
+from sclerp_mpc_ros.nodes.conversions import fill_pose, trajectory_to_segment
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
+from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -62,17 +66,18 @@ class KinematicControllerNode(CascadeNode):
         self._step_times: list[float] = []
         self._status_sent = 0.0
         self._status_dirty = False
-        self._command = JointState()
-        self._command.name = list(PANDA_JOINT_NAMES)
+        self._states = JointStateDecoder(PANDA_JOINT_NAMES)
+        self._commands = JointStateEncoder(PANDA_JOINT_NAMES, ('velocity',))
         self._pose = PoseStamped()
         self._pose.header.frame_id = self.values['base_frame']
+        self._pose_due = 0.0   # time [s] from which the next /sclerp/ee_pose is sent
         self._command_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_COMMAND,
                                                   topics.CONTROL_QOS)
         self._pose_pub = self.create_publisher(PoseStamped, topics.EE_POSE, topics.CONTROL_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
                                                  topics.EVENT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
-                                 topics.CONTROL_QOS)
+                                 topics.CONTROL_QOS, raw=True)
         self.create_subscription(MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY,
                                  self._on_trajectory, topics.CONTROL_QOS)
         self._ramp_timer = self.create_timer(self.values['period'], self._ramp_tick)
@@ -96,10 +101,16 @@ class KinematicControllerNode(CascadeNode):
             self.get_logger().error(f'desired trajectory refused: {error}',
                                     throttle_duration_sec=1.0)
 
-    def _on_joint_state(self, message: JointState) -> None:
+    def _on_joint_state(self, message: bytes) -> None:
+        """Answer one serialized JointState with one velocity command (its stamp)."""
         began = time.perf_counter()
         try:
-            q = joint_values(message.name, message.position, PANDA_JOINT_NAMES)
+            stamp, values = self._states.decode(message)
+            q = values['position']
+        except KeyError:
+            self.get_logger().error('joint state refused: no positions',
+                                    throttle_duration_sec=1.0)
+            return
         except ValueError as error:
             self.get_logger().error(f'joint state refused: {error}', throttle_duration_sec=1.0)
             return
@@ -109,7 +120,7 @@ class KinematicControllerNode(CascadeNode):
         mode, reseed = self._supervisor.joint_state(
             t, None if segment is None else segment.start_time)
         if reseed:
-            self._reseed(q, message)
+            self._reseed(q, values.get('velocity'))
         self._q = q
         if not self._ramp_timer.is_canceled():
             self._ramp_timer.cancel()
@@ -121,32 +132,28 @@ class KinematicControllerNode(CascadeNode):
             status, self._sigma = (mode, output.status), output.min_singular_value
         else:
             command, pose, status = self._brake(q), None, (mode, None)
-        self._publish(command, message.header.stamp)
-        self._pose.header.stamp = now.to_msg()
-        fill_pose(self._pose.pose, pose if pose is not None else self._kinematics.fk(q))
-        self._pose_pub.publish(self._pose)
+        self._publish(command, stamp)
+        if t >= self._pose_due:
+            self._pose_due = t + self.values['ee_pose_period'] - 0.5 * self.values['period']
+            self._pose.header.stamp = now.to_msg()
+            fill_pose(self._pose.pose, pose if pose is not None else self._kinematics.fk(q))
+            self._pose_pub.publish(self._pose)
         self._step_times.append(time.perf_counter() - began)
         self._set_status(status)
         if self._supervisor.stop_complete(command):
             self._finish()
 
-    def _reseed(self, q: np.ndarray, message: JointState) -> None:
+    def _reseed(self, q: np.ndarray, velocity: np.ndarray | None) -> None:
         """Start (or restart after a gap) from the measured state: no jump in the command."""
-        try:
-            velocity = joint_values(message.name, message.velocity, PANDA_JOINT_NAMES)
-        except ValueError:
-            velocity = None
         self._controller.reset(q, velocity=velocity)
         self.get_logger().info('seeded from the measured joint state')
 
     def _brake(self, q: np.ndarray) -> np.ndarray:
         return self._controller.shaper.step(self._zero, q)
 
-    def _publish(self, command: np.ndarray, stamp) -> None:
+    def _publish(self, command: np.ndarray, stamp_ns: int) -> None:
         self._last_command = command
-        self._command.header.stamp = stamp
-        self._command.velocity = command.tolist()
-        self._command_pub.publish(self._command)
+        self._command_pub.publish(self._commands.encode(stamp_ns, command))
 
     # ------------------------------------------------------------------------ safety
     def _watchdog(self) -> None:
@@ -164,7 +171,7 @@ class KinematicControllerNode(CascadeNode):
         if self._supervisor.ramp_done(command):
             command = self._zero
             self._ramp_timer.cancel()
-        self._publish(command, self.get_clock().now().to_msg())
+        self._publish(command, self.get_clock().now().nanoseconds)
         if self._supervisor.stopping and not np.any(command):
             self._finish()
 
@@ -180,7 +187,7 @@ class KinematicControllerNode(CascadeNode):
 
     def _finish(self) -> None:
         self._controller.shaper.reset()  # at rest (|v| < REST_VELOCITY): exact zeros from now
-        self._publish(self._zero, self.get_clock().now().to_msg())
+        self._publish(self._zero, self.get_clock().now().nanoseconds)
         self.finished = True
 
     @property

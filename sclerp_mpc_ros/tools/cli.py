@@ -96,7 +96,8 @@ def summary(metrics: dict) -> str:
         f"acceleration {arm['max_joint_acceleration_ratio']:.3f}, "
         f"jerk {arm['max_joint_jerk_ratio']:.3f}; violations {violations['velocity']}/"
         f"{violations['acceleration']}/{violations['jerk']} (v/a/j ticks), "
-        f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']}",
+        f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']} "
+        f"({metrics['joint_limit_violations_at_missed_commands']} at missed or late commands)",
         f"MPC command max |value|/limit: twist {command['max_twist_ratio']:.3f}, "
         f"acceleration {command['max_acceleration_ratio']:.3f}, "
         f"jerk {command['max_jerk_ratio']:.3f}",

@@ -181,6 +181,7 @@ def bag_run(data, params_files=None) -> BagRun:
             keypoints = _array_poses(requests.poses[before[-1]])[:-1]
     mpc = values['mpc']
     violations = bag.diagnostic_values(data, 'joint_limit_violations', start)
+    missed = bag.diagnostic_values(data, 'violations_at_missed_commands', start)
     run = RunData(
         times=times, tcp_poses=tcp_poses(kinematics, q), joint_velocities=velocities,
         joint_ticks=ticks, control_period=period, desired_poses=desired_poses,
@@ -191,6 +192,7 @@ def bag_run(data, params_files=None) -> BagRun:
         jerk_limit=np.array(mpc['jerk_limit']),
         command_twists=twists, command_period=twist_period,
         joint_limit_violations=int(violations.max()) if violations.size else 0,
+        missed_command_violations=int(missed.max()) if missed.size else 0,
         mpc_solve_times=bag.diagnostic_values(data, 'solve_us', start) * 1e-6,
         controller_step_times=bag.diagnostic_values(data, 'step_us', start) * 1e-6,
         joints_from_rest=False)

@@ -28,6 +28,21 @@ NOMINAL = {topics.JOINT_STATES: 1000.0, topics.TWIST: 1.0 / 0.009,
            topics.JOINT_VELOCITY_COMMAND: 1000.0}
 
 
+def _largest(data, key: str) -> int:
+    values = bag.diagnostic_values(data, key)
+    return int(values.max()) if values.size else 0
+
+
+def _answered(data) -> dict:
+    """Share of joint states (after the warm-up) answered by a command with their stamp."""
+    states = data.topic(topics.JOINT_STATES)
+    steady = states.receive_ns >= states.receive_ns[0] + WARM_UP * 1e9
+    commands = data.topic(topics.JOINT_VELOCITY_COMMAND)
+    answered = np.isin(states.stamp_ns[steady], commands.stamp_ns)
+    period = np.diff(commands.receive_ns[commands.receive_ns >= states.receive_ns[steady][0]])
+    return {'share': float(answered.mean()), 'gaps': int(np.sum(period > 5e6))}
+
+
 def measure(executor: str) -> dict:
     """Run the demo with ``executor`` in the node processes; rates and jitter per topic."""
     os.environ[EXECUTOR_VARIABLE] = executor
@@ -36,10 +51,14 @@ def measure(executor: str) -> dict:
     keypoints = params.default_config_path().parent / 'keypoints_default.yaml'
     with tempfile.TemporaryDirectory() as folder:
         status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
-        data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS])
+        data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS,
+                                                   topics.FAKE_PANDA_STATUS])
         out = {'status': status,
                'step_us': bag.diagnostic_values(data, 'step_us'),
-               'solve_us': bag.diagnostic_values(data, 'solve_us')}
+               'solve_us': bag.diagnostic_values(data, 'solve_us'),
+               'violations': _largest(data, 'joint_limit_violations'),
+               'missed_violations': _largest(data, 'violations_at_missed_commands'),
+               'answered': _answered(data)}
         for name, nominal in NOMINAL.items():
             receive = data.topic(name).receive_ns * 1e-9
             steady = receive >= receive[0] + WARM_UP   # the processes' start-up excluded
@@ -68,7 +87,7 @@ def run(report: list[str]) -> None:
                'controller and MPC processes at nice -10 (nodes/base.raise_priority).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']
-    in_process = []
+    in_process, loop = [], []
     for executor in ('events', 'events', 'events', 'single'):
         figures = measure(executor)
         for name, nominal in NOMINAL.items():
@@ -77,6 +96,10 @@ def run(report: list[str]) -> None:
                           f'{100.0 * (f["rate"] / nominal - 1.0):+.1f} % | {f["p50"]:.2f} | '
                           f'{f["p99"]:.2f} | {f["max"]:.1f} |')
         step, solve = figures['step_us'], figures['solve_us']
+        loop.append(f'| {executor} | {100.0 * figures["answered"]["share"]:.2f} % | '
+                    f'{figures[topics.JOINT_VELOCITY_COMMAND]["p99"]:.2f} | '
+                    f'{figures["answered"]["gaps"]} | {figures["violations"]} | '
+                    f'{figures["missed_violations"]} |')
         in_process.append(
             f'| {executor} | {np.nanpercentile(step, 50):.0f} | {np.nanmax(step):.0f} | '
             f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
@@ -87,7 +110,14 @@ def run(report: list[str]) -> None:
                'isolated node callback above: the other core is shared by four more processes '
                'and the DDS threads.', '',
                '| executor | controller step p50 | controller step max | MPC solve p50 | '
-               'MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|', *in_process, '']
+               'MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|', *in_process, '',
+               'The 1 kHz loop in the same bags: joint states answered by a command with their '
+               'stamp, the command receive period p99 and the gaps over 5 ms, and the ticks '
+               'over a joint limit as the strict arm counts them (every tick, against the '
+               'velocity applied before), of which at a missed or late command or in the two '
+               'ticks after one.', '',
+               '| executor | answered | command p99 [ms] | gaps > 5 ms | arm violations | '
+               'of which at missed or late commands |', '|---|---|---|---|---|---|', *loop, '']
 
 
 if __name__ == '__main__':

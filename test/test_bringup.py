@@ -128,6 +128,26 @@ def test_exit_status_without_signals(capsys):
     assert 'a failed to start' in capsys.readouterr().out
 
 
+def test_cpu_plan_gives_the_controller_a_cpu_of_its_own(capsys):
+    plan = bringup.cpu_plan(bringup.NODES, available=[0, 1, 2, 3])
+    assert plan['kinematic_controller'] == {3}
+    assert all(plan[name] == {0, 1, 2} for name in ('fake_panda', 'mpc', 'keypoint_planner',
+                                                     'others'))
+    assert bringup.cpu_plan(bringup.NODES, available=[5]) == {}      # one CPU: not pinned
+    assert bringup.cpu_plan(['fake_panda', 'mpc'], available=[0, 1]) == {}
+    # the supervisor starts each child on its CPUs
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip('one CPU: nothing to pin')
+    plan = bringup.cpu_plan(bringup.NODES)
+    children = {name: _child('import os; print(sorted(os.sched_getaffinity(0)))')
+                for name in ('kinematic_controller', 'mpc')}
+    assert bringup.supervise(children, install_signal_handlers=False, affinity=plan) == 0
+    out = capsys.readouterr().out
+    assert f'[kinematic_controller] {[cpus[-1]]}' in out
+    assert f'[mpc] {cpus[:-1]}' in out
+
+
 def test_effective_parameters_and_node_commands(tmp_path, monkeypatch):
     override = tmp_path / 'override.yaml'
     override.write_text('mpc:\n  ros__parameters:\n    control_horizon: 7\n')

@@ -5,6 +5,8 @@ Each node runs its console script with ``--ros-args --params-file FILE``, FILE b
 installed config merged with the ``--params`` files (validated first). Output lines are
 forwarded with a ``[node]`` prefix; SIGINT/SIGTERM are forwarded as SIGINT, then SIGTERM
 and SIGKILL after grace periods; a node that dies is reported and the others keep running.
+With ``--affinity auto`` (the default) the kinematic_controller runs alone on the last CPU
+and the other nodes on the rest (:func:`cpu_plan`).
 
 Exit status: 0 every node exited by itself with status 0; 1 a node failed (could not
 start, exited non-zero or was killed before the stop, or ignored SIGINT and had to be
@@ -76,20 +78,50 @@ def write_effective_parameters(values: Mapping[str, Mapping], folder: str | Path
     return path
 
 
-def _death_signal_setter():
-    """Return a preexec function making the child receive SIGTERM if the supervisor dies."""
+CONTROLLER = 'kinematic_controller'
+
+
+def cpu_plan(nodes: Sequence[str], available: Sequence[int] | None = None
+             ) -> dict[str, frozenset[int]]:
+    """
+    Return the CPUs of each process with ``--affinity auto``: the controller gets one alone.
+
+    The controller answers every joint state within the arm's 1 ms period; sharing its CPU
+    with the arm (which preempts it at SCHED_FIFO every millisecond), the MPC and a recorder
+    makes it late (docs/benchmarks.md). With two or more CPUs it runs on the last one and
+    every other process (the other nodes, ``'others'``: a recorder) on the rest; with one CPU
+    nothing is pinned (an empty plan).
+    """
+    cpus = sorted(os.sched_getaffinity(0) if available is None else available)
+    if len(cpus) < 2 or CONTROLLER not in nodes:
+        return {}
+    alone, rest = frozenset(cpus[-1:]), frozenset(cpus[:-1])
+    return {name: alone if name == CONTROLLER else rest for name in (*nodes, 'others')}
+
+
+def _child_setup(cpus: frozenset[int] | None):
+    """
+    Return the preexec function of a child: SIGTERM if the supervisor dies, its CPUs.
+
+    Linux only (``prctl``, ``sched_setaffinity``); elsewhere nothing is set.
+    """
+    if not sys.platform.startswith('linux'):
+        return None
     try:
         import ctypes
         prctl = ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
-        return None
+        prctl = None
     parent = os.getpid()
 
-    def set_death_signal() -> None:
-        prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-        if os.getppid() != parent:  # the supervisor died before prctl
-            os._exit(1)
-    return set_death_signal if sys.platform.startswith('linux') else None
+    def setup() -> None:
+        if prctl is not None:
+            prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+            if os.getppid() != parent:  # the supervisor died before prctl
+                os._exit(1)
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+    return setup
 
 
 class _Child:
@@ -117,8 +149,10 @@ class Supervisor:
     def __init__(self, commands: Mapping[str, Sequence[str]], *,
                  env: Mapping[str, str] | None = None, grace: float = 5.0,
                  term_grace: float = 2.0, out: TextIO | None = None,
-                 poll: float = 0.05, tag: str = 'bringup') -> None:
+                 poll: float = 0.05, tag: str = 'bringup',
+                 affinity: Mapping[str, frozenset[int]] | None = None) -> None:
         self.children = [_Child(name, argv) for name, argv in commands.items()]
+        self.affinity = dict(affinity or {})
         self.env = child_environment(env)
         self.grace, self.term_grace, self.poll = grace, term_grace, poll
         self.out = out if out is not None else sys.stdout
@@ -160,13 +194,12 @@ class Supervisor:
 
     # ----------------------------------------------------------------------- run
     def start(self) -> None:
-        preexec = _death_signal_setter()
         for child in self.children:
             try:
                 child.process = subprocess.Popen(
                     child.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                     stderr=subprocess.STDOUT, env=self.env, process_group=0,
-                    preexec_fn=preexec)
+                    preexec_fn=_child_setup(self.affinity.get(child.name)))
             except OSError as error:
                 self.failed = True
                 self.say(f'{child.name} failed to start: {error}')
@@ -244,7 +277,8 @@ class Supervisor:
 
 def supervise(commands: Mapping[str, Sequence[str]], *, env: Mapping[str, str] | None = None,
               grace: float = 5.0, term_grace: float = 2.0, out: TextIO | None = None,
-              install_signal_handlers: bool = True, poll: float = 0.05) -> int:
+              install_signal_handlers: bool = True, poll: float = 0.05,
+              affinity: Mapping[str, frozenset[int]] | None = None) -> int:
     """
     Run ``{name: argv}`` as supervised child processes until all have exited.
 
@@ -254,7 +288,7 @@ def supervise(commands: Mapping[str, Sequence[str]], *, env: Mapping[str, str] |
     skips the current wait. Returns the exit status described in the module docstring.
     """
     supervisor = Supervisor(commands, env=env, grace=grace, term_grace=term_grace, out=out,
-                            poll=poll)
+                            poll=poll, affinity=affinity)
     previous = {}
     if install_signal_handlers and threading.current_thread() is threading.main_thread():
         previous = {s: signal.signal(s, supervisor.request_stop)
@@ -280,13 +314,17 @@ def command_bringup(args) -> int:
             Path(args.write_params).write_text(params_file.read_text(encoding='utf-8'),
                                                encoding='utf-8')
         env = child_environment()
+        nodes = args.nodes or NODES
+        plan = cpu_plan(nodes) if args.affinity == 'auto' else {}
+        pinned = ', '.join(f'{name} {sorted(plan[name])}' for name in nodes if name in plan)
         print(f'[bringup] parameters: {params.default_config_path()}'
               + ''.join(f' + {p}' for p in args.params or []) + f' -> {params_file}; '
               f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
               f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")} '
-              f'RMW_IMPLEMENTATION={env["RMW_IMPLEMENTATION"]}', flush=True)
-        return supervise(node_commands(params_file, args.nodes or NODES), env=env,
-                         grace=args.grace)
+              f'RMW_IMPLEMENTATION={env["RMW_IMPLEMENTATION"]}; '
+              f'CPUs: {pinned or "not pinned"}', flush=True)
+        return supervise(node_commands(params_file, nodes), env=env, grace=args.grace,
+                         affinity=plan)
 
 
 def _non_negative(text: str) -> float:
@@ -306,6 +344,9 @@ def register(subparsers) -> None:
                         help=f'start only these nodes (default: all of {", ".join(NODES)})')
     parser.add_argument('--grace', type=_non_negative, default=5.0, metavar='S',
                         help='seconds between the forwarded SIGINT and SIGTERM (default 5)')
+    parser.add_argument('--affinity', choices=('auto', 'none'), default='auto',
+                        help='auto: the kinematic_controller alone on the last CPU, the '
+                             'other nodes on the rest (with 2 or more CPUs); none: no pinning')
     parser.add_argument('--write-params', metavar='FILE',
                         help='also save the effective parameter file here')
     parser.set_defaults(run=command_bringup)

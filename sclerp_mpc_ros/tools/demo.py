@@ -17,7 +17,7 @@ import sys
 import time
 
 from sclerp_mpc_ros.core import params as parameters
-from sclerp_mpc_ros.tools.bringup import child_environment
+from sclerp_mpc_ros.tools.bringup import child_environment, cpu_plan, NODES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 STOP_TIMEOUT = 15.0
@@ -53,6 +53,12 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
     from sclerp_mpc_ros.tools.outputs import write_yaml
     write_yaml(effective, parameters.to_parameter_document(values))
     env = child_environment()
+    others = cpu_plan(NODES).get('others')
+
+    def off_controller() -> None:
+        """Keep the recorder and the client off the controller's CPU (bringup --affinity)."""
+        if others:
+            os.sched_setaffinity(0, others)
     print(f'[demo] ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
           f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}', flush=True)
     with open(out / 'bringup.log', 'w') as bringup_log, \
@@ -60,12 +66,14 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
         bringup = subprocess.Popen(_cli('bringup', '--params', str(effective)), env=env,
                                    stdout=bringup_log, stderr=subprocess.STDOUT)
         recorder = subprocess.Popen(_cli('record', str(bag), '--params', str(effective)),
-                                    env=env, stdout=record_log, stderr=subprocess.STDOUT)
+                                    env=env, stdout=record_log, stderr=subprocess.STDOUT,
+                                    preexec_fn=off_controller)
         try:
             time.sleep(1.0)
             sent = subprocess.run(_cli('send-keypoints', keypoints, '--wait', '--timeout',
                                        str(timeout), '--params', str(effective),
-                                       '--min-subscribers', '2'), env=env)  # + recorder
+                                       '--min-subscribers', '2'), env=env,  # + recorder
+                                  preexec_fn=off_controller)
             time.sleep(0.5)  # the settled arm, recorded
         finally:
             # the nodes first: the controller brakes and its last, zero command is recorded

@@ -58,6 +58,7 @@ def measure(executor: str) -> dict:
                'solve_us': bag.diagnostic_values(data, 'solve_us'),
                'violations': _largest(data, 'joint_limit_violations'),
                'missed_violations': _largest(data, 'violations_at_missed_commands'),
+               'held': _largest(data, 'missed_commands'),
                'answered': _answered(data)}
         for name, nominal in NOMINAL.items():
             receive = data.topic(name).receive_ns * 1e-9
@@ -98,8 +99,8 @@ def run(report: list[str]) -> None:
         step, solve = figures['step_us'], figures['solve_us']
         loop.append(f'| {executor} | {100.0 * figures["answered"]["share"]:.2f} % | '
                     f'{figures[topics.JOINT_VELOCITY_COMMAND]["p99"]:.2f} | '
-                    f'{figures["answered"]["gaps"]} | {figures["violations"]} | '
-                    f'{figures["missed_violations"]} |')
+                    f'{figures["answered"]["gaps"]} | {figures["held"]} | '
+                    f'{figures["violations"]} | {figures["missed_violations"]} |')
         in_process.append(
             f'| {executor} | {np.nanpercentile(step, 50):.0f} | {np.nanmax(step):.0f} | '
             f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
@@ -112,12 +113,14 @@ def run(report: list[str]) -> None:
                '| executor | controller step p50 | controller step max | MPC solve p50 | '
                'MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|', *in_process, '',
                'The 1 kHz loop in the same bags: joint states answered by a command with their '
-               'stamp, the command receive period p99 and the gaps over 5 ms, and the ticks '
-               'over a joint limit as the strict arm counts them (every tick, against the '
-               'velocity applied before), of which at a missed or late command or in the two '
-               'ticks after one.', '',
-               '| executor | answered | command p99 [ms] | gaps > 5 ms | arm violations | '
-               'of which at missed or late commands |', '|---|---|---|---|---|---|', *loop, '']
+               'stamp (as recorded: a recorder that drops commands lowers it), the command '
+               'receive period p99 and the gaps over 5 ms (at the recorder), the ticks the arm '
+               'held for want of a new command (its own count), and the ticks over a joint '
+               'limit as the strict arm counts them (every tick, against the velocity applied '
+               'before), of which at a missed or late command or in the two ticks after one.',
+               '', '| executor | answered | command p99 [ms] | gaps > 5 ms | held by the arm | '
+               'arm violations | of which at missed or late commands |',
+               '|---|---|---|---|---|---|---|', *loop, '']
 
 
 if __name__ == '__main__':

@@ -131,8 +131,8 @@ def test_exit_status_without_signals(capsys):
 def test_cpu_plan_gives_the_controller_a_cpu_of_its_own(capsys):
     plan = bringup.cpu_plan(bringup.NODES, available=[0, 1, 2, 3])
     assert plan['kinematic_controller'] == {3}
-    assert all(plan[name] == {0, 1, 2} for name in ('fake_panda', 'mpc', 'keypoint_planner',
-                                                     'others'))
+    others = ('fake_panda', 'mpc', 'keypoint_planner', 'others')
+    assert all(plan[name] == {0, 1, 2} for name in others)
     assert bringup.cpu_plan(bringup.NODES, available=[5]) == {}      # one CPU: not pinned
     assert bringup.cpu_plan(['fake_panda', 'mpc'], available=[0, 1]) == {}
     # the supervisor starts each child on its CPUs

@@ -41,6 +41,7 @@ class FakePandaNode(CascadeNode):
         super().__init__('fake_panda', **kwargs)
         config = fake_arm_config(self.values)
         self._period = config.period
+        self._period_ns = round(config.period * 1e9)
         self._command_timeout = COMMAND_TIMEOUT_PERIODS * config.period
         self.arm = FakePanda(config)
         self._ramp = JointVelocityShaper(PANDA_JOINT_LIMITS, config.period)
@@ -48,7 +49,7 @@ class FakePandaNode(CascadeNode):
         self._state_stamp: int | None = None   # [ns] of the last joint state published
         self._last_command_time: float | None = None
         self._ramping = False
-        self._t0: float | None = None
+        self._t0: int | None = None
         self._tick = 0
         self.rejected_commands = 0
         self.missed_commands = 0
@@ -114,17 +115,18 @@ class FakePandaNode(CascadeNode):
                                               self.get_clock().now().to_msg()))
 
     def _on_timer(self) -> None:
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now_ns = self.get_clock().now().nanoseconds
+        now = now_ns * 1e-9
         if self._t0 is None:
-            self._t0 = now
-        tick = max(self._tick + 1, round((now - self._t0) / self._period))
+            self._t0 = now_ns   # [ns]: the tick grid is exact integer nanoseconds
+        tick = max(self._tick + 1, round((now_ns - self._t0) / self._period_ns))
         skipped = tick - self._tick - 1    # ticks this timer was late for: held
         for _ in range(skipped):
             self.missed_commands += 1
             self.arm.hold()
         self._tick = tick
         self._apply(now, skipped > 0)
-        self._state_stamp = round((self._t0 + tick * self._period) * 1e9)
+        self._state_stamp = self._t0 + tick * self._period_ns
         self._publisher.publish(self._states.encode(self._state_stamp, self.arm.q, self.arm.dq))
 
 

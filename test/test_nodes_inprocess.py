@@ -1,19 +1,23 @@
 """The four nodes in one process, over real DDS, in a MultiThreadedExecutor of their own."""
 import os
+import time
 
 from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
+from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from ros_cascade import Cascade, commands_legal, offset_goal
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.nodes.conversions import fill_pose
+from sclerp_mpc_ros.nodes.executors import MultiThreadedExecutor
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
 from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
+from sensor_msgs.msg import JointState
 
 LIMITS = params.load_parameters()['mpc']
 
@@ -90,6 +94,31 @@ def test_planner_says_ready_and_answers_a_resent_request_once(cascade):
     assert [code for code, _ in answers()] == ['PLANNED', 'PLANNED']
     assert all(values['ready'] == 'True' for _, values in answers())
     assert planner.requests == 1        # planned once
+
+
+def test_a_default_qos_subscriber_receives_the_joint_states():
+    """Receive the arm's joint states with rclpy's default (reliable) subscription."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']),
+               signal_handler_options=SignalHandlerOptions.NO)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    try:
+        arm = FakePandaNode(context=context)
+        listener = rclpy.create_node('listener', context=context)
+        stamps = []
+        listener.create_subscription(JointState, '/joint_states',
+                                     lambda m: stamps.append(m.header.stamp.nanosec), 10)
+        for node in (arm, listener):
+            executor.add_node(node)
+        deadline = time.monotonic() + 5.0
+        while len(stamps) < 200 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert len(stamps) >= 200, 'a reliable subscriber matched nothing'
+        qos = listener.get_publishers_info_by_topic('/joint_states')[0].qos_profile
+        assert qos.reliability == ReliabilityPolicy.RELIABLE   # (the graph does not tell depth)
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        rclpy.try_shutdown(context=context)
 
 
 def test_invalid_parameters_are_refused_at_start_and_at_run_time():

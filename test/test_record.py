@@ -170,6 +170,9 @@ def test_subscriber_qos_matches_the_publishers():
     latched = record.subscriber_qos(topics.LATCHED_QOS)
     assert latched.reliability == ReliabilityPolicy.RELIABLE
     assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    # the bag holds what the publishers offer: reliable control streams
+    assert topics.offered_qos(topics.CONTROL_QOS).reliability == ReliabilityPolicy.RELIABLE
+    assert topics.offered_qos(topics.LATCHED_QOS) == topics.LATCHED_QOS
     qos = bag.rosbags_qos(topics.LATCHED_QOS)
     assert (qos.reliability.name, qos.durability.name, qos.depth) == (
         'RELIABLE', 'TRANSIENT_LOCAL', 1)

@@ -56,7 +56,7 @@ class FakePandaNode(CascadeNode):
         self._states = JointStateEncoder(PANDA_JOINT_NAMES, ('position', 'velocity'))
         self._commands = JointStateDecoder(PANDA_JOINT_NAMES)
         self._publisher = self.create_publisher(JointState, topics.JOINT_STATES,
-                                                topics.CONTROL_QOS)
+                                                topics.STREAM_QOS)
         self.create_subscription(JointState, topics.JOINT_VELOCITY_COMMAND, self._on_command,
                                  topics.CONTROL_QOS, raw=True)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.FAKE_PANDA_STATUS,

@@ -72,8 +72,8 @@ class KinematicControllerNode(CascadeNode):
         self._pose.header.frame_id = self.values['base_frame']
         self._pose_due = 0.0   # time [s] from which the next /sclerp/ee_pose is sent
         self._command_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_COMMAND,
-                                                  topics.CONTROL_QOS)
-        self._pose_pub = self.create_publisher(PoseStamped, topics.EE_POSE, topics.CONTROL_QOS)
+                                                  topics.STREAM_QOS)
+        self._pose_pub = self.create_publisher(PoseStamped, topics.EE_POSE, topics.STREAM_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
                                                  topics.EVENT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,

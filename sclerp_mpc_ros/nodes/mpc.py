@@ -55,12 +55,12 @@ class MpcNode(CascadeNode):
         self._start_time = self.get_clock().now().nanoseconds * 1e-9
         frame = self.values['base_frame']
         self._trajectory_pub = self.create_publisher(
-            MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY, topics.CONTROL_QOS)
-        self._twist_pub = self.create_publisher(TwistStamped, topics.TWIST, topics.CONTROL_QOS)
+            MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY, topics.STREAM_QOS)
+        self._twist_pub = self.create_publisher(TwistStamped, topics.TWIST, topics.STREAM_QOS)
         self._reference_pub = self.create_publisher(TwistStamped, topics.REFERENCE_TWIST,
-                                                    topics.CONTROL_QOS)
+                                                    topics.STREAM_QOS)
         self._pose_pub = self.create_publisher(PoseStamped, topics.DESIRED_POSE,
-                                               topics.CONTROL_QOS)
+                                               topics.STREAM_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
                                                  topics.EVENT_QOS)
         self._twist_msg = TwistStamped()

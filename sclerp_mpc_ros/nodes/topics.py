@@ -1,8 +1,9 @@
 """
 Topic names and QoS profiles of the cascade: the one place the nodes and tools take them from.
 
-Control streams (twist, desired trajectory, joint commands, joint states) are best effort with
-a history of one: a late subscriber gets the newest sample, never a queue of old commands.
+Control streams (twist, desired trajectory, joint commands, joint states) have a history of
+one: a late subscriber gets the newest sample, never a queue of old commands. Their
+publishers offer reliable delivery (any subscriber matches), the cascade subscribes best effort.
 The path and the planner's status are reliable and transient local, so a node that starts
 late still receives the last path, and a client learns whether the planner is ready.
 """
@@ -24,7 +25,20 @@ FAKE_PANDA_STATUS = '/fake_panda/status'
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
-"""Newest sample only; a lost sample is replaced by the next one within a period."""
+"""
+What the cascade's subscribers of a control stream ask: the newest sample only, best effort
+(a lost sample is replaced by the next one within a period; nothing waits for an ack).
+"""
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+"""
+What the control-stream publishers offer: reliable, so that a subscriber asking for reliable
+delivery (rclpy's default ``create_subscription(..., 10)``, many tools) matches too. With a
+best-effort subscriber the link stays best effort; a history of one never blocks the writer.
+"""
+
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -47,7 +61,8 @@ Keys of every planner status: ``ready`` (``True`` once the planner has a desired
 joint state to plan from) and ``request`` (the header stamp [ns] of the request answered).
 """
 
-# Every topic, its type and the QoS its publisher offers (used by the recorder and tests).
+# Every topic, its type and the QoS its subscribers ask (the recorder's; ``offered_qos`` gives
+# the publisher's).
 TOPIC_TYPES = {
     KEYPOINTS: ('geometry_msgs/msg/PoseArray', EVENT_QOS),
     PATH: ('geometry_msgs/msg/PoseArray', LATCHED_QOS),
@@ -62,3 +77,8 @@ TOPIC_TYPES = {
     JOINT_STATES: ('sensor_msgs/msg/JointState', CONTROL_QOS),
     FAKE_PANDA_STATUS: ('diagnostic_msgs/msg/DiagnosticArray', EVENT_QOS),
 }
+
+
+def offered_qos(requested: QoSProfile) -> QoSProfile:
+    """Return the QoS a publisher offers for a topic whose subscribers ask ``requested``."""
+    return STREAM_QOS if requested == CONTROL_QOS else requested

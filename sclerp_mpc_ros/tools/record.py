@@ -87,14 +87,15 @@ class BagWriterThread(threading.Thread):
     def _open(self):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
+        from sclerp_mpc_ros.nodes import topics
         from sclerp_mpc_ros.tools import bag
         plugin = StoragePlugin.MCAP if self.storage_name == 'mcap' else StoragePlugin.SQLITE3
         writer = Writer(self.path, version=bag.BAG_VERSION, storage_plugin=plugin)
         writer.open()
-        connections = [writer.add_connection(topic, msgtype, typestore=bag.typestore(),
-                                             serialization_format='cdr',
-                                             offered_qos_profiles=[bag.rosbags_qos(qos)])
-                       for topic, msgtype, qos in self.topics]
+        connections = [writer.add_connection(
+            topic, msgtype, typestore=bag.typestore(), serialization_format='cdr',
+            offered_qos_profiles=[bag.rosbags_qos(topics.offered_qos(qos))])
+            for topic, msgtype, qos in self.topics]
         for key, value in self.custom_data.items():
             writer.set_custom_data(key, value)
         if self.storage_name == 'sqlite3':

@@ -2,7 +2,9 @@
 import os
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray
+from nav_msgs.msg import Path
 import numpy as np
 import pytest
 import rclpy
@@ -10,14 +12,18 @@ from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from ros_cascade import Cascade, commands_legal, offset_goal
+from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.nodes.conversions import fill_pose
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.nodes.conversions import fill_pose, pose_to_dq
 from sclerp_mpc_ros.nodes.executors import MultiThreadedExecutor
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
 from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
 LIMITS = params.load_parameters()['mpc']
 
@@ -50,6 +56,32 @@ def test_keypoints_in_arm_on_goal_twists_inside_limits(cascade):
     assert twist_inside_limits(*cascade.twist_log())
     fake = cascade.nodes[FakePandaNode]
     assert commands_legal(fake), (fake.arm.violations, fake.missed_commands)
+
+
+def test_robot_model_diagnostics_and_the_planned_path_are_on_the_graph(cascade):
+    start = cascade.wait_until_up()
+    seen = {}
+    probe = cascade.probe
+    for topic, kind, qos in ((topics.ROBOT_DESCRIPTION, String, topics.LATCHED_QOS),
+                             (topics.PLANNED_PATH, Path, topics.LATCHED_QOS),
+                             (topics.KEYPOINT_MARKERS, MarkerArray, topics.LATCHED_QOS),
+                             (topics.DIAGNOSTICS, DiagnosticArray, 10)):
+        probe.create_subscription(kind, topic, lambda m, t=topic: seen.setdefault(t, []).append(m),
+                                  qos)
+    goal = offset_goal(start, [0.05, 0.05, 0.0])
+    cascade.send([goal])
+    assert cascade.wait_for(lambda: topics.PLANNED_PATH in seen and len(
+        {s.name for m in seen.get(topics.DIAGNOSTICS, []) for s in m.status}) == 4, 10.0), seen
+    assert '<robot name="panda"' in seen[topics.ROBOT_DESCRIPTION][0].data
+    path = seen[topics.PLANNED_PATH][-1]
+    assert path.header.frame_id == 'panda_link0' and len(path.poses) > 10
+    assert np.linalg.norm(dq.translation(pose_to_dq(path.poses[-1].pose))
+                          - dq.translation(goal)) < 1e-9
+    markers = seen[topics.KEYPOINT_MARKERS][-1].markers
+    assert markers[0].action == markers[0].DELETEALL and len(markers) == 3
+    names = {s.name for m in seen[topics.DIAGNOSTICS] for s in m.status}
+    nodes = ('fake_panda', 'kinematic_controller', 'mpc', 'keypoint_planner')
+    assert names == {f'sclerp_mpc_ros: {n}' for n in nodes}
 
 
 def test_replanning_mid_motion_stays_inside_the_limits(cascade):

@@ -3,9 +3,12 @@ What the four nodes share: declared parameters from the schema, and the spin loo
 
 Parameters are declared from :data:`sclerp_mpc_ros.core.params.SCHEMA` with descriptors
 (description, range, read-only), validated with the same checks as the YAML tools, at
-start-up and on every runtime change. ``run`` spins an ``EventsExecutor`` with a timeout
-(its ``spin()`` without one busy-waits in rclpy 7.1.6) and handles SIGINT/SIGTERM itself,
-so that a node can still publish its last, safe message after the signal.
+start-up and on every runtime change. Every node reports its latest status on the standard
+``/diagnostics`` (DiagnosticArray, 1 Hz, one status named ``sclerp_mpc_ros: <node>``, as
+diagnostic_aggregator and rqt_robot_monitor expect) besides its own status topic. ``run``
+spins an ``EventsExecutor`` with a timeout (its ``spin()`` without one busy-waits in rclpy
+7.1.6) and handles SIGINT/SIGTERM itself, so that a node can still publish its last, safe
+message after the signal.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -26,10 +30,13 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from sclerp_mpc_ros.core.params import ParameterError, SCHEMA, validate_node
+from sclerp_mpc_ros.nodes import topics
 
 EXIT_BAD_PARAMETERS = 2
 LINGER = 0.1
 """Seconds a finished node keeps spinning before it is destroyed."""
+DIAGNOSTICS_PERIOD = 1.0
+"""Period [s] of the node's status on /diagnostics."""
 
 
 def localhost_discovery_default() -> None:
@@ -61,6 +68,20 @@ class CascadeNode(Node):
             raw[spec.name] = _plain(parameter.value)
         self.values = validate_node(name, raw)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.diagnostic = DiagnosticStatus(level=DiagnosticStatus.OK, message='STARTING')
+        """The node's latest status (set where it publishes its own), for /diagnostics."""
+        self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                  topics.EVENT_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+
+    def _publish_diagnostics(self) -> None:
+        latest = self.diagnostic
+        status = DiagnosticStatus(level=latest.level, name=f'sclerp_mpc_ros: {self.get_name()}',
+                                  message=latest.message, hardware_id='panda',
+                                  values=latest.values)
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
 
     def _descriptor(self, spec) -> ParameterDescriptor:
         descriptor = ParameterDescriptor(description=spec.description,

@@ -111,8 +111,10 @@ class FakePandaNode(CascadeNode):
                   'rejected_commands': self.rejected_commands,
                   **{f'violations_{kind}': count
                      for kind, count in self.arm.violations.items()}}
-        self._status_pub.publish(status_array('fake_panda', level, message, values,
-                                              self.get_clock().now().to_msg()))
+        array = status_array('fake_panda', level, message, values,
+                             self.get_clock().now().to_msg())
+        self.diagnostic = array.status[0]
+        self._status_pub.publish(array)
 
     def _on_timer(self) -> None:
         now_ns = self.get_clock().now().nanoseconds

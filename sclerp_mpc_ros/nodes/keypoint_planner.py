@@ -11,7 +11,9 @@ the joint and Cartesian limits. A request that fails
 (values, frame, reach, joint ranges, singularities, refused durations) is refused before any
 motion with an ERROR log and an ERROR status on /sclerp/planner_status naming the keypoint and
 the joint; the current motion goes on. Warnings (a stretched duration, the long screw taken)
-are logged and sent as a WARN status.
+are logged and sent as a WARN status. For RViz, each planned request is also latched as a
+``nav_msgs/Path`` (/sclerp/planned_path) and its keypoints as markers
+(/sclerp/keypoint_markers).
 
 Status protocol (latched, so a client that starts late reads it): every status carries
 ``ready`` and, for an answer, ``request`` = the request's header stamp [ns]. The planner
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from nav_msgs.msg import Path
 import rclpy
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
@@ -35,7 +38,9 @@ from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, stamp_ns, status_array, WARN
+from sclerp_mpc_ros.nodes.visualization import keypoint_markers, path_message
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
 READINESS_PERIOD = 0.1
 """Period [s] at which the planner looks for its first joint state and desired pose."""
@@ -60,6 +65,9 @@ class KeypointPlannerNode(CascadeNode):
         self._desired_pose: PoseStamped | None = None
         self._joint_state: JointState | None = None
         self._publisher = self.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
+        self._path_view = self.create_publisher(Path, topics.PLANNED_PATH, topics.LATCHED_QOS)
+        self._markers = self.create_publisher(MarkerArray, topics.KEYPOINT_MARKERS,
+                                              topics.LATCHED_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
                                                  topics.LATCHED_STATUS_QOS)
         self._ready = False
@@ -164,11 +172,15 @@ class KeypointPlannerNode(CascadeNode):
         for warning in plan.warnings:
             self.get_logger().warning(warning)
         path = plan.path
+        now = self.get_clock().now()
+        frame = self.values['base_frame']
         out = PoseArray()
-        out.header.stamp = self.get_clock().now().to_msg()
-        out.header.frame_id = self.values['base_frame']
+        out.header.stamp = now.to_msg()
+        out.header.frame_id = frame
         out.poses = [fill_pose(Pose(), x) for x in path.poses]
         self._publisher.publish(out)
+        self._path_view.publish(path_message(path.poses, path.times, frame, now.nanoseconds))
+        self._markers.publish(keypoint_markers(list(message.poses), frame, now.nanoseconds))
         self.get_logger().info(
             f'path of {len(message.poses)} keypoints: {len(path.times)} samples, '
             f'{path.duration:.3f} s')
@@ -185,6 +197,7 @@ class KeypointPlannerNode(CascadeNode):
             values[topics.PLANNER_REQUEST] = request
         array = status_array('keypoint_planner', level, code, values,
                              self.get_clock().now().to_msg())
+        self.diagnostic = array.status[0]
         self._status_pub.publish(array)
         return array
 

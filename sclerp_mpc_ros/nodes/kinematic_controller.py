@@ -36,6 +36,7 @@ from sclerp_mpc_ros.nodes.conversions import fill_pose, trajectory_to_segment
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 LEVELS = {Severity.OK: OK, Severity.WARN: WARN, Severity.ERROR: ERROR}
@@ -76,6 +77,11 @@ class KinematicControllerNode(CascadeNode):
         self._pose_pub = self.create_publisher(PoseStamped, topics.EE_POSE, topics.STREAM_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
                                                  topics.EVENT_QOS)
+        # the model in use, latched, for robot_state_publisher and RViz
+        self._description = self.create_publisher(String, topics.ROBOT_DESCRIPTION,
+                                                  topics.LATCHED_QOS)
+        self._description.publish(String(
+            data=self._kinematics.urdf_path.read_text(encoding='utf-8')))
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
                                  topics.CONTROL_QOS, raw=True)
         self.create_subscription(MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY,
@@ -218,8 +224,10 @@ class KinematicControllerNode(CascadeNode):
                   'step_us_max': f'{times.max():.1f}' if times.size else 'nan'}
         self._status_sent = time.monotonic()
         self._status_dirty = False
-        self._status_pub.publish(status_array('kinematic_controller', level, self.status,
-                                              values, self.get_clock().now().to_msg()))
+        array = status_array('kinematic_controller', level, self.status, values,
+                             self.get_clock().now().to_msg())
+        self.diagnostic = array.status[0]
+        self._status_pub.publish(array)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -175,9 +175,10 @@ class MpcNode(CascadeNode):
         values = {'status': int(result.status), 'solve_us': f'{result.solve_time * 1e6:.1f}',
                   'iterations': result.iterations, 'fallbacks': self.fallbacks,
                   'path_tick': self._tracker.path_index}
-        self._status_pub.publish(status_array(
-            'mpc', OK if result.status == MpcStatus.SOLVED else WARN, result.status.name,
-            values, stamp))
+        array = status_array('mpc', OK if result.status == MpcStatus.SOLVED else WARN,
+                             result.status.name, values, stamp)
+        self.diagnostic = array.status[0]
+        self._status_pub.publish(array)
 
 
 def main(args: list[str] | None = None) -> int:

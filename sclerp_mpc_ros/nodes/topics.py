@@ -21,6 +21,10 @@ EE_POSE = '/sclerp/ee_pose'
 JOINT_VELOCITY_COMMAND = '/joint_velocity_command'
 JOINT_STATES = '/joint_states'
 FAKE_PANDA_STATUS = '/fake_panda/status'
+DIAGNOSTICS = '/diagnostics'
+ROBOT_DESCRIPTION = '/robot_description'
+PLANNED_PATH = '/sclerp/planned_path'
+KEYPOINT_MARKERS = '/sclerp/keypoint_markers'
 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -76,6 +80,10 @@ TOPIC_TYPES = {
     JOINT_VELOCITY_COMMAND: ('sensor_msgs/msg/JointState', CONTROL_QOS),
     JOINT_STATES: ('sensor_msgs/msg/JointState', CONTROL_QOS),
     FAKE_PANDA_STATUS: ('diagnostic_msgs/msg/DiagnosticArray', EVENT_QOS),
+    DIAGNOSTICS: ('diagnostic_msgs/msg/DiagnosticArray', EVENT_QOS),
+    ROBOT_DESCRIPTION: ('std_msgs/msg/String', LATCHED_QOS),
+    PLANNED_PATH: ('nav_msgs/msg/Path', LATCHED_QOS),
+    KEYPOINT_MARKERS: ('visualization_msgs/msg/MarkerArray', LATCHED_QOS),
 }
 
 

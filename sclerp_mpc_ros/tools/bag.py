@@ -390,15 +390,21 @@ def run_parameters(data: Bag, files: Iterable[str | Path] | None = None) -> tupl
     return params.load_parameters([]), f'{params.default_config_path()} (none in the bag)'
 
 
+AGGREGATE_DIAGNOSTICS = '/diagnostics'
+"""The standard diagnostics topic (nodes.topics.DIAGNOSTICS; this module imports no rclpy)."""
+
+
 def diagnostic_values(data: Bag, key: str, since_ns: int = 0) -> np.ndarray:
     """
     Collect the numeric values of ``key`` in the bag's (decoded) DiagnosticArray messages.
 
     Only messages received at or after ``since_ns`` count; topic by topic, receive order.
+    ``/diagnostics`` repeats the nodes' own statuses once a second and is left out.
     """
     values = []
     for topic in data.topics.values():
-        if topic.msgtype != 'diagnostic_msgs/msg/DiagnosticArray':
+        if (topic.msgtype != 'diagnostic_msgs/msg/DiagnosticArray'
+                or topic.name == AGGREGATE_DIAGNOSTICS):
             continue
         for receive, message in zip(topic.receive_ns, topic.diagnostics):
             if receive < since_ns:

@@ -23,6 +23,7 @@ from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 LIMITS = params.load_parameters()['mpc']
@@ -82,6 +83,30 @@ def test_robot_model_diagnostics_and_the_planned_path_are_on_the_graph(cascade):
     names = {s.name for m in seen[topics.DIAGNOSTICS] for s in m.status}
     nodes = ('fake_panda', 'kinematic_controller', 'mpc', 'keypoint_planner')
     assert names == {f'sclerp_mpc_ros: {n}' for n in nodes}
+
+
+def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
+    start = cascade.wait_until_up()
+    goal = offset_goal(start, [0.2, 0.2, -0.1], turn=0.8)
+    cascade.send([goal])
+    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.15, 10.0)
+    client = cascade.probe.create_client(Trigger, topics.STOP)
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert cascade.wait_for(future.done, 5.0)
+    assert future.result().success and 'braking to rest' in future.result().message
+    fake = cascade.nodes[FakePandaNode]
+    assert cascade.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-6, 10.0), 'not at rest'
+    held = cascade.last_ee()
+    cascade.wait_for(lambda: False, 0.5)
+    assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(held)) < 1e-6
+    assert np.linalg.norm(dq.translation(held) - dq.translation(goal)) > 0.05   # stopped short
+    assert twist_inside_limits(*cascade.twist_log())
+    assert commands_legal(fake)
+    assert cascade.nodes[MpcNode].stops == 1
+    # the next request starts where it stopped
+    cascade.send([goal])
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'the next request failed'
 
 
 def test_replanning_mid_motion_stays_inside_the_limits(cascade):

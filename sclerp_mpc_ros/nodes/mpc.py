@@ -10,6 +10,10 @@ TCP pose (/sclerp/ee_pose); a new path starts at the next tick without resetting
 twist, acceleration and jerk, so replanning never steps them. The tracking loop itself is
 :class:`~sclerp_mpc_ros.core.tracker.MpcTracker` (the same as the simulation's); this node
 adds the timer, the catch-up, the messages and the abort on a singularity halt.
+
+The service /sclerp/stop (std_srvs/Trigger) stops a motion: the path is dropped, and the
+desired motion brakes to rest inside the twist, acceleration and jerk bounds (the MPC's own
+QP) and holds there; the arm follows it. The next request starts from where it stopped.
 """
 from __future__ import annotations
 
@@ -30,6 +34,7 @@ from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.conversions import from_time, segment_to_trajectory, to_time
 from sclerp_mpc_ros.nodes.diagnostics import OK, status_array, WARN
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 MAX_CATCH_UP = 5
@@ -76,6 +81,8 @@ class MpcNode(CascadeNode):
         self.create_subscription(DiagnosticArray, topics.MPC_STATUS, self._on_status,
                                  topics.EVENT_QOS)
         self.create_timer(self._config.period, self._on_timer)
+        self.create_service(Trigger, topics.STOP, self._on_stop)
+        self.stops = 0
 
     # ------------------------------------------------------------------------ inputs
     def _seed(self) -> None:
@@ -117,6 +124,20 @@ class MpcNode(CascadeNode):
                 self.get_logger().warning('controller halted at a singularity: motion '
                                           'aborted, re-seeding from the measured TCP pose')
                 self._seed()
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        """Drop the path: brake to rest inside the bounds and hold (the stop service)."""
+        if not self._tracker.tracking:
+            response.success, response.message = True, 'no motion: holding'
+            return response
+        speed = float(np.linalg.norm(self._segment.twist[:3])) if self._segment else 0.0
+        self._tracker.abort()
+        self.stops += 1
+        self.get_logger().warning(f'stop requested: braking to rest from {speed:.3f} m/s')
+        response.success = True
+        response.message = f'braking to rest from {speed:.3f} m/s, then holding'
+        return response
 
     def _on_path(self, message: PoseArray) -> None:
         if from_time(message.header.stamp) < self._start_time:

@@ -25,6 +25,8 @@ DIAGNOSTICS = '/diagnostics'
 ROBOT_DESCRIPTION = '/robot_description'
 PLANNED_PATH = '/sclerp/planned_path'
 KEYPOINT_MARKERS = '/sclerp/keypoint_markers'
+STOP = '/sclerp/stop'
+"""std_srvs/Trigger service of the mpc: brake to rest inside the limits and hold."""
 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT,

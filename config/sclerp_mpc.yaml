@@ -50,6 +50,8 @@ kinematic_controller:
     gain: 50.0  # K of eq:inner_control_law [1/s]
     tcp_frame: panda_hand_tcp  # controlled frame of the URDF
     feedforward: true  # add the desired twist as feed-forward
+    command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
+    command_topic: /joint_velocity_command  # topic of the joint velocity commands (e.g. /forward_velocity_controller/commands)
     ee_pose_period: 0.01  # period of /sclerp/ee_pose [s] (at most one per joint state; the arm metrics use /joint_states)
     null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
@@ -61,3 +63,5 @@ fake_panda:
     period: 0.001  # integration period [s]
     initial_positions: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # joint positions at start [rad]
     reflex: false  # stop like the real arm when a limit is violated
+    command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
+    command_topic: /joint_velocity_command  # topic of the joint velocity commands (e.g. /forward_velocity_controller/commands)

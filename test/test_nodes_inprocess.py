@@ -1,4 +1,5 @@
 """The four nodes in one process, over real DDS, in a MultiThreadedExecutor of their own."""
+import math
 import os
 import time
 
@@ -22,7 +23,7 @@ from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
 from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -107,6 +108,41 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     # the next request starts where it stopped
     cascade.send([goal])
     assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'the next request failed'
+
+
+FORWARD_CONTROLLER = [Parameter('command_type', value='float64_multi_array'),
+                      Parameter('command_topic', value='/forward_velocity_controller/commands')]
+
+
+def test_the_cascade_drives_a_forward_velocity_controller_interface():
+    """Float64MultiArray commands in joint order, as ros2_control's controller takes them."""
+    from ros_cascade import SLOW
+    running = Cascade(overrides={cls: SLOW[cls] + FORWARD_CONTROLLER
+                                 for cls in (FakePandaNode, KinematicControllerNode)})
+    try:
+        start = running.wait_until_up()
+        goal = offset_goal(start, [0.1, -0.05, -0.05], turn=0.4)
+        running.send([goal])
+        assert running.wait_for(lambda: running.on_goal(goal), 20.0), 'goal not reached'
+        fake = running.nodes[FakePandaNode]
+        assert fake.rejected_commands == 0
+        (kind,) = {kind for _, kinds in running.probe.get_topic_names_and_types()
+                   for kind in kinds if _ == '/forward_velocity_controller/commands'}
+        assert kind == 'std_msgs/msg/Float64MultiArray'
+        # bad arrays are refused and move nothing
+        publisher = running.probe.create_publisher(
+            Float64MultiArray, '/forward_velocity_controller/commands', topics.STREAM_QOS)
+        running.remove(KinematicControllerNode)
+        assert running.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-9, 5.0)
+        q = fake.arm.q.copy()
+        assert running.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0)
+        for data in ([0.1] * 6, [0.1, 0.0, math.nan, 0.0, 0.0, 0.0, 0.0]):
+            publisher.publish(Float64MultiArray(data=data))
+            running.wait_for(lambda: False, 0.05)
+        assert running.wait_for(lambda: fake.rejected_commands == 2, 5.0)
+        assert np.max(np.abs(fake.arm.q - q)) < 1e-9
+    finally:
+        running.close()
 
 
 def test_replanning_mid_motion_stays_inside_the_limits(cascade):

@@ -68,3 +68,16 @@ def test_sigint_leaves_a_zero_command_last(demo_run):
     velocity = commands.fields['velocity']
     assert np.all(velocity[-1] == 0.0)
     assert np.any(np.abs(velocity).max(axis=1) > 0.1)   # it did move before
+
+
+def test_demo_through_a_forward_velocity_controller_interface(tmp_path):
+    """The cascade as processes, commanding Float64MultiArray on the ros2_control topic."""
+    override = tmp_path / 'forward.yaml'
+    override.write_text(''.join(
+        f'{node}:\n  ros__parameters:\n    command_type: float64_multi_array\n'
+        f'    command_topic: /forward_velocity_controller/commands\n'
+        for node in ('kinematic_controller', 'fake_panda')))
+    status = run_demo(str(KEYPOINTS), tmp_path / 'out', [str(override)], timeout=40.0)
+    assert status == 0          # send-keypoints --wait: the arm reached the goal
+    metrics = json.loads((tmp_path / 'out' / 'metrics.json').read_text())
+    assert metrics['reached'] and metrics['final_position_error_m'] <= 1e-3

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 import math
 from pathlib import Path
+import re
 
 import numpy as np
 from sclerp_mpc_ros.core.sclerp import DURATION_CHOICES, SCREW_CHOICES, TIMINGS
@@ -20,6 +21,8 @@ import yaml
 
 SQRT3 = math.sqrt(3.0)
 PACKAGE = 'sclerp_mpc_ros'
+TOPIC_NAME = r'[~/]?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*'
+"""A ROS topic name (absolute, relative or private; no substitutions)."""
 
 
 class ParameterError(ValueError):
@@ -33,7 +36,7 @@ class ParameterSpec:
 
     ``default`` fixes the type (float, int, bool, str, list of float); ``length`` the size
     of a list; ``minimum``/``maximum`` an inclusive range on the number or on every element;
-    ``choices`` the allowed strings.
+    ``choices`` the allowed strings; ``pattern`` a regular expression a string must match.
     """
 
     name: str
@@ -44,6 +47,7 @@ class ParameterSpec:
     length: int | None = None
     choices: tuple[str, ...] | None = None
     exclusive_minimum: bool = False
+    pattern: str | None = None
 
     def validate(self, node: str, value):
         """Return ``value`` converted to the declared type or raise :class:`ParameterError`."""
@@ -69,6 +73,8 @@ class ParameterSpec:
                 raise ParameterError(f'{where} must be a string, got {value!r}')
             if self.choices is not None and value not in self.choices:
                 raise ParameterError(f'{where} must be one of {list(self.choices)}, got {value!r}')
+            if self.pattern is not None and not re.fullmatch(self.pattern, value):
+                raise ParameterError(f'{where} {value!r} is not a valid value ({self.pattern})')
             return value
         if kind is int:
             if isinstance(value, bool) or not isinstance(value, int):
@@ -126,10 +132,23 @@ _REDUNDANCY = (
 )
 """The controller's redundancy resolution; the planner's feasibility check uses the same."""
 
+_COMMAND_INTERFACE = (
+    ParameterSpec('command_type', 'joint_state',
+                  'joint velocity command message: joint_state (sensor_msgs/JointState, '
+                  'stamped with the joint state it answers) or float64_multi_array '
+                  "(std_msgs/Float64MultiArray in joint order, for ros2_control's "
+                  'JointGroupVelocityController)', choices=('joint_state', 'float64_multi_array')),
+    ParameterSpec('command_topic', '/joint_velocity_command',
+                  'topic of the joint velocity commands (e.g. '
+                  '/forward_velocity_controller/commands)', pattern=TOPIC_NAME),
+)
+"""How the controller commands the arm; the fake arm listens the same way."""
+
 SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIMITS),
                                'kinematic_controller': ('tcp_frame',) + tuple(
-                                   spec.name for spec in _REDUNDANCY)}}
-"""Parameters the planner holds as copies of another node's: they must be equal."""
+                                   spec.name for spec in _REDUNDANCY)},
+          'fake_panda': {'kinematic_controller': tuple(s.name for s in _COMMAND_INTERFACE)}}
+"""Parameters a node holds as copies of another node's: they must be equal."""
 
 _TCP_FRAME = ParameterSpec('tcp_frame', 'panda_hand_tcp', 'controlled frame of the URDF')
 
@@ -199,6 +218,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       exclusive_minimum=True),
         _TCP_FRAME,
         ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
+        *_COMMAND_INTERFACE,
         ParameterSpec('ee_pose_period', 0.01,
                       'period of /sclerp/ee_pose [s] (at most one per joint state; the arm '
                       'metrics use /joint_states)', 0.0, 1.0),
@@ -210,6 +230,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('initial_positions', READY_POSE, 'joint positions at start [rad]',
                       -4.0, 4.0, 7),
         ParameterSpec('reflex', False, 'stop like the real arm when a limit is violated'),
+        *_COMMAND_INTERFACE,
     ),
 }
 

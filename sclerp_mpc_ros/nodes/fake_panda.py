@@ -4,12 +4,14 @@ fake_panda: a simulated Panda that clocks the control loop at ``period`` (1 kHz)
 Every period it publishes /joint_states stamped on the arm's tick grid ``t_0 + k dt`` (a
 late timer callback still gets the next tick of the grid; a skipped tick is integrated with
 the held command); the controller answers each state with a velocity command stamped with
-that state's stamp. At each tick the arm applies the newest command (matched by joint name)
-once; a tick without a new command applies the last one again (a missed sample, as libfranka
-does). Every tick is checked against the joint limits like the real arm (core.fake_arm):
-against the velocity applied at the tick before, over one period. A command older than
-``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest inside its limits instead of
-integrating it forever.
+that state's stamp (or, with ``command_type: float64_multi_array``, a
+``std_msgs/Float64MultiArray`` in joint order, as ros2_control's forward controllers take
+it; without a stamp a late command cannot be told apart). At each tick the arm applies the
+newest command (matched by joint name) once; a tick without a new command applies the last
+one again (a missed sample, as libfranka does). Every tick is checked against the joint
+limits like the real arm (core.fake_arm): against the velocity applied at the tick before,
+over one period. A command older than ``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps
+to rest inside its limits instead of integrating it forever.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 COMMAND_TIMEOUT_PERIODS = 20
 """A command older than this many periods (20 ms at 1 kHz) is stale: ramp to rest."""
@@ -57,8 +60,12 @@ class FakePandaNode(CascadeNode):
         self._commands = JointStateDecoder(PANDA_JOINT_NAMES)
         self._publisher = self.create_publisher(JointState, topics.JOINT_STATES,
                                                 topics.STREAM_QOS)
-        self.create_subscription(JointState, topics.JOINT_VELOCITY_COMMAND, self._on_command,
-                                 topics.CONTROL_QOS, raw=True)
+        if self.values['command_type'] == 'joint_state':
+            self.create_subscription(JointState, self.values['command_topic'],
+                                     self._on_command, topics.CONTROL_QOS, raw=True)
+        else:
+            self.create_subscription(Float64MultiArray, self.values['command_topic'],
+                                     self._on_array_command, topics.CONTROL_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.FAKE_PANDA_STATUS,
                                                  topics.EVENT_QOS)
         self.create_timer(config.period, self._on_timer)
@@ -76,6 +83,22 @@ class FakePandaNode(CascadeNode):
                                     throttle_duration_sec=1.0)
             return
         self._pending = (command, stamp)
+        self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_array_command(self, message: Float64MultiArray) -> None:
+        """
+        Keep the newest Float64MultiArray command (velocities in joint order).
+
+        It has no stamp: the arm cannot tell a late command from one on time.
+        """
+        command = np.array(message.data, dtype=float)
+        if command.shape != (len(PANDA_JOINT_NAMES),) or not np.isfinite(command).all():
+            self.rejected_commands += 1
+            self.get_logger().error(
+                f'velocity command refused: {len(PANDA_JOINT_NAMES)} finite values in joint '
+                f'order expected, got {message.data.tolist()}', throttle_duration_sec=1.0)
+            return
+        self._pending = (command, self._state_stamp)
         self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
 
     def _apply(self, now: float, skipped: bool) -> None:

@@ -2,7 +2,10 @@
 kinematic_controller: eq:inner_control_law on every /joint_states sample (1 kHz).
 
 The loop is clocked by the arm, as on the real Panda: each joint state is answered with one
-velocity command, stamped with the state's stamp. States and commands are CDR bytes
+velocity command, stamped with the state's stamp (``command_type: joint_state``, on
+``command_topic``), or as a ``std_msgs/Float64MultiArray`` in joint order
+(``float64_multi_array``: ros2_control's JointGroupVelocityController, e.g. on
+/forward_velocity_controller/commands). States and commands are CDR bytes
 (:mod:`~sclerp_mpc_ros.nodes.joint_state_cdr`: no Python message per sample at 1 kHz). The
 measured TCP pose goes to /sclerp/ee_pose every ``ee_pose_period`` (100 Hz by default: a
 monitor's rate; what the arm did is in /joint_states). The desired pose and twist are the
@@ -36,7 +39,7 @@ from sclerp_mpc_ros.nodes.conversions import fill_pose, trajectory_to_segment
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 LEVELS = {Severity.OK: OK, Severity.WARN: WARN, Severity.ERROR: ERROR}
@@ -72,8 +75,12 @@ class KinematicControllerNode(CascadeNode):
         self._pose = PoseStamped()
         self._pose.header.frame_id = self.values['base_frame']
         self._pose_due = 0.0   # time [s] from which the next /sclerp/ee_pose is sent
-        self._command_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_COMMAND,
+        stamped = self.values['command_type'] == 'joint_state'
+        self._command_pub = self.create_publisher(JointState if stamped else Float64MultiArray,
+                                                  self.values['command_topic'],
                                                   topics.STREAM_QOS)
+        self._command_message = (self._commands.encode if stamped else
+                                 lambda _stamp, command: Float64MultiArray(data=command.tolist()))
         self._pose_pub = self.create_publisher(PoseStamped, topics.EE_POSE, topics.STREAM_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
                                                  topics.EVENT_QOS)
@@ -159,7 +166,7 @@ class KinematicControllerNode(CascadeNode):
 
     def _publish(self, command: np.ndarray, stamp_ns: int) -> None:
         self._last_command = command
-        self._command_pub.publish(self._commands.encode(stamp_ns, command))
+        self._command_pub.publish(self._command_message(stamp_ns, command))
 
     # ------------------------------------------------------------------------ safety
     def _watchdog(self) -> None:

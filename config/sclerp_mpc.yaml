@@ -26,6 +26,7 @@ keypoint_planner:
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
     posture_weight: 0.1  # weight of the pull toward rest_posture
     rest_posture: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # rest posture of the null-space pull [rad]
+    use_sim_time: false  # take the time from /clock (declared by rclpy itself)
 
 mpc:
   ros__parameters:
@@ -42,6 +43,7 @@ mpc:
     solver: daqp  # QP solver
     move_blocking: true  # spread the control_horizon jerk changes over the prediction horizon (false: the first control_horizon steps, as in the paper)
     time_budget: 0.005  # QP solve time [s] over which the mpc node brakes instead (simulate ignores it)
+    use_sim_time: false  # take the time from /clock (declared by rclpy itself)
 
 kinematic_controller:
   ros__parameters:
@@ -57,6 +59,7 @@ kinematic_controller:
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
     posture_weight: 0.1  # weight of the pull toward rest_posture
     rest_posture: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # rest posture of the null-space pull [rad]
+    use_sim_time: false  # take the time from /clock (declared by rclpy itself)
 
 fake_panda:
   ros__parameters:
@@ -65,3 +68,4 @@ fake_panda:
     reflex: false  # stop like the real arm when a limit is violated
     command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
     command_topic: /joint_velocity_command  # topic of the joint velocity commands (e.g. /forward_velocity_controller/commands)
+    use_sim_time: false  # take the time from /clock (declared by rclpy itself)

@@ -59,3 +59,23 @@ def test_malformed_files_are_refused(tmp_path):
         params.load_parameters([path])
     with pytest.raises(params.ParameterError, match='cannot read'):
         params.load_parameters([tmp_path / 'nope.yaml'])
+
+
+def test_ros_section_keys_wildcards_and_use_sim_time(tmp_path):
+    path = write(tmp_path, {
+        '/**': {'ros__parameters': {'base_frame': 'world', 'use_sim_time': True}},
+        '/robot1/mpc': {'ros__parameters': {'solver': 'osqp'}},
+        '/**/kinematic_controller': {'ros__parameters': {'gain': 40.0}}})
+    values = params.load_parameters([path])
+    # base_frame reaches every node that has one; the others are left alone
+    framed = ('keypoint_planner', 'mpc', 'kinematic_controller')
+    assert {values[n]['base_frame'] for n in framed} == {'world'}
+    assert 'base_frame' not in values['fake_panda']
+    assert all(values[n]['use_sim_time'] for n in params.SCHEMA)
+    assert values['mpc']['solver'] == 'osqp' and values['kinematic_controller']['gain'] == 40.0
+
+
+def test_a_wildcard_parameter_that_no_node_has_is_refused(tmp_path):
+    path = write(tmp_path, {'/**': {'ros__parameters': {'gian': 40.0}}})
+    with pytest.raises(params.ParameterError, match="'gian', which no node has"):
+        params.load_parameters([path])

@@ -152,6 +152,9 @@ SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIM
 
 _TCP_FRAME = ParameterSpec('tcp_frame', 'panda_hand_tcp', 'controlled frame of the URDF')
 
+_USE_SIM_TIME = ParameterSpec('use_sim_time', False,
+                              'take the time from /clock (declared by rclpy itself)')
+
 SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
     'keypoint_planner': (
         ParameterSpec('base_frame', 'panda_link0', 'frame of keypoints, path and poses'),
@@ -233,6 +236,8 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         *_COMMAND_INTERFACE,
     ),
 }
+SCHEMA = {node: (*specs, _USE_SIM_TIME) for node, specs in SCHEMA.items()}
+"""Every node's parameters (``use_sim_time`` too: a ROS parameter file may set it)."""
 
 
 def validate_node(node: str, values: Mapping) -> dict:
@@ -297,8 +302,28 @@ def default_config_path() -> Path:
     raise FileNotFoundError(f'config/sclerp_mpc.yaml not found in {candidates}')
 
 
+WILDCARD = '*'
+"""The key :func:`read_parameter_file` gives a ``/**`` (every node) section."""
+
+
+def _node_key(key: str) -> str:
+    """
+    Return the node a section of a ROS parameter file is for, or :data:`WILDCARD`.
+
+    ``mpc``, ``/mpc``, ``/robot1/mpc`` and ``/**/mpc`` are the mpc's section (the namespace is
+    the node's to match, as rcl does); ``/**`` and ``*`` are every node's.
+    """
+    name = str(key).strip('/').split('/')[-1]
+    return WILDCARD if name in ('**', '*') else name
+
+
 def read_parameter_file(path: str | Path) -> dict[str, dict]:
-    """Read a ROS parameter YAML (``node: ros__parameters: {...}``) into ``{node: {...}}``."""
+    """
+    Read a ROS parameter YAML (``node: ros__parameters: {...}``) into ``{node: {...}}``.
+
+    Section keys as ROS accepts them (:func:`_node_key`); sections for the same node are merged
+    in file order, a wildcard one under :data:`WILDCARD`.
+    """
     try:
         data = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
     except OSError as error:
@@ -315,7 +340,7 @@ def read_parameter_file(path: str | Path) -> dict[str, dict]:
                 body['ros__parameters'], Mapping):
             raise ParameterError(
                 f'{path}: node {node!r} must hold exactly a ros__parameters mapping')
-        out[str(node).lstrip('/')] = dict(body['ros__parameters'])
+        out.setdefault(_node_key(node), {}).update(body['ros__parameters'])
     return out
 
 
@@ -323,11 +348,20 @@ def load_parameters(overrides: list[str | Path] = ()) -> dict[str, dict]:
     """
     Load the effective parameters: the installed file, then each override file merged over it.
 
-    Returns ``{node: {name: value}}`` for every node of :data:`SCHEMA`, validated.
+    In each file the ``/**`` section applies first, then the node sections. Returns
+    ``{node: {name: value}}`` for every node of :data:`SCHEMA`, validated.
     """
     merged: dict[str, dict] = {node: {} for node in SCHEMA}
     for path in [default_config_path(), *overrides]:
-        for node, values in read_parameter_file(path).items():
+        sections = read_parameter_file(path)
+        for name, value in sections.pop(WILDCARD, {}).items():
+            # a wildcard section reaches every node that has the parameter (rcl's rule)
+            holders = [node for node in SCHEMA if any(s.name == name for s in SCHEMA[node])]
+            if not holders:
+                raise ParameterError(f'{path}: /** sets {name!r}, which no node has')
+            for node in holders:
+                merged[node][name] = value
+        for node, values in sections.items():
             if node not in SCHEMA:
                 raise ParameterError(f'{path}: unknown node {node!r}; known: {sorted(SCHEMA)}')
             merged[node].update(values)

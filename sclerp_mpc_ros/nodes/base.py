@@ -60,6 +60,9 @@ class CascadeNode(Node):
         self._specs = {spec.name: spec for spec in SCHEMA[name]}
         raw = {}
         for spec in SCHEMA[name]:
+            if self.has_parameter(spec.name):   # use_sim_time: rclpy declares it itself
+                raw[spec.name] = _plain(self.get_parameter(spec.name).value)
+                continue
             try:
                 parameter = self.declare_parameter(spec.name, spec.default,
                                                    self._descriptor(spec))

@@ -19,7 +19,7 @@ EXES := keypoint_planner mpc kinematic_controller fake_panda sclerp-mpc
 
 setup: $(STAMP)
 
-$(STAMP): requirements/requirements.txt requirements/constraints.txt setup.py setup.cfg package.xml
+$(STAMP): requirements/requirements.txt requirements/constraints.txt setup.py setup.cfg package.xml Makefile
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements/requirements.txt -c requirements/constraints.txt 2>&1 | $(PIP_FILTER)
 	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e . 2>&1 | $(PIP_FILTER)
@@ -30,7 +30,7 @@ $(STAMP): requirements/requirements.txt requirements/constraints.txt setup.py se
 	# An ament-like prefix in the venv: lib/<pkg>/<exe> and share/<pkg> as colcon lays them out.
 	for exe in $(EXES); do ln -sf ../../bin/$$exe $(VENV)/lib/sclerp_mpc_ros/$$exe; done
 	mkdir -p $(VENV)/share/sclerp_mpc_ros $(VENV)/share/ament_index/resource_index/packages
-	ln -sfn $(CURDIR)/config $(VENV)/share/sclerp_mpc_ros/config
+	for folder in config launch rviz; do ln -sfn $(CURDIR)/$$folder $(VENV)/share/sclerp_mpc_ros/$$folder; done
 	ln -sf $(CURDIR)/package.xml $(VENV)/share/sclerp_mpc_ros/package.xml
 	touch $(VENV)/share/ament_index/resource_index/packages/sclerp_mpc_ros
 	touch $(STAMP)

@@ -1,4 +1,9 @@
 """Tests of sclerp_mpc_ros.core.kinematics against Pinocchio and finite differences."""
+import os
+from pathlib import Path
+import sys
+import sysconfig
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -38,6 +43,22 @@ def test_model_has_seven_arm_joints(kinematics):
 
 def test_urdf_path_exists():
     assert panda_urdf_path().is_file()
+
+
+def test_urdf_is_found_in_a_ros_prefix(tmp_path, monkeypatch):
+    """A ROS install: the package example-robot-data in a prefix of AMENT_PREFIX_PATH."""
+    urdf = tmp_path / 'share' / 'example-robot-data' / 'robots' / 'panda_description' / 'urdf'
+    urdf.mkdir(parents=True)
+    (urdf / 'panda.urdf').write_text('<robot name="panda"/>')
+    empty = tmp_path / 'no_cmeel'
+    monkeypatch.setattr(sysconfig, 'get_paths', lambda: {'purelib': empty, 'platlib': empty})
+    monkeypatch.setitem(sys.modules, 'cmeel', None)     # import cmeel fails
+    for variable in ('CMEEL_PREFIX', 'CONDA_PREFIX'):
+        monkeypatch.delenv(variable, raising=False)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', f'/nonexistent{os.pathsep}{tmp_path}')
+    if Path('/opt/openrobots').exists():
+        pytest.skip('/opt/openrobots would be found first')
+    assert panda_urdf_path() == urdf / 'panda.urdf'
 
 
 def test_unknown_frame_lists_valid_frames():

@@ -32,7 +32,11 @@ _URDF_RELATIVE = Path('share', 'example-robot-data', 'robots', 'panda_descriptio
 
 def panda_urdf_path() -> Path:
     """
-    Path of example-robot-data's ``panda.urdf`` in the cmeel prefix of the environment.
+    Path of example-robot-data's ``panda.urdf``.
+
+    Searched: the cmeel prefix of the environment (the pip wheel), ``CMEEL_PREFIX``,
+    ``CONDA_PREFIX``, ``/opt/openrobots``, then every prefix of ``AMENT_PREFIX_PATH`` (the ROS
+    package ``example-robot-data``, as a ROS install has it in ``share/``).
 
     Raises
     ------
@@ -49,7 +53,8 @@ def panda_urdf_path() -> Path:
                           / _URDF_RELATIVE)
     except ImportError:
         pass
-    prefixes = (os.environ.get('CMEEL_PREFIX'), os.environ.get('CONDA_PREFIX'), '/opt/openrobots')
+    prefixes = (os.environ.get('CMEEL_PREFIX'), os.environ.get('CONDA_PREFIX'), '/opt/openrobots',
+                *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep))
     for prefix in prefixes:
         if prefix:
             candidates.append(Path(prefix) / _URDF_RELATIVE)

@@ -141,6 +141,20 @@ def test_timing_keeps_the_joint_and_cartesian_limits(values):
     assert len(plan.warnings) == 2 and all('stretched' in w for w in plan.warnings)
 
 
+@pytest.mark.parametrize('durations', [(1.5,), (0.8, 1.2), (2.5, 0.9)])
+def test_a_feasible_duration_is_met(values, durations):
+    """The ceiling ``length / duration`` is raised so the starts and stops fit in the time."""
+    start = PandaKinematics().fk(READY)
+    goals = [dq.mul(dq.from_position_quaternion_xyzw(offset, [0.0, 0.0, 0.0, 1.0]), start)
+             for offset in ([0.05, -0.04, 0.03], [0.12, 0.02, -0.04])[:len(durations)]]
+    keypoints = [Keypoint(goal, duration) for goal, duration in zip(goals, durations)]
+    plan = plan_for_cascade(with_planner(values, infeasible_durations='refuse',
+                                         blend_position=0.0, blend_angle=0.0), keypoints, READY)
+    assert not plan.warnings
+    period = plan.path.sample_period
+    assert plan.path.duration == pytest.approx(sum(durations), abs=2 * period)
+
+
 def test_infeasible_durations_can_be_refused(values):
     with pytest.raises(KeypointError, match='keypoint 0.*needs at least'):
         plan_for_cascade(with_planner(values, infeasible_durations='refuse'),

@@ -145,6 +145,29 @@ def test_the_cascade_drives_a_forward_velocity_controller_interface():
         running.close()
 
 
+def test_a_timed_request_keeps_its_durations_and_bad_times_are_refused(cascade):
+    from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointList
+    from sclerp_mpc_ros.tools.send_keypoints import timed_message
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    start = cascade.wait_until_up()
+    goal = offset_goal(start, [0.04, -0.03, 0.02])
+    publisher = cascade.probe.create_publisher(MultiDOFJointTrajectory, topics.TIMED_KEYPOINTS,
+                                               topics.EVENT_QOS)
+    assert cascade.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0)
+    bad = timed_message(KeypointList('panda_link0', (Keypoint(goal, 1.0), Keypoint(start, 1.0))))
+    bad.points[1].time_from_start = bad.points[0].time_from_start
+    publisher.publish(bad)
+    assert cascade.wait_for(lambda: 'REFUSED' in cascade.status_messages('keypoint_planner'),
+                            5.0)
+    assert 'does not increase' in cascade.status_details('keypoint_planner')[-1][1]['detail']
+    publisher.publish(timed_message(KeypointList('panda_link0', (Keypoint(goal, 1.5),))))
+    assert cascade.wait_for(lambda: 'PLANNED' in cascade.status_messages('keypoint_planner'),
+                            10.0)
+    planned = cascade.status_details('keypoint_planner')[-1][1]
+    assert float(planned['duration']) == pytest.approx(1.5, abs=0.02), planned  # 2 samples
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), 10.0)
+
+
 def test_replanning_mid_motion_stays_inside_the_limits(cascade):
     start = cascade.wait_until_up()
     first = offset_goal(start, [0.15, 0.15, -0.1], turn=0.8)

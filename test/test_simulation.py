@@ -183,10 +183,10 @@ def test_plan_command_writes_the_path(tmp_path, capsys):
     np.testing.assert_allclose(rows[0, 1:8], [0.3, 0, 0.4, 1, 0, 0, 0], atol=1e-9)
     np.testing.assert_allclose(rows[-1, 1:8], [0.4, 0, 0.4, 1, 0, 0, 0], atol=1e-12)
     np.testing.assert_allclose(np.diff(rows[:, 0]), 0.009, rtol=1e-9)
-    # the requested 1 s can be met: the segment's speed stays below 0.1 m / 1 s ... (after
-    # the jerk-bounded start) and the path takes about that long
-    assert np.all(rows[:, 8] <= 0.1 / 1.0 + 1e-9) and np.all(np.abs(rows[:, 9:14]) < 1e-6)
-    assert 1.0 <= rows[-1, 0] < 1.2
+    # the requested 1 s can be met: the path takes that long (within two samples), starting
+    # and stopping at rest, so its peak speed is above the mean 0.1 m / 1 s
+    assert abs(rows[-1, 0] - 1.0) <= 2 * 0.009 and np.all(np.abs(rows[:, 9:14]) < 1e-6)
+    assert rows[0, 8] == 0.0 and rows[-1, 8] < 1e-3 and 0.1 < rows[:, 8].max() < 0.25
     # a start the arm cannot reach is refused with status 2, naming why
     assert main(['plan', str(keypoint_file), '--start', '0,0,0,0,0,0,0', '--out',
                  str(out)]) == 2

@@ -88,7 +88,9 @@ class ScrewSegment:
     One screw motion ``x(s) = x_a exp(((s - s0) / length) h)``, ``h = log(x_a* x_b)``.
 
     ``keypoint`` is the index (in the request) of the keypoint it ends at; ``ceiling`` the
-    bound on ``ṡ`` (``inf``: none); ``long_way`` tells which screw ``h`` is.
+    bound on ``ṡ`` (``inf``: none); ``long_way`` tells which screw ``h`` is; ``timed``
+    whether the ceiling comes from a requested duration (``length / duration``: the timing
+    may raise it, so that the duration is met with the starts and stops).
     """
 
     start: np.ndarray
@@ -98,6 +100,7 @@ class ScrewSegment:
     ceiling: float
     keypoint: int
     long_way: bool
+    timed: bool = False
 
     def pose(self, s: np.ndarray) -> np.ndarray:
         """Poses (n, 8) at path parameters ``s`` (n,) inside the segment."""
@@ -184,13 +187,33 @@ class GeometricPath:
             out[rows] = self.pieces[k].pose(s[rows])
         return out
 
-    def ceiling(self, s) -> np.ndarray:
-        """Bound on ``ṡ`` at path parameters ``s`` (the segment's; inf: none)."""
+    def ceiling(self, s, boost: float = 1.0) -> np.ndarray:
+        """
+        Bound on ``ṡ`` at path parameters ``s`` (the segment's; inf: none).
+
+        The ceilings of segments timed by a requested duration are multiplied by ``boost``.
+        """
         s = np.atleast_1d(np.asarray(s, dtype=float))
         if not self.segments:
             return np.full(s.shape, np.inf)
-        ceilings = np.array([seg.ceiling for seg in self.segments])
+        ceilings = np.array([seg.ceiling * (boost if seg.timed else 1.0)
+                             for seg in self.segments])
         return ceilings[_interval(np.array([seg.s0 for seg in self.segments]), s)]
+
+    def requested_time(self, s_a: float, s_b: float) -> float | None:
+        """
+        Time [s] the request asks for ``[s_a, s_b]``, or None if no segment there is timed.
+
+        Timed segments count their duration, the others their time at their ceiling (the
+        nominal speeds), both in proportion to their part of the span.
+        """
+        total, timed = 0.0, False
+        for seg in self.segments:
+            overlap = min(s_b, seg.s0 + seg.length) - max(s_a, seg.s0)
+            if overlap > 0.0:
+                total += overlap / seg.ceiling
+                timed = timed or seg.timed
+        return total if timed else None
 
     def segment_of(self, s: float) -> ScrewSegment:
         """Return the screw segment whose span contains ``s``."""
@@ -239,7 +262,7 @@ def _segments(start: np.ndarray, keypoints: Sequence[Keypoint], settings: PathSe
         relative = dq.mul(dq.conj(current), target)
         segments.append(ScrewSegment(start=current, log=dq.screw_log(relative, flip), s0=s,
                                      length=length, ceiling=ceiling, keypoint=index,
-                                     long_way=flip))
+                                     long_way=flip, timed=keypoint.duration is not None))
         s += length
         current = target
     return segments, dwells

@@ -177,6 +177,36 @@ def smooth_profile(s_fine: np.ndarray, width: int) -> np.ndarray:
     return np.convolve(padded, kernel, mode='valid')
 
 
+BOOST_STEPS = 8
+"""Bisection steps on the ceiling factor that meets a requested duration."""
+
+
+def _meet(profile, target: float, fine: float) -> np.ndarray:
+    """
+    Raise the timed ceilings until the stretch takes at most ``target`` [s].
+
+    ``profile(boost)`` is the stretch's ``s(t)``; its duration falls as ``boost`` grows. If
+    even no ceiling (the fastest timing the limits allow) is too slow, that one is returned
+    (and the duration is reported as stretched); otherwise the smallest boost found by
+    bisection on ``log boost`` in ``[1, 2^8]`` whose duration is at most ``target``.
+    """
+    def duration(candidate: np.ndarray) -> float:
+        return (len(candidate) - 1) * fine
+
+    fastest = profile(math.inf)
+    if duration(fastest) > target:
+        return fastest
+    low, high, best = 0.0, 8.0, fastest
+    for _ in range(BOOST_STEPS):
+        middle = 0.5 * (low + high)
+        candidate = profile(2.0 ** middle)
+        if duration(candidate) <= target:
+            high, best = middle, candidate
+        else:
+            low = middle
+    return best
+
+
 def time_path(path: GeometricPath, joints: JointPath, limits: TimingLimits,
               period: float, smoothing: float = 0.0) -> Timing:
     """
@@ -203,17 +233,24 @@ def time_path(path: GeometricPath, joints: JointPath, limits: TimingLimits,
         rows = (joints.s >= s_a - 1e-12) & (joints.s <= s_b + 1e-12)
         s = joints.s[rows]
         coordinates = np.hstack([joints.q[rows], cartesian_coordinates(joints.poses[rows])])
-        middle = path.ceiling(0.5 * (s[:-1] + s[1:]))      # per grid interval
-        ceiling = np.minimum(np.append(middle[:1], middle), np.append(middle, middle[-1:]))
-        sd = _stretch_profile(s, coordinates, ceiling, velocity, acceleration)
-        t_grid = _times(s, sd)
-        duration = float(t_grid[-1])
-        if not math.isfinite(duration):
-            raise TimingError(f'TOPP-RA stalled between s = {s_a:.3f} and {s_b:.3f} s')
         fine = period / FINE_STEPS
-        t_fine = np.arange(0, int(math.ceil(duration / fine)) + 1) * fine
-        s_fine = smooth_profile(_sample(s, sd, t_grid, np.minimum(t_fine, duration)),
-                                int(round(smoothing / fine)) + 1)
+        width = int(round(smoothing / fine)) + 1
+
+        def profile(boost: float) -> np.ndarray:
+            """Return the smoothed ``s(t)`` at the fine step, timed ceilings times boost."""
+            middle = path.ceiling(0.5 * (s[:-1] + s[1:]), boost)      # per grid interval
+            ceiling = np.minimum(np.append(middle[:1], middle), np.append(middle, middle[-1:]))
+            sd = _stretch_profile(s, coordinates, ceiling, velocity, acceleration)
+            t_grid = _times(s, sd)
+            if not math.isfinite(t_grid[-1]):
+                raise TimingError(f'TOPP-RA stalled between s = {s_a:.3f} and {s_b:.3f} s')
+            t_fine = np.arange(0, int(math.ceil(t_grid[-1] / fine)) + 1) * fine
+            return smooth_profile(_sample(s, sd, t_grid, np.minimum(t_fine, t_grid[-1])), width)
+
+        s_fine = profile(1.0)
+        requested = path.requested_time(s_a, s_b)
+        if requested is not None and (len(s_fine) - 1) * fine > requested + period:
+            s_fine = _meet(profile, requested + period, fine)
         duration = (len(s_fine) - 1) * fine
         count = max(1, int(math.ceil(duration / period - 1e-9)))
         t = np.arange(1, count + 1) * period

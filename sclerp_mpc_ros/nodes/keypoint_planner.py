@@ -1,6 +1,11 @@
 """
 keypoint_planner: keypoints on /sclerp/keypoints -> timed ScLERP path on /sclerp/path.
 
+Requests: a ``geometry_msgs/PoseArray`` on /sclerp/keypoints (no durations: timed by the
+nominal speeds), or a timed request, a ``trajectory_msgs/MultiDOFJointTrajectory`` on
+/sclerp/timed_keypoints whose points hold one transform each (the keypoint) and their
+``time_from_start`` (strictly increasing; the durations between them).
+
 The path starts at the current desired pose of the MPC (/sclerp/desired_pose, 111 Hz), so
 that a request during a motion replans from where the reference is; the MPC publishes it from
 the moment it has seeded itself on the measured TCP pose. Each request is planned for the arm
@@ -29,7 +34,7 @@ from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Path
 import rclpy
 from sclerp_mpc_ros.core.controller import KinematicController
-from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
+from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, make_keypoint
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.core.params import planning_configs
 from sclerp_mpc_ros.core.planning import Plan, plan_request
@@ -40,12 +45,39 @@ from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_array
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, stamp_ns, status_array, WARN
 from sclerp_mpc_ros.nodes.visualization import keypoint_markers, path_message
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 READINESS_PERIOD = 0.1
 """Period [s] at which the planner looks for its first joint state and desired pose."""
 INPUT_MAX_AGE = 0.5
 """Oldest joint state or desired pose [s] a request is planned from."""
+
+
+def timed_targets(message: MultiDOFJointTrajectory) -> list[tuple]:
+    """
+    Return ``(position, quaternion xyzw, duration)`` per point of a timed request.
+
+    Each point holds one transform (the TCP's pose in the base frame) and its
+    ``time_from_start``; a keypoint's duration is the time since the one before (the first:
+    since the request). Times must increase strictly.
+    """
+    if not message.points:
+        raise KeypointError('timed request without points')
+    targets, previous = [], 0.0
+    for index, point in enumerate(message.points):
+        if len(point.transforms) != 1:
+            raise KeypointError(f'keypoint {index}: {len(point.transforms)} transforms, '
+                                'one (the TCP pose) expected')
+        time = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
+        if not time > previous:
+            raise KeypointError(f'keypoint {index}: time_from_start {time:.6f} s does not '
+                                f'increase (the one before: {previous:.6f} s)')
+        transform = point.transforms[0]
+        t, r = transform.translation, transform.rotation
+        targets.append(([t.x, t.y, t.z], [r.x, r.y, r.z, r.w], time - previous))
+        previous = time
+    return targets
 
 
 def _unused(_message) -> None:
@@ -75,6 +107,8 @@ class KeypointPlannerNode(CascadeNode):
         self._last_answer: DiagnosticArray | None = None
         self.create_subscription(PoseArray, topics.KEYPOINTS, self._on_keypoints,
                                  topics.EVENT_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, topics.TIMED_KEYPOINTS,
+                                 self._on_keypoints, topics.EVENT_QOS)
         # The 1 kHz joint states and the 111 Hz desired pose are only needed for a request:
         # their subscriptions belong to a node that no executor spins, so that no message
         # wakes this process; the newest sample is taken from DDS when needed.
@@ -111,17 +145,20 @@ class KeypointPlannerNode(CascadeNode):
             self._readiness.cancel()
             self._publish_status(OK, 'READY', 'desired pose and joint state received')
 
-    def plan(self, message: PoseArray) -> Plan:
+    def plan(self, message: PoseArray | MultiDOFJointTrajectory
+             ) -> tuple[Plan, list[Keypoint]]:
         """
-        Validate a request and plan it for the arm; returns the plan or raises KeypointError.
+        Validate a request and plan it for the arm; the plan and the keypoints, or KeypointError.
 
-        Durations cannot travel in a PoseArray: topic requests are timed by the nominal
-        speeds.
+        A PoseArray carries no durations: it is timed by the nominal speeds. A timed request
+        (MultiDOFJointTrajectory) gives each keypoint its ``time_from_start``.
         """
         base_frame = self.values['base_frame']
         if message.header.frame_id != base_frame:
             raise KeypointError(
                 f'frame_id {message.header.frame_id!r} is not the base frame {base_frame!r}')
+        targets = (timed_targets(message) if isinstance(message, MultiDOFJointTrajectory)
+                   else [(*pose_arrays(pose), None) for pose in message.poses])
         self._take_inputs()
         now = self.get_clock().now().nanoseconds
         for sample, topic, what in ((self._desired_pose, topics.DESIRED_POSE, 'the mpc'),
@@ -139,9 +176,9 @@ class KeypointPlannerNode(CascadeNode):
             raise KeypointError(f'joint state unusable: {error}') from None
         start = pose_to_dq(self._desired_pose.pose)
         keypoints = []
-        for index, pose in enumerate(message.poses):
-            position, quaternion = pose_arrays(pose)
-            keypoint, warning = make_keypoint(position, quaternion, name=f'keypoint {index}')
+        for index, (position, quaternion, duration) in enumerate(targets):
+            keypoint, warning = make_keypoint(position, quaternion, duration,
+                                              name=f'keypoint {index}')
             if warning:
                 self.get_logger().warning(warning)
             keypoints.append(keypoint)
@@ -151,9 +188,10 @@ class KeypointPlannerNode(CascadeNode):
             check_reachable(plan.path.poses)
         except UnreachableError as error:
             raise KeypointError(str(error)) from None
-        return plan
+        return plan, keypoints
 
-    def _on_keypoints(self, message: PoseArray) -> None:
+    def _on_keypoints(self, message: PoseArray | MultiDOFJointTrajectory) -> None:
+        """Plan a request (PoseArray or timed) once per stamp and answer it."""
         request = stamp_ns(message.header.stamp)
         if request != 0 and request == self._last_request_ns:
             if self._last_answer is not None:   # a resent request: answer it again
@@ -161,9 +199,11 @@ class KeypointPlannerNode(CascadeNode):
             return
         self._last_request_ns = request
         self.requests += 1
-        self.get_logger().info(f'request of {len(message.poses)} keypoints received')
+        count = len(message.points if isinstance(message, MultiDOFJointTrajectory)
+                    else message.poses)
+        self.get_logger().info(f'request of {count} keypoints received')
         try:
-            plan = self.plan(message)
+            plan, keypoints = self.plan(message)
         except KeypointError as error:
             self.rejections += 1
             self.get_logger().error(f'keypoints refused, current motion unchanged: {error}')
@@ -180,10 +220,10 @@ class KeypointPlannerNode(CascadeNode):
         out.poses = [fill_pose(Pose(), x) for x in path.poses]
         self._publisher.publish(out)
         self._path_view.publish(path_message(path.poses, path.times, frame, now.nanoseconds))
-        self._markers.publish(keypoint_markers(list(message.poses), frame, now.nanoseconds))
+        self._markers.publish(keypoint_markers([fill_pose(Pose(), k.pose) for k in keypoints],
+                                               frame, now.nanoseconds))
         self.get_logger().info(
-            f'path of {len(message.poses)} keypoints: {len(path.times)} samples, '
-            f'{path.duration:.3f} s')
+            f'path of {count} keypoints: {len(path.times)} samples, {path.duration:.3f} s')
         self._last_answer = self._publish_status(
             WARN if plan.warnings else OK, 'PLANNED', '; '.join(plan.warnings), request,
             duration=f'{path.duration:.3f}')

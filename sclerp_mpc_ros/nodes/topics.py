@@ -10,6 +10,7 @@ late still receives the last path, and a client learns whether the planner is re
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 KEYPOINTS = '/sclerp/keypoints'
+TIMED_KEYPOINTS = '/sclerp/timed_keypoints'
 PATH = '/sclerp/path'
 TWIST = '/sclerp/twist'
 REFERENCE_TWIST = '/sclerp/reference_twist'
@@ -71,6 +72,7 @@ joint state to plan from) and ``request`` (the header stamp [ns] of the request 
 # the publisher's).
 TOPIC_TYPES = {
     KEYPOINTS: ('geometry_msgs/msg/PoseArray', EVENT_QOS),
+    TIMED_KEYPOINTS: ('trajectory_msgs/msg/MultiDOFJointTrajectory', EVENT_QOS),
     PATH: ('geometry_msgs/msg/PoseArray', LATCHED_QOS),
     TWIST: ('geometry_msgs/msg/TwistStamped', CONTROL_QOS),
     REFERENCE_TWIST: ('geometry_msgs/msg/TwistStamped', CONTROL_QOS),

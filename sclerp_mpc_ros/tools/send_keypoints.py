@@ -7,7 +7,9 @@ planner's subscription is matched and its status (/sclerp/planner_status, latche
 is ready. The planner answers the request by its stamp (PLANNED or REFUSED, with the reason);
 unanswered, the same request is sent again every 2 s (the planner plans a stamp once).
 PoseArray has no durations: the planner times every segment of a topic request with its
-nominal speeds, so ``duration`` entries are ignored (with a warning). ``--wait`` then waits
+nominal speeds, so ``duration`` entries are ignored (with a warning); ``--timed`` sends them
+instead, as a ``MultiDOFJointTrajectory`` on /sclerp/timed_keypoints (every keypoint needs
+one). ``--wait`` then waits
 for the planner's new ``/sclerp/path`` (stamped at or after the request), lets its duration
 elapse and follows ``/sclerp/ee_pose`` until the TCP holds within 1 mm / 0.005 rad of the
 last keypoint for 0.2 s.
@@ -31,6 +33,33 @@ MATCH_SETTLE_S = 0.5
 """Wait after the first matched subscriber, for the others (e.g. a recorder) to match."""
 RESEND_S = 2.0
 """Unanswered this long, the request goes again (same stamp: the planner plans it once)."""
+
+
+def timed_message(keypoints, stamp=None):
+    """
+    Build the timed request (``MultiDOFJointTrajectory``) of keypoints that all have durations.
+
+    One point per keypoint, its TCP pose as the one transform, ``time_from_start`` the sum of
+    the durations so far.
+    """
+    from geometry_msgs.msg import Transform
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+    from sclerp_mpc_ros.nodes.conversions import fill_transform
+    message = MultiDOFJointTrajectory()
+    message.header.frame_id = keypoints.frame_id
+    if stamp is not None:
+        message.header.stamp = stamp
+    message.joint_names = ['tcp']
+    elapsed = 0.0
+    for keypoint in keypoints.keypoints:
+        elapsed += keypoint.duration
+        point = MultiDOFJointTrajectoryPoint()
+        point.transforms = [fill_transform(Transform(), keypoint.pose)]
+        point.time_from_start.sec, nanosec = divmod(round(elapsed * 1e9), 10**9)
+        point.time_from_start.nanosec = nanosec
+        message.points.append(point)
+    return message
 
 
 def keypoint_message(keypoints, stamp=None):
@@ -114,20 +143,26 @@ def command_send_keypoints(args) -> int:
     for warning in keypoints.warnings:
         print(f'warning: {warning}', file=sys.stderr)
     timed = [i for i, k in enumerate(keypoints.keypoints) if k.duration is not None]
-    if timed:
-        print(f'warning: durations of keypoints {timed} are not sent (PoseArray has none); '
-              'the planner times topic requests with its nominal speeds', file=sys.stderr)
+    untimed = [i for i, k in enumerate(keypoints.keypoints) if k.duration is None]
+    if args.timed and untimed:
+        print(f'error: --timed needs a duration for every keypoint; keypoints {untimed} have '
+              'none', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if timed and not args.timed:
+        print(f'warning: durations of keypoints {timed} are not sent (PoseArray has none; '
+              '--timed sends them); the planner times topic requests with its nominal speeds',
+              file=sys.stderr)
 
     from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
         with tool_node('sclerp_send_keypoints') as node:
             client = _PlannerClient(node, keypoints.keypoints[-1].pose,
                                     values['keypoint_planner']['sample_period'],
-                                    time.monotonic() + args.timeout)
+                                    time.monotonic() + args.timeout, args.timed)
             status = client.wait_ready(args.min_subscribers)
             if status == EXIT_OK:
-                status = client.request(keypoint_message(keypoints,
-                                                         node.get_clock().now().to_msg()))
+                build = timed_message if args.timed else keypoint_message
+                status = client.request(build(keypoints, node.get_clock().now().to_msg()))
             if status == EXIT_OK and args.wait:
                 status = client.wait_reached()
             return status
@@ -138,17 +173,21 @@ def command_send_keypoints(args) -> int:
 class _PlannerClient:
     """The ROS side of ``send-keypoints``: readiness, request and answer, goal monitor."""
 
-    def __init__(self, node, goal: np.ndarray, sample_period: float, deadline: float) -> None:
+    def __init__(self, node, goal: np.ndarray, sample_period: float, deadline: float,
+                 timed: bool = False) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseArray, PoseStamped
         from rclpy.executors import SingleThreadedExecutor
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
 
         from sclerp_mpc_ros.nodes import topics
         self.node, self.topics, self.deadline = node, topics, deadline
         self.sample_period = sample_period
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
-        self.publisher = node.create_publisher(PoseArray, topics.KEYPOINTS, topics.EVENT_QOS)
+        self.topic = topics.TIMED_KEYPOINTS if timed else topics.KEYPOINTS
+        self.publisher = node.create_publisher(
+            MultiDOFJointTrajectory if timed else PoseArray, self.topic, topics.EVENT_QOS)
         self.monitor = GoalMonitor(goal)
         self.reached = False
         self.sent_ns: int | None = None
@@ -200,7 +239,7 @@ class _PlannerClient:
 
     def wait_ready(self, min_subscribers: int) -> int:
         """Wait for ``min_subscribers`` on the keypoint topic and a ready planner."""
-        topic = self.topics.KEYPOINTS
+        topic = self.topic
         if not self._spin_until(
                 lambda: self.publisher.get_subscription_count() >= min_subscribers,
                 f'no subscriber on {topic} (is the keypoint_planner running, same '
@@ -221,8 +260,9 @@ class _PlannerClient:
         from sclerp_mpc_ros.nodes.diagnostics import stamp_ns
         self.sent_ns = stamp_ns(message.header.stamp)
         self.publisher.publish(message)
-        print(f'sent {len(message.poses)} keypoints in {message.header.frame_id} on '
-              f'{self.topics.KEYPOINTS}', flush=True)
+        count = len(getattr(message, 'poses', None) or getattr(message, 'points', None))
+        print(f'sent {count} keypoints in {message.header.frame_id} on {self.topic}',
+              flush=True)
         resend_at = [time.monotonic() + RESEND_S]
 
         def resend():
@@ -271,6 +311,9 @@ def register(subparsers) -> None:
                                    help='send a keypoint file to the running planner',
                                    description=__doc__.split('\n\n')[1])
     parser.add_argument('keypoints', help='keypoint YAML file')
+    parser.add_argument('--timed', action='store_true',
+                        help='send the durations: a MultiDOFJointTrajectory on '
+                             '/sclerp/timed_keypoints (every keypoint needs a duration)')
     parser.add_argument('--wait', action='store_true',
                         help='wait until the TCP holds the last keypoint for 0.2 s')
     parser.add_argument('--min-subscribers', type=int, default=1, metavar='N',

@@ -17,6 +17,8 @@ keypoint_planner:
     velocity_margin: 0.95  # fraction of the shaped joint and Cartesian velocity limits the timing uses
     acceleration_margin: 0.85  # fraction of the shaped joint and Cartesian acceleration limits the timing uses
     joint_margin: 0.03  # distance the planned joint path keeps from every joint limit [rad]
+    max_keypoints: 1000  # largest number of keypoints in one request (more are refused)
+    workspace_box: [-0.95, -0.95, 0.05, 0.95, 0.95, 1.3]  # box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] that every path sample of the TCP must stay inside (z_min: above the table)
     # copies of the mpc's bounds and of the controller's redundancy parameters: must be equal
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]

@@ -98,6 +98,8 @@ def at_rest(fake):
     ('3 norm off by 5e-2', [raw_pose([0.4, 0.0, 0.4], [1.05, 0, 0, 0])], 'panda_link0'),
     ('5 other frame', [raw_pose([0.4, 0.0, 0.4], [1, 0, 0, 0])], 'world'),
     ('6 out of reach', [raw_pose([2.0, 0.0, 0.4], [1, 0, 0, 0])], 'panda_link0'),
+    ('6 origin (a default Pose)', [raw_pose([0.0, 0.0, 0.0], [0, 0, 0, 1])], 'panda_link0'),
+    ('6 under the table', [raw_pose([0.5, 0.0, 0.02], [1, 0, 0, 0])], 'panda_link0'),
 ])
 def test_1_to_6_bad_requests_are_refused_and_the_motion_goes_on(cascade, name, poses,
                                                                 frame):

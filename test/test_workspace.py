@@ -79,8 +79,10 @@ def test_unreachable_keypoint_inside_the_sphere_is_refused_before_motion(positio
         {'position': position, 'orientation': [1.0, 0.0, 0.0, 0.0], 'duration': 1.0}]}
     keypoints = parse_keypoints(document)
     check_reachable(keypoints.keypoints[0].pose)        # inside the sphere: not rejected
+    values = params.load_parameters()
+    values['keypoint_planner']['workspace_box'] = [-2.0, -2.0, -2.0, 2.0, 2.0, 2.0]  # no box
     with pytest.raises(InfeasiblePathError, match='keypoint 0') as caught:
-        simulate(keypoints, params.load_parameters(), time_limit=3.0)
+        simulate(keypoints, values, time_limit=3.0)
     message = str(caught.value)
     assert 'panda_joint' in message or 'singularity' in message or 'jump' in message
 
@@ -93,3 +95,41 @@ def test_simulation_counts_the_controller_statuses():
     assert set(counts) == {'OK', 'SINGULARITY_SLOWDOWN', 'SINGULARITY_HALT', 'JOINT_BOUND'}
     assert sum(counts.values()) == len(result.control_rows)
     assert counts['OK'] == len(result.control_rows)     # a planned motion needs no safety stop
+
+
+def test_the_workspace_box_refuses_the_origin_and_a_goal_under_the_table():
+    from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
+    from sclerp_mpc_ros.core.planning import plan_for_cascade
+    values = params.load_parameters()
+    start = PandaKinematics().fk(READY_POSE)
+    for position, bound in (([0.0, 0.0, 0.0], 'z_min = 0.050'),
+                            ([0.5, 0.0, 0.02], 'z_min = 0.050')):
+        goal = dq.from_position_quaternion_xyzw(position, dq.to_position_quaternion_xyzw(
+            start)[1])
+        with pytest.raises(KeypointError, match=f'leaves the workspace box \\({bound}'):
+            plan_for_cascade(values, [Keypoint(goal)], READY_POSE)
+    # a box of the user's: the same goal inside it is planned
+    values['keypoint_planner']['workspace_box'] = [-1.0, -1.0, 0.0, 1.0, 1.0, 1.5]
+    goal = dq.from_position_quaternion_xyzw([0.5, 0.0, 0.2], dq.to_position_quaternion_xyzw(
+        start)[1])
+    assert plan_for_cascade(values, [Keypoint(goal)], READY_POSE).path.duration > 0.0
+
+
+def test_more_keypoints_than_max_keypoints_are_refused_before_planning():
+    from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
+    from sclerp_mpc_ros.core.planning import plan_for_cascade
+    values = params.load_parameters()
+    values['keypoint_planner']['max_keypoints'] = 3
+    start = PandaKinematics().fk(READY_POSE)
+    with pytest.raises(KeypointError, match='4 keypoints in one request, more than '
+                                            'max_keypoints = 3'):
+        plan_for_cascade(values, [Keypoint(start)] * 4, READY_POSE)
+
+
+def test_check_inside_box_names_the_sample_and_the_bound():
+    from sclerp_mpc_ros.core.workspace import check_inside_box, UnreachableError
+    poses = dq.from_position_quaternion_xyzw(np.array([[0.3, 0.0, 0.4], [0.3, 0.0, 1.4]]),
+                                             np.array([[0, 0, 0, 1.0]] * 2))
+    with pytest.raises(UnreachableError, match=r'sample 1 .* \(z_max = 1.300 m; 1 of 2'):
+        check_inside_box(poses, (-0.95, -0.95, 0.05, 0.95, 0.95, 1.3))
+    check_inside_box(poses[:1], (-0.95, -0.95, 0.05, 0.95, 0.95, 1.3))

@@ -188,6 +188,13 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('joint_margin', 0.03,
                       'distance the planned joint path keeps from every joint limit [rad]',
                       0.0, 0.5, exclusive_minimum=True),
+        ParameterSpec('max_keypoints', 1000,
+                      'largest number of keypoints in one request (more are refused)', 1,
+                      100000),
+        ParameterSpec('workspace_box', [-0.95, -0.95, 0.05, 0.95, 0.95, 1.3],
+                      'box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] '
+                      'that every path sample of the TCP must stay inside (z_min: above the '
+                      'table)', -5.0, 5.0, 6),
         *_CARTESIAN_LIMITS,
         _TCP_FRAME,
         *_REDUNDANCY,
@@ -381,7 +388,7 @@ def planner_config(values: Mapping):
     from sclerp_mpc_ros.core.sclerp import PlannerConfig
     names = ('sample_period', 'nominal_linear_speed', 'nominal_angular_speed', 'blend_position',
              'blend_angle', 'timing', 'infeasible_durations', 'screw_choice', 'velocity_margin',
-             'acceleration_margin', 'joint_margin')
+             'acceleration_margin', 'joint_margin', 'max_keypoints', 'workspace_box')
     return PlannerConfig(**{name: values[name] for name in names})
 
 

@@ -30,6 +30,7 @@ from sclerp_mpc_ros.core.mpc import MpcConfig
 from sclerp_mpc_ros.core.sclerp import path_from_poses, PlannerConfig, SampledPath
 from sclerp_mpc_ros.core.screw_path import build_path, GeometricPath, PathSettings
 from sclerp_mpc_ros.core.timing import time_path, Timing, TimingLimits
+from sclerp_mpc_ros.core.workspace import check_inside_box, check_reachable, UnreachableError
 
 SMOOTHING_PERIODS = 4
 """Width of the moving average of the timed profile, in MPC periods (jerk-bounded start)."""
@@ -151,6 +152,13 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
         refuse``, a duration the limits cannot meet.
 
     """
+    if len(keypoints) > config.max_keypoints:
+        raise KeypointError(f'{len(keypoints)} keypoints in one request, more than '
+                            f'max_keypoints = {config.max_keypoints}')
+    try:   # the keypoints first: cheap, before the joint path
+        check_inside_box([k.pose for k in keypoints], config.workspace_box, 'keypoint')
+    except UnreachableError as error:
+        raise KeypointError(str(error)) from None
     q0 = np.asarray(q0, dtype=float)
     if start is None:
         start = controller.kinematics.fk(q0)
@@ -170,6 +178,11 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
     indices = tuple(int(min(np.searchsorted(timing.s, s_k - 1e-9), len(timing.s) - 1))
                     for _, s_k in sorted(geometry.keypoint_s.items()))
     path = path_from_poses(poses, config.sample_period, indices)
+    try:
+        check_reachable(path.poses)
+        check_inside_box(path.poses, config.workspace_box)
+    except UnreachableError as error:
+        raise KeypointError(str(error)) from None
     return Plan(path=path, geometry=geometry, joints=joints, timing=timing,
                 warnings=tuple(warnings),
                 long_way=frozenset(seg.keypoint for seg in geometry.segments if seg.long_way))

@@ -52,6 +52,11 @@ class PlannerConfig:
         bounds the timing uses (the rest is left to the MPC's and the controller's corrections).
     joint_margin
         Distance [rad] the planned joint path keeps from every position limit.
+    max_keypoints
+        Largest number of keypoints in one request (more are refused, before any planning).
+    workspace_box
+        ``(x_min, y_min, z_min, x_max, y_max, z_max)`` [m] in the base frame: every path
+        sample's TCP point must lie inside (``z_min`` keeps it above the table).
 
     """
 
@@ -66,6 +71,8 @@ class PlannerConfig:
     velocity_margin: float = 0.95
     acceleration_margin: float = 0.85
     joint_margin: float = 0.03
+    max_keypoints: int = 1000
+    workspace_box: tuple = (-0.95, -0.95, 0.05, 0.95, 0.95, 1.3)
 
     def __post_init__(self) -> None:
         for name in ('sample_period', 'nominal_linear_speed', 'nominal_angular_speed',
@@ -80,6 +87,14 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
+        if isinstance(self.max_keypoints, bool) or not (isinstance(self.max_keypoints, int)
+                                                        and self.max_keypoints >= 1):
+            raise ValueError(f'max_keypoints must be an integer >= 1, got {self.max_keypoints!r}')
+        box = np.asarray(self.workspace_box, dtype=float)
+        if box.shape != (6,) or not np.all(np.isfinite(box)) or np.any(box[:3] >= box[3:]):
+            raise ValueError(f'workspace_box must be 6 finite numbers, minima below maxima, '
+                             f'got {self.workspace_box!r}')
+        object.__setattr__(self, 'workspace_box', tuple(float(v) for v in box))
         for name, choices in (('timing', TIMINGS), ('infeasible_durations', DURATION_CHOICES),
                               ('screw_choice', SCREW_CHOICES)):
             if getattr(self, name) not in choices:

@@ -30,7 +30,6 @@ from sclerp_mpc_ros.core.planning import plan_request
 from sclerp_mpc_ros.core.sclerp import SampledPath
 from sclerp_mpc_ros.core.supervisor import Mode, Supervisor
 from sclerp_mpc_ros.core.tracker import MpcTracker
-from sclerp_mpc_ros.core.workspace import check_reachable
 
 SETTLE_HOLD = 0.2
 """The run ends once the TCP has stayed on the goal this long [s] after the path ended."""
@@ -100,7 +99,6 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     plan = plan_request(arm.q, keypoints.keypoints, planner_config, controller, mpc_config,
                         start=start)
     path = plan.path
-    check_reachable(path.poses)
 
     tracker.seed(start)
     tracker.set_path(path)

@@ -108,3 +108,31 @@ def check_reachable(poses, kinematics: PandaKinematics | None = None,
             f'{position[2]:.3f}] m is {distance[index]:.3f} m from the shoulder '
             f'(panda_joint2 at z = 0.333 m), beyond the reach of {radius:.3f} m '
             f'({outside.size} of {len(poses)} samples out of reach)')
+
+
+def check_inside_box(poses, box, label: str = 'sample') -> None:
+    """
+    Reject poses whose TCP point leaves ``box`` = ``(x_min, y_min, z_min, x_max, y_max, z_max)``.
+
+    The workspace of the cell (base frame, metres): ``z_min`` is the table or floor the
+    arm stands on, the rest its reachable room. Raises :class:`UnreachableError` naming the
+    first pose outside (``label`` and index: a path sample, a keypoint), its position and the
+    bound it crosses.
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    if len(poses) == 0:
+        return
+    points = dq.translation(poses)
+    low, high = np.asarray(box[:3], dtype=float), np.asarray(box[3:], dtype=float)
+    outside = np.flatnonzero(np.any((points < low) | (points > high), axis=1))
+    if outside.size:
+        index = int(outside[0])
+        point = points[index]
+        axis = int(np.argmax(np.maximum(low - point, point - high)))
+        name = 'xyz'[axis]
+        bound = (f'{name}_min = {low[axis]:.3f}' if point[axis] < low[axis]
+                 else f'{name}_max = {high[axis]:.3f}')
+        raise UnreachableError(
+            f'{label} {index} at position [{point[0]:.3f}, {point[1]:.3f}, {point[2]:.3f}] m '
+            f'leaves the workspace box ({bound} m; {outside.size} of {len(points)} {label}s '
+            'outside)')

@@ -38,7 +38,6 @@ from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, make_keypoint
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.core.params import planning_configs
 from sclerp_mpc_ros.core.planning import Plan, plan_request
-from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
@@ -184,10 +183,6 @@ class KeypointPlannerNode(CascadeNode):
             keypoints.append(keypoint)
         plan = plan_request(q0, keypoints, self._config, self._controller, self._mpc_config,
                             start=start)
-        try:
-            check_reachable(plan.path.poses)
-        except UnreachableError as error:
-            raise KeypointError(str(error)) from None
         return plan, keypoints
 
     def _on_keypoints(self, message: PoseArray | MultiDOFJointTrajectory) -> None:

@@ -49,10 +49,9 @@ def command_simulate(args) -> int:
     from sclerp_mpc_ros.core.simulation import CONTROL_COLUMNS, MPC_COLUMNS, simulate
     values, keypoints = _load(args)
     out = Path(args.out)
-    from sclerp_mpc_ros.core.workspace import UnreachableError
     try:
         result = simulate(keypoints, values, args.time_limit)
-    except (KeypointError, UnreachableError) as error:
+    except KeypointError as error:   # the plan's checks: values, joints, reach, workspace
         raise BadInput(str(error)) from None
     for warning in result.plan_warnings:
         print(f'warning: {warning}', file=sys.stderr)
@@ -135,12 +134,10 @@ def command_plan(args) -> int:
     from sclerp_mpc_ros.core.planning import plan_for_cascade
     values, keypoints = _load(args)
     start = _start_pose(args.start) if args.start is not None else None
-    from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
     try:
         plan = plan_for_cascade(values, keypoints.keypoints,
                                 values['fake_panda']['initial_positions'], start)
-        check_reachable(plan.path.poses)
-    except (KeypointError, UnreachableError) as error:
+    except KeypointError as error:
         raise BadInput(str(error)) from None
     for warning in plan.warnings:
         print(f'warning: {warning}', file=sys.stderr)

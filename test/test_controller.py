@@ -371,3 +371,29 @@ def test_joint_driven_into_its_limit_reports_joint_bound(kinematics):
     assert statuses[-1] == ControllerStatus.JOINT_BOUND
     assert abs(commands[-1][0]) < 1e-6
     assert_shaped(np.array(commands))
+
+
+def test_a_tcp_that_cannot_keep_up_reports_tracking_error():
+    """A gain far too small: the TCP lags its moving target; the status says so."""
+    from sclerp_mpc_ros.core.controller import TRACKING_ERROR_PERIODS
+    kinematics = PandaKinematics()
+    q0 = READY_POSE.copy()
+    x0 = kinematics.fk(q0)
+    twist = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    xi = dq.twist_to_dq(twist, dq.translation(x0))
+    for gain, expected in ((1e-6, ControllerStatus.TRACKING_ERROR), (50.0, None)):
+        controller = KinematicController(kinematics, ControllerConfig(gain=gain,
+                                                                      feedforward=False))
+        q, statuses = q0.copy(), []
+        for i in range(400):     # the target moves 0.1 m/s; without feed-forward only K e
+            x_d = dq.mul(dq.exp(0.5 * i * 0.001 * xi), x0)
+            out = controller.step(q, x_d, twist)
+            q = q + out.velocity_command * 0.001
+            statuses.append(out.status)
+        if expected is None:
+            assert ControllerStatus.TRACKING_ERROR not in statuses
+        else:
+            first = statuses.index(expected)
+            # 5 mm at 0.1 m/s after 50 ms, then 20 periods
+            assert 60 <= first <= 50 + TRACKING_ERROR_PERIODS + 10
+            assert statuses[-1] == expected

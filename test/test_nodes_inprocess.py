@@ -168,6 +168,19 @@ def test_a_timed_request_keeps_its_durations_and_bad_times_are_refused(cascade):
     assert cascade.wait_for(lambda: cascade.on_goal(goal), 10.0)
 
 
+def test_a_gain_far_too_small_shows_the_tracking_error_status(cascade):
+    start = cascade.wait_until_up()
+    controller = cascade.nodes[KinematicControllerNode]
+    for name, value in (('feedforward', False), ('gain', 1e-6)):
+        assert controller.set_parameters([Parameter(name, value=value)])[0].successful
+    cascade.send([offset_goal(start, [0.1, 0.05, 0.0])])
+    assert cascade.wait_for(lambda: 'TRACKING_ERROR' in cascade.status_messages(
+        'kinematic_controller'), 10.0)
+    details = [v for code, v in cascade.status_details('kinematic_controller')
+               if code == 'TRACKING_ERROR']
+    assert details and details[-1]['status'] == 'TRACKING_ERROR'
+
+
 def test_replanning_mid_motion_stays_inside_the_limits(cascade):
     start = cascade.wait_until_up()
     first = offset_goal(start, [0.15, 0.15, -0.1], turn=0.8)

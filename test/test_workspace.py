@@ -92,7 +92,8 @@ def test_simulation_counts_the_controller_statuses():
         {'position': [0.4, 0.1, 0.4], 'orientation': [1.0, 0.0, 0.0, 0.0]}]}
     result = simulate(parse_keypoints(document), params.load_parameters(), time_limit=3.0)
     counts = result.controller_status_counts
-    assert set(counts) == {'OK', 'SINGULARITY_SLOWDOWN', 'SINGULARITY_HALT', 'JOINT_BOUND'}
+    assert set(counts) == {'OK', 'SINGULARITY_SLOWDOWN', 'SINGULARITY_HALT', 'JOINT_BOUND',
+                           'TRACKING_ERROR'}
     assert sum(counts.values()) == len(result.control_rows)
     assert counts['OK'] == len(result.control_rows)     # a planned motion needs no safety stop
 

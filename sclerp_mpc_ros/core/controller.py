@@ -41,6 +41,9 @@ UNIT_TOLERANCE = 1e-6
 
 _NO_TWIST = np.zeros(6)
 
+TRACKING_ERROR_PERIODS = 20
+"""Periods the pose error must stay above ``tracking_tolerance`` before TRACKING_ERROR."""
+
 SINGULARITY_PROBE_STEP = 1e-4
 """Joint-space step [rad] along the law's velocity direction that probes ``d sigma_6``."""
 
@@ -49,8 +52,9 @@ class ControllerStatus(enum.IntEnum):
     """
     Safety status of one controller step.
 
-    When several apply, the first of SINGULARITY_HALT, JOINT_BOUND, SINGULARITY_SLOWDOWN, OK
-    is reported (a halt stops the whole arm; a joint bound holds some joints).
+    When several apply, the first of SINGULARITY_HALT, JOINT_BOUND, SINGULARITY_SLOWDOWN,
+    TRACKING_ERROR, OK is reported (a halt stops the whole arm; a joint bound holds some
+    joints).
     """
 
     OK = 0
@@ -60,6 +64,11 @@ class ControllerStatus(enum.IntEnum):
     """Approaching a singularity at ``sigma_6 <= singularity_halt``: the target is zero."""
     JOINT_BOUND = 3
     """The shaper's position cap reduced some joint's target (decelerating before a limit)."""
+    TRACKING_ERROR = 4
+    """
+    The TCP has been out of ``tracking_tolerance`` of the desired pose for
+    :data:`TRACKING_ERROR_PERIODS` periods, whatever the cause (a gain too small, limits).
+    """
 
 
 @dataclass(frozen=True)
@@ -98,6 +107,10 @@ class ControllerConfig:
         ``sigma_6`` is stopped (shaped ramp to zero) at or below it.
     redundancy : RedundancyConfig
         Null-space joint-limit avoidance and posture pull (:mod:`redundancy`).
+    tracking_tolerance : float
+        ``|vec8(e)|`` above which, for :data:`TRACKING_ERROR_PERIODS` periods, the status is
+        TRACKING_ERROR (until it falls below half of it). ``|vec8(e)|`` is about half the
+        position error [m] plus half the angle [rad]: 0.0025 is 5 mm, or 0.005 rad.
 
     """
 
@@ -113,10 +126,11 @@ class ControllerConfig:
     singularity_slowdown: float = 0.05
     singularity_halt: float = 0.03
     redundancy: RedundancyConfig = field(default_factory=RedundancyConfig)
+    tracking_tolerance: float = 0.0025
 
     def __post_init__(self) -> None:
         for name in ('period', 'gain', 'damping', 'singular_value_threshold',
-                     'feedback_deceleration_fraction'):
+                     'feedback_deceleration_fraction', 'tracking_tolerance'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
@@ -276,6 +290,8 @@ class KinematicController:
         self._sigma_halt = float(config.singularity_halt)
         self._h_plus = np.zeros((8, 8))
         self._null_space = NullSpaceTerm(config.redundancy)
+        self._tolerance = float(config.tracking_tolerance)
+        self._out_of_tolerance = 0      # consecutive periods above the tolerance
 
     @property
     def config(self) -> ControllerConfig:
@@ -315,6 +331,7 @@ class KinematicController:
             bound = self._config.joint_limits.velocity
             velocity = np.clip(_finite_vector('velocity', velocity, 7), -bound, bound)
         self._shaper.reset(velocity=velocity)
+        self._out_of_tolerance = 0
 
     def velocity_reference(self, q, x_desired, twist_desired):
         """
@@ -368,10 +385,20 @@ class KinematicController:
         command = self._shaper._step(target, q)
         if status != ControllerStatus.SINGULARITY_HALT and self._shaper.at_position_bound:
             status = ControllerStatus.JOINT_BOUND
+        if self._tracking_error(math.sqrt(error @ error)) and status == ControllerStatus.OK:
+            status = ControllerStatus.TRACKING_ERROR
         return ControllerOutput(velocity_command=command, pose=x, error=error,
                                 min_singular_value=sigma_min, limited=self._shaper.limited,
                                 velocity_reference=reference, status=status,
                                 singularity_scale=scale)
+
+    def _tracking_error(self, size: float) -> bool:
+        """Count the periods out of tolerance (hysteresis: back in below half of it)."""
+        if size > self._tolerance:
+            self._out_of_tolerance += 1
+        elif size < 0.5 * self._tolerance or self._out_of_tolerance < TRACKING_ERROR_PERIODS:
+            self._out_of_tolerance = 0
+        return self._out_of_tolerance >= TRACKING_ERROR_PERIODS
 
     def _singularity_scale(self, q: np.ndarray, reference: np.ndarray, sigma: float) -> float:
         """

@@ -17,8 +17,8 @@ for ``JOINT_STATE_TIMEOUT_PERIODS``, the node itself ramps its command to zero i
 its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. These
 modes and transitions are :class:`~sclerp_mpc_ros.core.supervisor.Supervisor`; the node keeps
 the timers and the messages. The status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT,
-JOINT_BOUND, MPC_SILENT, JOINT_STATES_STALE, STOPPING, WAITING) goes to /sclerp/mpc_status at
-10 Hz and on every change.
+JOINT_BOUND, TRACKING_ERROR, MPC_SILENT, JOINT_STATES_STALE, STOPPING, WAITING) goes to
+/sclerp/mpc_status at 10 Hz and on every change.
 """
 from __future__ import annotations
 

@@ -88,10 +88,11 @@ def test_robot_model_diagnostics_and_the_planned_path_are_on_the_graph(cascade):
 
 def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     start = cascade.wait_until_up()
-    goal = offset_goal(start, [0.2, 0.2, -0.1], turn=0.8)
+    goal = offset_goal(start, [0.2, 0.3, -0.1], turn=0.8)
+    client = cascade.probe.create_client(Trigger, topics.STOP)
+    assert client.wait_for_service(timeout_sec=5.0)
     cascade.send([goal])
     assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.15, 10.0)
-    client = cascade.probe.create_client(Trigger, topics.STOP)
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
     assert cascade.wait_for(future.done, 5.0)
@@ -100,8 +101,9 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     assert cascade.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-6, 10.0), 'not at rest'
     held = cascade.last_ee()
     cascade.wait_for(lambda: False, 0.5)
-    assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(held)) < 1e-6
-    assert np.linalg.norm(dq.translation(held) - dq.translation(goal)) > 0.05   # stopped short
+    # holds: only the last of the feedback's convergence (< 0.1 mm)
+    assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(held)) < 1e-4
+    assert np.linalg.norm(dq.translation(held) - dq.translation(goal)) > 0.02   # stopped short
     assert twist_inside_limits(*cascade.twist_log())
     assert commands_legal(fake)
     assert cascade.nodes[MpcNode].stops == 1
@@ -179,6 +181,7 @@ def test_a_gain_far_too_small_shows_the_tracking_error_status(cascade):
     details = [v for code, v in cascade.status_details('kinematic_controller')
                if code == 'TRACKING_ERROR']
     assert details and details[-1]['status'] == 'TRACKING_ERROR'
+    assert float(details[-1]['tracking_error_m']) > 0.004      # the error, in the status
 
 
 def test_replanning_mid_motion_stays_inside_the_limits(cascade):

@@ -228,6 +228,10 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       exclusive_minimum=True),
         _TCP_FRAME,
         ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
+        ParameterSpec('tracking_tolerance', 0.0025,
+                      '|vec8(e)| above which, for 20 periods, the status is TRACKING_ERROR '
+                      '(about half the position error [m] plus half the angle [rad])', 0.0,
+                      1.0, exclusive_minimum=True),
         *_COMMAND_INTERFACE,
         ParameterSpec('ee_pose_period', 0.01,
                       'period of /sclerp/ee_pose [s] (at most one per joint state; the arm '
@@ -412,7 +416,8 @@ def controller_config(values: Mapping):
     from sclerp_mpc_ros.core.controller import ControllerConfig
     config = ControllerConfig(period=values['period'], gain=values['gain'],
                               feedforward=values['feedforward'],
-                              redundancy=redundancy_config(values))
+                              redundancy=redundancy_config(values),
+                              tracking_tolerance=values['tracking_tolerance'])
     return config
 
 

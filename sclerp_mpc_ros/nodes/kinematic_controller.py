@@ -30,6 +30,7 @@ import numpy as np
 from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
+from sclerp_mpc_ros.core.metrics import pose_errors
 from sclerp_mpc_ros.core.params import controller_config
 from sclerp_mpc_ros.core.supervisor import Mode, Severity, severity, status_name
 from sclerp_mpc_ros.core.supervisor import StopAction, Supervisor
@@ -67,6 +68,7 @@ class KinematicControllerNode(CascadeNode):
         self._zero = np.zeros(len(PANDA_JOINT_NAMES))
         self._status: tuple[Mode, ControllerStatus | None] = (Mode.WAITING, None)
         self._sigma = float('nan')
+        self._tracking: tuple[np.ndarray, np.ndarray] | None = None
         self._step_times: list[float] = []
         self._status_sent = 0.0
         self._status_dirty = False
@@ -139,9 +141,11 @@ class KinematicControllerNode(CascadeNode):
             self._ramp_timer.cancel()
         if mode == Mode.TRACKING:
             tau = t - segment.start_time
-            output = self._controller.step(q, segment.pose_at(tau),
+            desired = segment.pose_at(tau)
+            output = self._controller.step(q, desired,
                                            segment.feedforward(tau, self.values['period']))
             command, pose = output.velocity_command, output.pose
+            self._tracking = (pose, desired)   # the status reports their distance
             status, self._sigma = (mode, output.status), output.min_singular_value
         else:
             command, pose, status = self._brake(q), None, (mode, None)
@@ -225,7 +229,11 @@ class KinematicControllerNode(CascadeNode):
         level = LEVELS[severity(*self._status)]
         times = np.array(self._step_times) * 1e6
         self._step_times = []
+        position_error, angle = (pose_errors(*self._tracking) if self._tracking is not None
+                                 else (float('nan'), float('nan')))
         values = {'status': self.status,
+                  'tracking_error_m': f'{float(position_error):.5f}',
+                  'tracking_error_rad': f'{float(angle):.5f}',
                   'min_singular_value': f'{self._sigma:.4f}',
                   'step_us': f'{np.percentile(times, 50):.1f}' if times.size else 'nan',
                   'step_us_max': f'{times.max():.1f}' if times.size else 'nan'}

@@ -201,7 +201,8 @@ class PlannerStub(ContextNode):
         from rclpy.executors import SingleThreadedExecutor
 
         from sclerp_mpc_ros.nodes import topics
-        from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, stamp_ns, status_array
+        from sclerp_mpc_ros.nodes.conversions import stamp_ns
+        from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array
         super().__init__('planner_stub')
         self.requests: list = []
         status = self.node.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,

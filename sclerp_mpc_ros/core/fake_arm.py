@@ -144,7 +144,7 @@ class FakePanda:
         in the two periods after either (the finite differences of those periods reach back
         to a held or skipped command).
         """
-        return self._hold_violations
+        return self._missed_command_violations
 
     @property
     def reflex(self) -> ReflexReason:
@@ -183,7 +183,7 @@ class FakePanda:
         self._command = np.zeros(N_JOINTS)        # last checked command
         self._command_acceleration = np.zeros(N_JOINTS)
         self._violations = {reason.value: 0 for reason in _CHECK_ORDER}
-        self._hold_violations = 0
+        self._missed_command_violations = 0
         self._on_time = 2   # how many of the last two periods had a command on time
         self._reflex = ReflexReason.NONE
         self._steps = 0
@@ -223,7 +223,7 @@ class FakePanda:
             self._command = command.copy()
             self._integrate(command)
         if not (on_time and self._on_time == 2):
-            self._hold_violations += self.total_violations - before
+            self._missed_command_violations += self.total_violations - before
         self._on_time = min(self._on_time + 1, 2) if on_time else 0
 
     def hold(self) -> None:
@@ -240,7 +240,7 @@ class FakePanda:
         before = self.total_violations
         if self._check(self._command):
             self._integrate(self._command)
-        self._hold_violations += self.total_violations - before
+        self._missed_command_violations += self.total_violations - before
         self._on_time = 0
 
     def _check(self, command: np.ndarray) -> bool:

@@ -72,10 +72,15 @@ class CascadeNode(Node):
         self.values = validate_node(name, raw)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.diagnostic = DiagnosticStatus(level=DiagnosticStatus.OK, message='STARTING')
-        """The node's latest status (set where it publishes its own), for /diagnostics."""
+        """The node's latest status (:meth:`report_status`), for /diagnostics."""
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                   topics.EVENT_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+
+    def report_status(self, publisher, array: DiagnosticArray) -> None:
+        """Publish the node's status ``array`` and keep it for /diagnostics."""
+        self.diagnostic = array.status[0]
+        publisher.publish(array)
 
     def _publish_diagnostics(self) -> None:
         latest = self.diagnostic

@@ -19,13 +19,23 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 def to_time(seconds: float) -> Time:
     """builtin_interfaces/Time of a time in seconds."""
-    nanoseconds = int(round(seconds * 1e9))
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    return time_from_ns(int(round(seconds * 1e9)))
+
+
+def time_from_ns(nanoseconds: int) -> Time:
+    """builtin_interfaces/Time of a time in integer nanoseconds (exact)."""
+    sec, nanosec = divmod(int(nanoseconds), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def from_time(stamp: Time) -> float:
     """Seconds of a builtin_interfaces/Time."""
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time (exact)."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def pose_arrays(pose: Pose) -> tuple[list[float], list[float]]:

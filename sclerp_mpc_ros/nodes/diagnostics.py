@@ -30,8 +30,3 @@ def first_status(array: DiagnosticArray) -> tuple[str, str, dict[str, str]]:
     """Return ``(name, message, values)`` of the first status of ``array``."""
     status = array.status[0]
     return status.name, status.message, {kv.key: kv.value for kv in status.values}
-
-
-def stamp_ns(stamp: Time) -> int:
-    """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
-    return stamp.sec * 10**9 + stamp.nanosec

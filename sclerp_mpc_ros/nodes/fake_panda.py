@@ -43,7 +43,6 @@ class FakePandaNode(CascadeNode):
     def __init__(self, **kwargs) -> None:
         super().__init__('fake_panda', **kwargs)
         config = fake_arm_config(self.values)
-        self._period = config.period
         self._period_ns = round(config.period * 1e9)
         self._command_timeout = COMMAND_TIMEOUT_PERIODS * config.period
         self.arm = FakePanda(config)
@@ -82,8 +81,7 @@ class FakePandaNode(CascadeNode):
             self.get_logger().error(f'velocity command refused: {reason}',
                                     throttle_duration_sec=1.0)
             return
-        self._pending = (command, stamp)
-        self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
+        self._keep(command, stamp)
 
     def _on_array_command(self, message: Float64MultiArray) -> None:
         """
@@ -98,7 +96,11 @@ class FakePandaNode(CascadeNode):
                 f'velocity command refused: {len(PANDA_JOINT_NAMES)} finite values in joint '
                 f'order expected, got {message.data.tolist()}', throttle_duration_sec=1.0)
             return
-        self._pending = (command, self._state_stamp)
+        self._keep(command, self._state_stamp)
+
+    def _keep(self, command: np.ndarray, stamp: int | None) -> None:
+        """Hold ``command`` (answering the state stamped ``stamp`` [ns]) for the next tick."""
+        self._pending = (command, stamp)
         self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
 
     def _apply(self, now: float, skipped: bool) -> None:
@@ -136,8 +138,7 @@ class FakePandaNode(CascadeNode):
                      for kind, count in self.arm.violations.items()}}
         array = status_array('fake_panda', level, message, values,
                              self.get_clock().now().to_msg())
-        self.diagnostic = array.status[0]
-        self._status_pub.publish(array)
+        self.report_status(self._status_pub, array)
 
     def _on_timer(self) -> None:
         now_ns = self.get_clock().now().nanoseconds

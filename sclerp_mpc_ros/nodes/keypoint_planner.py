@@ -41,7 +41,8 @@ from sclerp_mpc_ros.core.planning import Plan, plan_request
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
-from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, stamp_ns, status_array, WARN
+from sclerp_mpc_ros.nodes.conversions import stamp_ns
+from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.visualization import keypoint_markers, path_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -101,7 +102,6 @@ class KeypointPlannerNode(CascadeNode):
                                               topics.LATCHED_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
                                                  topics.LATCHED_STATUS_QOS)
-        self._ready = False
         self._last_request_ns: int | None = None
         self._last_answer: DiagnosticArray | None = None
         self.create_subscription(PoseArray, topics.KEYPOINTS, self._on_keypoints,
@@ -132,6 +132,11 @@ class KeypointPlannerNode(CascadeNode):
         self._inputs.destroy_node()
         super().destroy_node()
 
+    @property
+    def ready(self) -> bool:
+        """Whether a desired pose and a joint state have come (what a request plans from)."""
+        return self._desired_pose is not None and self._joint_state is not None
+
     def _take_inputs(self) -> None:
         """Take the newest joint state and desired pose from DDS, if new ones came."""
         for subscription, name in ((self._joint_states, '_joint_state'),
@@ -139,8 +144,7 @@ class KeypointPlannerNode(CascadeNode):
             taken = subscription.handle.take_message(subscription.msg_type, False)
             if taken is not None:
                 setattr(self, name, taken[0])
-        if not self._ready and self._desired_pose is not None and self._joint_state is not None:
-            self._ready = True
+        if self.ready and not self._readiness.is_canceled():
             self._readiness.cancel()
             self._publish_status(OK, 'READY', 'desired pose and joint state received')
 
@@ -226,14 +230,13 @@ class KeypointPlannerNode(CascadeNode):
     def _publish_status(self, level: bytes, code: str, detail: str,
                         request: int | None = None, **values) -> DiagnosticArray:
         """Publish (latched) and return a status; ``request``: the answered stamp [ns]."""
-        values = {'detail': detail, topics.PLANNER_READY: self._ready,
+        values = {'detail': detail, topics.PLANNER_READY: self.ready,
                   'requests': self.requests, 'rejections': self.rejections, **values}
         if request is not None:
             values[topics.PLANNER_REQUEST] = request
         array = status_array('keypoint_planner', level, code, values,
                              self.get_clock().now().to_msg())
-        self.diagnostic = array.status[0]
-        self._status_pub.publish(array)
+        self.report_status(self._status_pub, array)
         return array
 
 

@@ -241,8 +241,7 @@ class KinematicControllerNode(CascadeNode):
         self._status_dirty = False
         array = status_array('kinematic_controller', level, self.status, values,
                              self.get_clock().now().to_msg())
-        self.diagnostic = array.status[0]
-        self._status_pub.publish(array)
+        self.report_status(self._status_pub, array)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -198,8 +198,7 @@ class MpcNode(CascadeNode):
                   'path_tick': self._tracker.path_index}
         array = status_array('mpc', OK if result.status == MpcStatus.SOLVED else WARN,
                              result.status.name, values, stamp)
-        self.diagnostic = array.status[0]
-        self._status_pub.publish(array)
+        self.report_status(self._status_pub, array)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -7,11 +7,10 @@ poses stamped with their planned times (request time + ``t_i``), a sphere per ke
 """
 from __future__ import annotations
 
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseStamped
 from nav_msgs.msg import Path
 import numpy as np
-from sclerp_mpc_ros.nodes.conversions import fill_pose
+from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns
 from visualization_msgs.msg import Marker, MarkerArray
 
 KEYPOINT_DIAMETER = 0.02
@@ -22,11 +21,11 @@ def path_message(poses: np.ndarray, times: np.ndarray, frame_id: str, stamp_ns: 
     """Return the path samples ``poses`` (N, 8) at ``times`` [s] after ``stamp_ns`` [ns]."""
     message = Path()
     message.header.frame_id = frame_id
-    message.header.stamp = _time(stamp_ns)
+    message.header.stamp = time_from_ns(stamp_ns)
     for x, t in zip(poses, times):
         sample = PoseStamped()
         sample.header.frame_id = frame_id
-        sample.header.stamp = _time(stamp_ns + round(float(t) * 1e9))
+        sample.header.stamp = time_from_ns(stamp_ns + round(float(t) * 1e9))
         fill_pose(sample.pose, x)
         message.poses.append(sample)
     return message
@@ -42,7 +41,7 @@ def keypoint_markers(keypoints: list[Pose], frame_id: str, stamp_ns: int) -> Mar
             marker = Marker(ns='keypoints', id=2 * index + (kind != Marker.SPHERE), type=kind,
                             action=Marker.ADD, text=str(index) if offset else '')
             marker.header.frame_id = frame_id
-            marker.header.stamp = _time(stamp_ns)
+            marker.header.stamp = time_from_ns(stamp_ns)
             marker.pose.position.x = pose.position.x
             marker.pose.position.y = pose.position.y
             marker.pose.position.z = pose.position.z + offset
@@ -52,8 +51,3 @@ def keypoint_markers(keypoints: list[Pose], frame_id: str, stamp_ns: int) -> Mar
                 (1.0, 0.5, 0.0, 1.0) if kind == Marker.SPHERE else (1.0, 1.0, 1.0, 1.0))
             markers.append(marker)
     return MarkerArray(markers=markers)
-
-
-def _time(stamp_ns: int) -> Time:
-    sec, nanosec = divmod(int(stamp_ns), 10**9)
-    return Time(sec=sec, nanosec=nanosec)

@@ -204,7 +204,7 @@ class _PlannerClient:
             self.reached = True
 
     def _on_path(self, message) -> None:
-        from sclerp_mpc_ros.nodes.diagnostics import stamp_ns
+        from sclerp_mpc_ros.nodes.conversions import stamp_ns
         stamp = stamp_ns(message.header.stamp)
         if (self.sent_ns is not None and (stamp >= self.sent_ns or stamp == 0)
                 and self.monitor.active_from is None):
@@ -257,7 +257,7 @@ class _PlannerClient:
 
     def request(self, message) -> int:
         """Send ``message`` until the planner answers it (by its stamp); the exit status."""
-        from sclerp_mpc_ros.nodes.diagnostics import stamp_ns
+        from sclerp_mpc_ros.nodes.conversions import stamp_ns
         self.sent_ns = stamp_ns(message.header.stamp)
         self.publisher.publish(message)
         count = len(getattr(message, 'poses', None) or getattr(message, 'points', None))

@@ -15,7 +15,7 @@ VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 EXES := keypoint_planner mpc kinematic_controller fake_panda sclerp-mpc
 
-.PHONY: setup demo simulate test bench clean
+.PHONY: setup demo simulate test bench soak clean
 
 setup: $(STAMP)
 
@@ -46,6 +46,10 @@ test: setup
 
 bench: setup
 	$(VPY) bench/run_benchmarks.py --out docs/benchmarks.md
+
+# 10 minutes of requests every 2 s and bursts of 50 over DDS (a ROS_DOMAIN_ID of its own).
+soak: setup
+	$(VPY) bench/bench_soak.py --duration 600 --out docs/soak.md
 
 clean:
 	rm -rf $(VENV) out build *.egg-info .pytest_cache

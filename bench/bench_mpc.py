@@ -4,16 +4,24 @@ Benchmark of the twist MPC: QP solve time per solver, warm and cold, over a clos
 The closed loop is the caller's loop of the simulation: a piecewise-linear 6-D path through a
 few keypoints (some legs 10x over the twist limit, so twist and acceleration saturate, one leg
 at half the limit, one reversal), the desired pose integrated exactly from the MPC's segments.
-Every step is checked against the limits at 1 kHz inside the segment.
+Every step is checked against the limits at 1 kHz inside the segment. Then the whole cascade
+(``simulate``) of the demo and of the fast translation with either solver.
 """
 
+from pathlib import Path
 import sys
 import time
 
 import numpy as np
 
+from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.keypoints import load_keypoints
 from sclerp_mpc_ros.core.mpc import MpcConfig, MpcStatus, segment_at, segment_mean_twist
 from sclerp_mpc_ros.core.mpc import TwistMpc
+from sclerp_mpc_ros.core.simulation import MPC_COLUMNS, simulate
+
+CONFIG = Path(params.default_config_path()).parent
+MOTIONS = ('keypoints_default.yaml', 'motions/translation_fast.yaml')
 
 # (target displacement [m, rad], speed as a multiple of the per-axis twist limit, hold steps)
 LEGS = [
@@ -43,16 +51,16 @@ def build_path(cfg: MpcConfig, repeat: int = 2) -> np.ndarray:
 
 def closed_loop(cfg: MpcConfig, path: np.ndarray, warm: bool, steps: int | None = None) -> dict:
     """
-    Run the MPC along ``path``; return solve times, iterations, statuses and the worst ratio.
+    Run the MPC along ``path``; return solve times, iterations, statuses, ratios and jerks.
 
     The worst limit ratio is the max over steps of |value| / limit, sampled at 1 kHz inside each
-    segment.
+    segment; the jerks are per step, over their limit.
     """
     mpc = TwistMpc(cfg)
     n_p, dt = cfg.prediction_horizon, cfg.period
     last = len(path) - 1
     desired = np.zeros(6)
-    times, iterations, statuses = [], [], []
+    times, iterations, statuses, jerks = [], [], [], []
     worst = 0.0
     tau = np.linspace(0.0, dt, 10)
     for i in range(last if steps is None else min(steps, last)):
@@ -69,56 +77,92 @@ def closed_loop(cfg: MpcConfig, path: np.ndarray, warm: bool, steps: int | None 
         times.append(result.solve_time)
         iterations.append(result.iterations)
         statuses.append(result.status)
+        jerks.append(result.jerk / cfg.jerk_limit)
     return {
         'times': np.array(times), 'iterations': np.array(iterations), 'statuses': statuses,
         'worst': worst, 'final_error': float(np.max(np.abs(desired - path[-1]))),
+        'jerks': np.array(jerks),
     }
 
 
-def run(report: list[str], osqp_steps: int | None = 400) -> None:
-    """
-    Append a markdown section with the MPC timings to ``report``.
+def _percentiles(t_ms: np.ndarray) -> str:
+    return (f'{np.percentile(t_ms, 50):.3f} | {np.percentile(t_ms, 99):.3f} | '
+            f'{t_ms.max():.3f}')
 
-    OSQP needs 1-250 ms a step here, so by default it runs only the first ``osqp_steps`` steps
-    of the loop (the first two legs, saturated); ``None`` runs it over the whole loop.
-    """
+
+def closed_loop_table(report: list[str]) -> None:
+    """Append the closed-loop table: both solvers, warm and cold, over the whole loop."""
     base = MpcConfig()
     path = build_path(base)
-    report.append('## MPC (sclerp_mpc_ros.core.mpc)')
-    report.append('')
     report.append(f'Closed loop of {len(path) - 1} steps (dt {base.period * 1e3:.0f} ms, '
                   f'nc {base.control_horizon}, np {base.prediction_horizon}), legs 10x / 0.5x / '
                   '3x the twist limit; solve time = wall time of the QP solver call(s).')
     report.append('')
     report.append('| solver | start | steps | p50 [ms] | p99 [ms] | max [ms] '
-                  '| iterations p50 / max | solved | fallbacks | max limit ratio - 1 |')
-    report.append('|---|---|---|---|---|---|---|---|---|---|')
+                  '| iterations p50 / max | solved | fallbacks | max limit ratio - 1 '
+                  '| max jerk difference to daqp / j_max |')
+    report.append('|---|---|---|---|---|---|---|---|---|---|---|')
+    reference = {}
     for solver in ('daqp', 'osqp'):
         cfg = MpcConfig(solver=solver)
         for warm in (True, False):
             start = time.perf_counter()
-            out = closed_loop(cfg, path, warm, None if solver == 'daqp' else osqp_steps)
+            out = closed_loop(cfg, path, warm)
             wall = time.perf_counter() - start
-            t_ms = out['times'] * 1e3
             solved = sum(s == MpcStatus.SOLVED for s in out['statuses'])
-            fallbacks = len(out['statuses']) - solved
+            reference.setdefault(warm, out['jerks'])
+            difference = float(np.max(np.abs(out['jerks'] - reference[warm])))
             report.append(
-                f"| {solver} | {'warm' if warm else 'cold'} | {len(t_ms)} | "
-                f'{np.percentile(t_ms, 50):.3f} | '
-                f'{np.percentile(t_ms, 99):.3f} | {t_ms.max():.3f} | '
+                f"| {solver} | {'warm' if warm else 'cold'} | {len(out['times'])} | "
+                f"{_percentiles(out['times'] * 1e3)} | "
                 f"{int(np.percentile(out['iterations'], 50))} / {out['iterations'].max()} | "
-                f'{solved} | {fallbacks} | {out["worst"] - 1.0:.1e} |')
+                f"{solved} | {len(out['statuses']) - solved} | {out['worst'] - 1.0:.1e} | "
+                f'{difference:.1e} |')
             print(f'  {solver} {"warm" if warm else "cold"} done in {wall:.1f} s',
                   file=sys.stderr)
     report.append('')
     report.append('max limit ratio: largest |twist|, |acceleration|, |jerk| over its limit, '
                   'sampled at 1 kHz inside every segment (<= 0 after subtracting 1: the limits '
-                  'held; fallbacks brake within the limits). OSQP runs the first '
-                  f'{osqp_steps} steps only (it is 100x slower, see docs/math.md §4).')
+                  'held; fallbacks brake within the limits). Jerk difference: per step, against '
+                  'the daqp run with the same start (docs/math.md §4.6).')
     report.append('')
+
+
+def cascade_table(report: list[str]) -> None:
+    """Append the solve times and fallbacks of ``simulate`` on :data:`MOTIONS`, both solvers."""
+    report.append('The whole cascade (`simulate`, default parameters) per motion and solver:')
+    report.append('')
+    report.append('| motion | solver | MPC steps | p50 [ms] | p99 [ms] | max [ms] | fallbacks '
+                  '| max twist difference to daqp [m/s, rad/s] |')
+    report.append('|---|---|---|---|---|---|---|---|')
+    solve, status = MPC_COLUMNS.index('solve_us'), MPC_COLUMNS.index('status')
+    twist = slice(MPC_COLUMNS.index('vx'), MPC_COLUMNS.index('wz') + 1)
+    for motion in MOTIONS:
+        keypoints = load_keypoints(str(CONFIG / motion))
+        reference = None
+        for solver in ('daqp', 'osqp'):
+            values = params.load_parameters()
+            values['mpc']['solver'] = solver
+            rows = simulate(keypoints, values, 20.0).mpc_rows
+            reference = rows if reference is None else reference
+            steps = min(len(rows), len(reference))
+            difference = float(np.max(np.abs(rows[:steps, twist] - reference[:steps, twist])))
+            fallbacks = int(np.sum(rows[:, status] != int(MpcStatus.SOLVED)))
+            report.append(f'| `{motion}` | {solver} | {len(rows)} | '
+                          f'{_percentiles(rows[:, solve] * 1e-3)} | {fallbacks} | '
+                          f'{difference:.1e} |')
+    report.append('')
+
+
+def run(report: list[str]) -> None:
+    """Append a markdown section with the MPC timings to ``report``."""
+    report.append('## MPC (sclerp_mpc_ros.core.mpc)')
+    report.append('')
+    closed_loop_table(report)
+    cascade_table(report)
 
 
 if __name__ == '__main__':
     lines: list[str] = []
-    run(lines, None if '--full' in sys.argv else 400)
+    run(lines)
     print('\n'.join(lines))

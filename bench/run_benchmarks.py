@@ -43,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(HERE))
     report = ['# Benchmarks', '',
               'Written by `make bench` (bench/run_benchmarks.py); figures from one run on the',
-              'machine below, which is shared and not real-time: read p99 and max as such.', '']
+              'machine below, which is shared and not real-time: read p99 and max as such.',
+              'The 10-minute soak and storms run apart (`make soak`, docs/soak.md).', '']
     report += machine() + ['']
     for name in args.only:
         print(f'== {name}', flush=True)

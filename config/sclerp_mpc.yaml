@@ -19,6 +19,8 @@ keypoint_planner:
     joint_margin: 0.03  # distance the planned joint path keeps from every joint limit [rad]
     max_keypoints: 1000  # largest number of keypoints in one request (more are refused)
     workspace_box: [-0.95, -0.95, 0.05, 0.95, 0.95, 1.3]  # box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] that every path sample of the TCP must stay inside (z_min: above the table)
+    keep_out_boxes: []  # boxes [x_min, y_min, z_min, x_max, y_max, z_max, ...] in the base frame [m], 6 numbers a box, that no keypoint, path sample of the TCP or link may enter (empty: none)
+    table_height: 0.0  # top of the table, z in the base frame [m] (0: the plane the arm stands on): no link but panda_link0 and panda_link1 may reach below it
     # copies of the mpc's bounds and of the controller's redundancy parameters: must be equal
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]
@@ -45,6 +47,9 @@ mpc:
     solver: daqp  # QP solver
     move_blocking: true  # spread the control_horizon jerk changes over the prediction horizon (false: the first control_horizon steps, as in the paper)
     time_budget: 0.005  # QP solve time [s] over which the mpc node brakes instead (simulate ignores it)
+    arm_tolerance: [0.005, 0.02]  # [position m, angle rad]: the TCP at rest farther than this from a desired pose at rest for 0.5 s aborts the path and re-seeds the desired pose on the TCP (TRACKING_LOST)
+    arm_lag_tolerance: [0.1, 0.5]  # [position m, angle rad]: the same for the TCP farther than this from the moving desired pose for 3 samples
+    arm_timeout: 1.0  # no measured TCP pose for this long [s] aborts the path and stops the steps until one comes (ARM_SILENT)
     use_sim_time: false  # take the time from /clock (declared by rclpy itself)
 
 kinematic_controller:
@@ -55,6 +60,8 @@ kinematic_controller:
     tcp_frame: panda_hand_tcp  # controlled frame of the URDF
     feedforward: true  # add the desired twist as feed-forward
     tracking_tolerance: 0.0025  # |vec8(e)| above which, for 20 periods, the status is TRACKING_ERROR (about half the position error [m] plus half the angle [rad])
+    engage_tolerance: [0.01, 0.05]  # [position m, angle rad]: a desired pose farther than this from the TCP is not taken up (DESIRED_POSE_FAR: brake; the mpc re-seeds)
+    joint_jump_tolerance: 0.01  # joint-state positions farther than this [rad] from the last state moved by its velocity are refused (POSITION_JUMP)
     command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
     command_topic: /joint_velocity_command  # topic of the joint velocity commands (e.g. /forward_velocity_controller/commands)
     ee_pose_period: 0.01  # period of /sclerp/ee_pose [s] (at most one per joint state; the arm metrics use /joint_states)

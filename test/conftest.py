@@ -5,10 +5,17 @@ DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST; 
 user set, e.g. SUBNET, is kept) and the tests use a ROS_DOMAIN_ID of their own, derived from
 the pid in 1..100, so parallel sessions and other agents' nodes never see each other. Every
 subprocess gets this environment through :func:`ros_env` / the ``ros_popen`` fixture.
+
+Every test of a module that imports ROS at its top (:func:`imports_ros`) carries the ``ros``
+marker, as do the tests marked so in other modules; when ``-m`` deselects ``ros`` those
+modules are not even imported, so ``pytest -m "not ros"`` loads no rclpy.
 """
 from __future__ import annotations
 
+import ast
+import functools
 import os
+from pathlib import Path
 import queue
 import re
 import subprocess
@@ -16,9 +23,48 @@ import sys
 import threading
 import time
 
+from _pytest.mark.expression import Expression
 import pytest
 
 DOMAIN_ID = 1 + os.getpid() % 100
+ROS_IMPORTS = ('rclpy', 'launch', 'launch_ros', 'ros_cascade', 'sclerp_mpc_ros.nodes')
+"""Modules that need ROS (with any ``*_msgs`` package); the package's nodes import rclpy."""
+
+
+@functools.lru_cache(maxsize=None)
+def imports_ros(path: Path) -> bool:
+    """Return whether test module ``path`` imports one of :data:`ROS_IMPORTS` at its top."""
+    if not (path.name.startswith('test_') and path.suffix == '.py'):
+        return False
+    names = []
+    for node in ast.parse(path.read_text(encoding='utf-8')).body:
+        if isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.append(node.module)
+    return any(name.split('.')[0].endswith('_msgs')
+               or any(name == root or name.startswith(f'{root}.') for root in ROS_IMPORTS)
+               for name in names)
+
+
+def _ros_deselected(config: pytest.Config) -> bool:
+    """Return whether the ``-m`` expression rejects a test whose one mark is ``ros``."""
+    expression = config.getoption('markexpr')
+    return bool(expression) and not Expression.compile(expression).evaluate(
+        lambda name, **_: name == 'ros')
+
+
+def pytest_ignore_collect(collection_path, config):
+    """Skip importing a ROS test module when ``-m`` deselects ``ros``."""
+    if imports_ros(Path(collection_path)) and _ros_deselected(config):
+        return True
+    return None
+
+
+def pytest_itemcollected(item):
+    """Mark every test of a ROS test module ``ros``."""
+    if imports_ros(Path(item.path)):
+        item.add_marker(pytest.mark.ros)
 
 
 def ros_env(**extra: str) -> dict[str, str]:

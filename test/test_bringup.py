@@ -1,8 +1,9 @@
 """
 ``sclerp-mpc bringup``: process supervision with dummy children (no ROS node runs here).
 
-A harness subprocess runs :func:`supervise` (so real signals reach it) over children that
-behave like nodes: one stops on SIGINT, one ignores SIGINT, one exits 3 at once.
+A harness subprocess runs :func:`~sclerp_mpc_ros.tools.processes.supervise` (so real signals
+reach it) over children that behave like nodes: one stops on SIGINT, one ignores SIGINT, one
+exits 3 at once.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ import time
 from conftest import ContextNode, read_lines, wait_for_line
 import pytest
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.tools import bringup
+from sclerp_mpc_ros.tools import bringup, processes
 import yaml
 
 POLITE = """import signal, sys, time
@@ -35,8 +36,9 @@ time.sleep(30)
 """
 CRASH = "import sys; print('bad parameter', flush=True); sys.exit(3)"
 HARNESS = """import json, sys
-from sclerp_mpc_ros.tools.bringup import supervise
-sys.exit(supervise(json.loads(sys.argv[1]), grace=float(sys.argv[2]), term_grace=1.0))
+from sclerp_mpc_ros.tools.processes import supervise
+sys.exit(supervise(json.loads(sys.argv[1]), grace=float(sys.argv[2]), term_grace=1.0,
+                   **json.loads(sys.argv[3])))
 """
 
 
@@ -44,9 +46,9 @@ def _child(code: str) -> list[str]:
     return [sys.executable, '-c', code]
 
 
-def _harness(ros_popen, commands: dict, grace: float = 0.5):
-    process = ros_popen([sys.executable, '-c', HARNESS, json.dumps(commands), str(grace)],
-                        stdout=subprocess.PIPE, text=True)
+def _harness(ros_popen, commands: dict, grace: float = 0.5, **options):
+    process = ros_popen([sys.executable, '-c', HARNESS, json.dumps(commands), str(grace),
+                         json.dumps(options)], stdout=subprocess.PIPE, text=True)
     return process, read_lines(process)
 
 
@@ -116,15 +118,38 @@ def test_children_die_with_a_killed_supervisor(ros_popen):
         pytest.fail('the child outlived its SIGKILL-ed supervisor')
 
 
+def test_respawn_restarts_a_killed_node_and_gives_up_on_one_that_fails_at_once(ros_popen):
+    process, lines = _harness(ros_popen, {'polite': _child(POLITE), 'crash': _child(CRASH)},
+                              respawn=True, respawn_delay=0.2)
+    seen: list[str] = []
+    line = wait_for_line(lines, seen, r'^\[bringup\] started polite \(pid \d+\)')
+    first = int(re.search(r'pid (\d+)', line).group(1))
+    wait_for_line(lines, seen, r'^\[polite\] ready$')
+    wait_for_line(lines, seen, r'^\[bringup\] crash exited with code 3 .*; not restarted: it '
+                  r'exited 3 times in a row within 10 s of its start$')
+    os.kill(first, signal.SIGKILL)
+    wait_for_line(lines, seen, r'^\[bringup\] polite killed by SIGKILL .*restarting it in 0.2 s$')
+    line = wait_for_line(lines, seen, r'^\[bringup\] restarted polite \(pid \d+\)')
+    assert int(re.search(r'pid (\d+)', line).group(1)) != first
+    later: list[str] = []   # the restarted node's own 'ready'
+    wait_for_line(lines, later, r'^\[polite\] ready$')
+    process.send_signal(signal.SIGINT)
+    assert _rest(process, lines, later) == 1, 'a node died: exit status 1'
+    text = '\n'.join(seen + later)
+    assert text.count('[bringup] restarted crash') == 2      # started 3 times, then given up
+    assert text.count('[crash] bad parameter') == 3
+    assert '[polite] polite got SIGINT' in later and 'restarted' not in ''.join(later)
+
+
 def test_exit_status_without_signals(capsys):
     ok = {'a': _child('pass'), 'b': _child('print("hello")')}
-    assert bringup.supervise(ok, install_signal_handlers=False) == 0
+    assert processes.supervise(ok, install_signal_handlers=False) == 0
     out = capsys.readouterr().out
     assert '[b] hello' in out and '[bringup] b exited with code 0' in out
     failing = {'a': _child('pass'), 'b': _child('import sys; sys.exit(3)')}
-    assert bringup.supervise(failing, install_signal_handlers=False) == 1
+    assert processes.supervise(failing, install_signal_handlers=False) == 1
     missing = {'a': ['/nonexistent/node_executable']}
-    assert bringup.supervise(missing, install_signal_handlers=False) == 1
+    assert processes.supervise(missing, install_signal_handlers=False) == 1
     assert 'a failed to start' in capsys.readouterr().out
 
 
@@ -142,7 +167,7 @@ def test_cpu_plan_gives_the_controller_a_cpu_of_its_own(capsys):
     plan = bringup.cpu_plan(bringup.NODES)
     children = {name: _child('import os; print(sorted(os.sched_getaffinity(0)))')
                 for name in ('kinematic_controller', 'mpc')}
-    assert bringup.supervise(children, install_signal_handlers=False, affinity=plan) == 0
+    assert processes.supervise(children, install_signal_handlers=False, affinity=plan) == 0
     out = capsys.readouterr().out
     assert f'[kinematic_controller] {[cpus[-1]]}' in out
     assert f'[mpc] {cpus[:-1]}' in out
@@ -162,11 +187,11 @@ def test_effective_parameters_and_node_commands(tmp_path, monkeypatch):
         assert argv[-3:] == ['--ros-args', '--params-file', str(path)]
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
     monkeypatch.delenv('RMW_IMPLEMENTATION', raising=False)
-    env = bringup.child_environment()
+    env = processes.child_environment()
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET', 'a user setting wins'
     assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
     monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE')
-    assert bringup.child_environment()['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert processes.child_environment()['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
 
 
 def test_bad_parameters_exit_2(tmp_path, capsys):
@@ -269,6 +294,7 @@ def _send(ros_popen, *args):
                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.ros
 def test_send_keypoints_waits_for_the_new_path_and_the_goal(tmp_path, ros_popen,
                                                             planner_stub):
     keypoints = tmp_path / 'keypoints.yaml'
@@ -289,6 +315,7 @@ def test_send_keypoints_waits_for_the_new_path_and_the_goal(tmp_path, ros_popen,
     assert ended - planner_stub.path_sent_at >= (PATH_SAMPLES - 1) * 0.009 + 0.2
 
 
+@pytest.mark.ros
 def test_send_keypoints_resends_an_unanswered_request(tmp_path, ros_popen):
     keypoints = tmp_path / 'keypoints.yaml'
     keypoints.write_text(KEYPOINT_FILE)
@@ -304,6 +331,7 @@ def test_send_keypoints_resends_an_unanswered_request(tmp_path, ros_popen):
     assert first.header.stamp == second.header.stamp
 
 
+@pytest.mark.ros
 def test_send_keypoints_reports_a_refusal(tmp_path, ros_popen):
     keypoints = tmp_path / 'keypoints.yaml'
     keypoints.write_text(KEYPOINT_FILE)
@@ -318,6 +346,7 @@ def test_send_keypoints_reports_a_refusal(tmp_path, ros_popen):
     assert len(stub.requests) == 1
 
 
+@pytest.mark.ros
 def test_send_keypoints_without_planner_times_out(tmp_path, ros_popen):
     keypoints = tmp_path / 'keypoints.yaml'
     keypoints.write_text(KEYPOINT_FILE)

@@ -222,7 +222,7 @@ def test_constraints_hold_over_random_and_over_limit_references(solver):
     mpc = TwistMpc(cfg)
     rng = np.random.default_rng(6)
     limit = cfg.twist_limit
-    steps = 120 if solver == 'daqp' else 24
+    steps = 120
 
     def twist_refs(i):
         if i < steps // 3:        # step 10x over the limit
@@ -235,13 +235,9 @@ def test_constraints_hold_over_random_and_over_limit_references(solver):
         return np.cumsum(twist_refs(i), axis=0) * DT
 
     history = _run(mpc, twist_refs, disp_refs, steps)
-    statuses = [r.status for r, _ in history]
-    if solver == 'daqp':
-        assert all(s == MpcStatus.SOLVED for s in statuses)
-        # the twist does saturate: the bound is active, not vacuous
-        assert max(np.abs(r.twist[0]) for r, _ in history) > 0.99 * limit[0]
-    else:
-        assert statuses.count(MpcStatus.SOLVED) >= steps // 2
+    assert all(r.status == MpcStatus.SOLVED for r, _ in history)
+    # the twist does saturate: the bound is active, not vacuous
+    assert max(np.abs(r.twist[0]) for r, _ in history) > 0.99 * limit[0]
     assert max(np.abs(r.acceleration[0]) for r, _ in history) > 0.99 * cfg.acceleration_limit[0]
 
 
@@ -268,7 +264,7 @@ def test_osqp_agrees_with_daqp():
     rd = TwistMpc(MpcConfig(solver='daqp')).step(ref, disp)
     ro = TwistMpc(MpcConfig(solver='osqp')).step(ref, disp)
     assert rd.status == ro.status == MpcStatus.SOLVED
-    np.testing.assert_allclose(ro.jerk, rd.jerk, rtol=1e-6, atol=1e-3)
+    assert np.all(np.abs(ro.jerk - rd.jerk) <= 1e-6 * MpcConfig().jerk_limit)
 
 
 def test_closed_loop_translation_settles_on_the_goal():

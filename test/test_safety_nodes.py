@@ -9,7 +9,7 @@ from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal
+from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal, SLOW
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
@@ -177,7 +177,8 @@ def test_12_bad_commands_are_rejected(cascade):
 
 
 def test_13_qp_over_its_time_budget_brakes_and_is_counted():
-    running = Cascade(overrides={MpcNode: [Parameter('time_budget', value=1e-9)]})
+    running = Cascade(overrides={MpcNode: [Parameter('time_budget', value=1e-9),
+                                           *SLOW[MpcNode]]})
     try:
         start = running.wait_until_up()
         running.send([offset_goal(start, [0.2, 0.0, 0.0])])
@@ -217,7 +218,8 @@ def test_14_singularity_refused_by_the_planner_halted_by_the_controller(cascade)
     assert commands_legal(fake) and np.all(np.isfinite(fake.arm.q))
     # the motion is aborted and the desired pose re-seeded where the arm halted
     mpc = cascade.nodes[MpcNode]
-    assert cascade.wait_for(lambda: mpc.aborts == 1 and mpc._seed_subscription is None, 2.0)
+    assert cascade.wait_for(lambda: mpc.aborts >= 1 and mpc._tracker.active, 2.0)
+    assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages('mpc'), 2.0)
     # leaving the halt on a planned path is tested in simulated time
     # (test_joint_aware.test_a_path_away_from_a_singularity_halt_is_followed): in this
     # one-process cascade (a third of the rate, late MPC steps) the controller now and then

@@ -134,3 +134,15 @@ def test_check_inside_box_names_the_sample_and_the_bound():
     with pytest.raises(UnreachableError, match=r'sample 1 .* \(z_max = 1.300 m; 1 of 2'):
         check_inside_box(poses, (-0.95, -0.95, 0.05, 0.95, 0.95, 1.3))
     check_inside_box(poses[:1], (-0.95, -0.95, 0.05, 0.95, 0.95, 1.3))
+
+
+def test_check_outside_boxes_names_the_sample_and_the_box():
+    from sclerp_mpc_ros.core.workspace import check_outside_boxes, UnreachableError
+    points = np.array([[0.3, 0.0, 0.4], [0.5, 0.1, 0.2], [0.6, 0.1, 0.2]])
+    poses = dq.from_position_quaternion_xyzw(points, np.array([[0, 0, 0, 1.0]] * 3))
+    boxes = ((-0.2, -0.2, 0.0, 0.2, 0.2, 0.3), (0.5, 0.0, 0.1, 0.7, 0.2, 0.3))
+    with pytest.raises(UnreachableError, match=r'keypoint 1 at position \[0\.500, 0\.100, '
+                                               r'0\.200\] m enters keep-out box 1 .*\(2 of 3'):
+        check_outside_boxes(poses, boxes, 'keypoint')      # on its face (x = x_min): inside
+    check_outside_boxes(poses[:1], boxes)
+    check_outside_boxes(poses, ())

@@ -21,17 +21,17 @@ each step is a :class:`ControllerStatus`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-import enum
 import math
 
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core.dual_quaternion import hamilton_minus, hamilton_plus
-from sclerp_mpc_ros.core.joint_limits import JointLimits, JointVelocityShaper, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOutput
+from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
+from sclerp_mpc_ros.core.dual_quaternion import hamilton_plus
+from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
-from sclerp_mpc_ros.core.redundancy import NullSpaceTerm, RedundancyConfig
+from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
 
 TASK_RANK = 6
 """Rank of the error Jacobian away from singularities (unit dual quaternions form a 6-manifold)."""
@@ -40,151 +40,10 @@ UNIT_TOLERANCE = 1e-6
 """Tolerance on ``|r|^2 - 1`` and ``r . d`` for a desired pose to count as a unit DQ."""
 
 _NO_TWIST = np.zeros(6)
-
-TRACKING_ERROR_PERIODS = 20
-"""Periods the pose error must stay above ``tracking_tolerance`` before TRACKING_ERROR."""
+_NO_XI = np.zeros(8)
 
 SINGULARITY_PROBE_STEP = 1e-4
 """Joint-space step [rad] along the law's velocity direction that probes ``d sigma_6``."""
-
-
-class ControllerStatus(enum.IntEnum):
-    """
-    Safety status of one controller step.
-
-    When several apply, the first of SINGULARITY_HALT, JOINT_BOUND, SINGULARITY_SLOWDOWN,
-    TRACKING_ERROR, OK is reported (a halt stops the whole arm; a joint bound holds some
-    joints).
-    """
-
-    OK = 0
-    SINGULARITY_SLOWDOWN = 1
-    """Approaching a singularity: the law's velocity is scaled by ``0 < s < 1``."""
-    SINGULARITY_HALT = 2
-    """Approaching a singularity at ``sigma_6 <= singularity_halt``: the target is zero."""
-    JOINT_BOUND = 3
-    """The shaper's position cap reduced some joint's target (decelerating before a limit)."""
-    TRACKING_ERROR = 4
-    """
-    The TCP has been out of ``tracking_tolerance`` of the desired pose for
-    :data:`TRACKING_ERROR_PERIODS` periods, whatever the cause (a gain too small, limits).
-    """
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """
-    Parameters of :class:`KinematicController`.
-
-    Attributes
-    ----------
-    period : float
-        Control period [s].
-    gain : float
-        ``K = gain I`` of eq:inner_control_law [1/s]; the error decays as ``exp(-gain t)``.
-    damping : float
-        Largest damping ``lambda_max`` of the inverse, reached at a zero task singular value
-        [same unit as the singular values of ``J_e``, 1/rad].
-    singular_value_threshold : float
-        Smallest task singular value below which damping starts [1/rad].
-    feedforward : bool
-        Add the desired-twist feed-forward term.
-    joint_limits : JointLimits
-        Limits the velocity command is shaped to.
-    shaper_margin : float
-        Safety factor of the shaper on velocity, acceleration and jerk.
-    position_margin : float
-        Distance [rad] from the position limits at which the shaper stops a joint.
-    feedback_deceleration_fraction : float
-        Fraction of the shaper's acceleration bounds that the error feedback may ask for to
-        stop on the goal (square-root law, docs/math.md §5.4); large values give back the
-        purely linear law ``K e``.
-    singularity_slowdown : float
-        ``sigma_slow`` [1/rad]: below it, a motion that decreases ``sigma_6`` is scaled by
-        ``s = clip((sigma_6 - sigma_halt) / (sigma_slow - sigma_halt), 0, 1)``.
-    singularity_halt : float
-        ``sigma_halt`` [1/rad], ``0 <= sigma_halt < sigma_slow``: a motion that decreases
-        ``sigma_6`` is stopped (shaped ramp to zero) at or below it.
-    redundancy : RedundancyConfig
-        Null-space joint-limit avoidance and posture pull (:mod:`redundancy`).
-    tracking_tolerance : float
-        ``|vec8(e)|`` above which, for :data:`TRACKING_ERROR_PERIODS` periods, the status is
-        TRACKING_ERROR (until it falls below half of it). ``|vec8(e)|`` is about half the
-        position error [m] plus half the angle [rad]: 0.0025 is 5 mm, or 0.005 rad.
-
-    """
-
-    period: float = 0.001
-    gain: float = 50.0
-    damping: float = 0.03
-    singular_value_threshold: float = 0.04
-    feedforward: bool = True
-    joint_limits: JointLimits = field(default=PANDA_JOINT_LIMITS)
-    shaper_margin: float = 0.95
-    position_margin: float = 0.02
-    feedback_deceleration_fraction: float = 0.8
-    singularity_slowdown: float = 0.05
-    singularity_halt: float = 0.03
-    redundancy: RedundancyConfig = field(default_factory=RedundancyConfig)
-    tracking_tolerance: float = 0.0025
-
-    def __post_init__(self) -> None:
-        for name in ('period', 'gain', 'damping', 'singular_value_threshold',
-                     'feedback_deceleration_fraction', 'tracking_tolerance'):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
-                raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
-        halt, slow = self.singularity_halt, self.singularity_slowdown
-        for name, value in (('singularity_halt', halt), ('singularity_slowdown', slow)):
-            if isinstance(value, bool) or not (isinstance(value, (int, float))
-                                               and np.isfinite(value) and value >= 0.0):
-                raise ValueError(f'{name} must be a finite number >= 0, got {value!r}')
-        if not halt < slow:
-            raise ValueError(f'singularity_halt ({halt!r}) must be < singularity_slowdown '
-                             f'({slow!r})')
-        if not isinstance(self.feedforward, bool):
-            raise ValueError(f'feedforward must be a bool, got {self.feedforward!r}')
-        if not isinstance(self.joint_limits, JointLimits):
-            raise ValueError(f'joint_limits must be a JointLimits, got {self.joint_limits!r}')
-        if not isinstance(self.redundancy, RedundancyConfig):
-            raise ValueError(f'redundancy must be a RedundancyConfig, got {self.redundancy!r}')
-
-
-@dataclass
-class ControllerOutput:
-    """
-    Result of one :meth:`KinematicController.step`.
-
-    Attributes
-    ----------
-    velocity_command : np.ndarray, shape (7,)
-        Shaped joint velocity command [rad/s].
-    pose : np.ndarray, shape (8,)
-        Measured TCP pose ``fk(q)``, the representative with ``r . r_d >= 0``.
-    error : np.ndarray, shape (8,)
-        ``vec8(1 - x_d* x)`` (eq:pose_error).
-    min_singular_value : float
-        Smallest of the six task singular values of ``J_e`` [1/rad] (manipulability measure).
-    limited : bool
-        The shaper altered the law's velocity (a joint limit was active).
-    velocity_reference : np.ndarray, shape (7,)
-        The law's velocity before the singularity scaling and the shaping [rad/s].
-    status : ControllerStatus
-        Safety status of the step (see :class:`ControllerStatus` for the priority).
-    singularity_scale : float
-        Factor ``s`` in [0, 1] applied to ``velocity_reference`` before shaping (1 unless
-        approaching a singularity).
-
-    """
-
-    velocity_command: np.ndarray
-    pose: np.ndarray
-    error: np.ndarray
-    min_singular_value: float
-    limited: bool
-    velocity_reference: np.ndarray
-    status: ControllerStatus = ControllerStatus.OK
-    singularity_scale: float = 1.0
 
 
 def _finite_vector(name: str, value, size: int) -> np.ndarray:
@@ -281,11 +140,11 @@ class KinematicController:
         self._threshold = float(config.singular_value_threshold)
         self._feedforward = config.feedforward
         self._rhs = np.zeros((8, 2))
+        self._columns = np.zeros((8, 9))   # [J | 1/2 H-8(x) xi_d | x] of _resolve
         # Deceleration [rad/s^2] per joint that the error feedback may ask for (sqrt law).
-        self._feedback_deceleration = (config.feedback_deceleration_fraction
-                                       * config.shaper_margin
-                                       * np.asarray(config.joint_limits.acceleration))
-        self._linear_distance = self._feedback_deceleration / (self._gain * self._gain)
+        deceleration = (config.feedback_deceleration_fraction * config.shaper_margin
+                        * np.asarray(config.joint_limits.acceleration))
+        self._inverse_linear_distance = (self._gain * self._gain) / deceleration
         self._sigma_slow = float(config.singularity_slowdown)
         self._sigma_halt = float(config.singularity_halt)
         self._h_plus = np.zeros((8, 8))
@@ -382,7 +241,7 @@ class KinematicController:
             elif scale < 1.0:
                 status = ControllerStatus.SINGULARITY_SLOWDOWN
         target = reference * scale if scale < 1.0 else reference
-        command = self._shaper._step(target, q)
+        command = self._shaper.step_unchecked(target, q)
         if status != ControllerStatus.SINGULARITY_HALT and self._shaper.at_position_bound:
             status = ControllerStatus.JOINT_BOUND
         if self._tracking_error(math.sqrt(error @ error)) and status == ControllerStatus.OK:
@@ -413,7 +272,7 @@ class KinematicController:
         if speed < 1e-12:
             return 1.0
         probe = q + (SINGULARITY_PROBE_STEP / speed) * reference
-        jacobian = self._kinematics._pose_jacobian(probe)[1]
+        jacobian = self._kinematics.pose_jacobian_unchecked(probe)[1]
         # the sign of x and of J_e does not change singular values
         probed = np.linalg.svd(self._h_plus @ jacobian, compute_uv=False)[TASK_RANK - 1]
         if probed >= sigma:
@@ -427,17 +286,13 @@ class KinematicController:
 
         Per joint the feedback speed ``K |dq_i|`` is limited by the speed ``sqrt(2 a_i
         (|dq_i| - a_i / (2 K^2)))`` from which the joint can still stop within ``|dq_i|`` at
-        the deceleration ``a_i`` (the square-root law, linear below ``|dq_i| = a_i / K^2``);
-        one factor for all joints keeps the direction of the correction.
+        the deceleration ``a_i`` (the square-root law, linear below ``|dq_i| = l_i = a_i /
+        K^2``); one factor for all joints keeps the direction of the correction. With ``m_i =
+        |dq_i| / l_i`` the joint's ratio is ``sqrt(2 m_i - 1) / m_i`` for ``m_i > 1``, which
+        falls as ``m_i`` grows, so the smallest ratio is that of ``m = max_i m_i``.
         """
-        distance = np.abs(displacement)
-        far = distance > self._linear_distance
-        if not far.any():
-            return 1.0
-        d = distance[far]
-        a = self._feedback_deceleration[far]
-        speed = np.sqrt(a * (2.0 * d - self._linear_distance[far]))
-        return float(min(1.0, np.min(speed / (self._gain * d))))
+        m = float(np.max(np.abs(displacement) * self._inverse_linear_distance))
+        return 1.0 if m <= 1.0 else math.sqrt(2.0 * m - 1.0) / m
 
     def _resolve(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray, feedforward: bool):
         """
@@ -446,35 +301,36 @@ class KinematicController:
         Returns ``(x, error, sigma_6, Δq_e, q̇_ff, n)``: the measured pose, ``vec8(e)``, the
         smallest task singular value, the joint displacement ``-J_e^+ e`` that removes the
         error, the feed-forward joint velocity ``-J_e^+ 1/2 vec8(x_d* ξ_d x)`` and the unit
-        null vector ``n`` of ``J_e``.
+        null vector ``n`` of ``J_e``. One product ``H+8(x_d*) [J | 1/2 H-8(x) ξ_d | x]`` gives
+        ``-J_e``, the feed-forward's right-hand side and ``vec8(x_d* x)``; the SVD is that of
+        ``-J_e`` (same singular values and null vector; ``-J_e^+ = (-J_e)^+``).
         """
-        x, jacobian = self._kinematics._pose_jacobian(q)
+        # xi_d = omega + eps (p_dot + p_d x omega): the desired twist as an integration twist
+        xi = dq.twist_to_dq(twist, dq.translation(x_d)) if feedforward else _NO_XI
+        x, jacobian = self._kinematics.pose_jacobian_unchecked(q, xi)
         if x[:4] @ x_d[:4] < 0.0:
             # x ~ -x: take the representative next to x_d, so that e is small near the goal.
             x = -x
             jacobian *= -1.0
-        h_plus = hamilton_plus(dq.conj(x_d))       # vec8(x_d* y) = h_plus vec8(y)
+        columns = self._columns
+        columns[:, :8] = jacobian
+        columns[:, 8] = x
+        h_plus = dq.hamilton_plus(dq.conj(x_d))       # vec8(x_d* y) = h_plus vec8(y)
         self._h_plus = h_plus
-        product = h_plus @ x                            # vec8(x_d* x)
-        error = -product
-        error[0] += 1.0                                 # e = 1 - x_d* x
-        jacobian_e = h_plus @ jacobian
-        jacobian_e *= -1.0                              # J_e = -H+8(x_d*) J
+        product = h_plus @ columns                    # [-J_e | rhs of the feed-forward | x_d* x]
+        error = -product[:, 8]
+        error[0] += 1.0                               # e = 1 - x_d* x
         rhs = self._rhs
         rhs[:, 0] = error
-        rhs[:, 1] = 0.0
-        if feedforward:
-            # 1/2 vec8(x_d* xi_d x) with xi_d = omega + eps (p_dot + p_d x omega)
-            xi = dq.twist_to_dq(twist, dq.translation(x_d))
-            rhs[:, 1] = 0.5 * (h_plus @ (hamilton_minus(x) @ xi))
-        u, s, vt = np.linalg.svd(jacobian_e, full_matrices=False)
+        rhs[:, 1] = product[:, 7]
+        u, s, vt = np.linalg.svd(product[:, :7], full_matrices=False)
         s = s[:TASK_RANK]
         sigma_min = float(s[-1])
         lam2 = damping_factor(sigma_min, self._damping, self._threshold)
         inverse = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
         # columns: -J_e^+ e (joint displacement that removes the error) and -J_e^+ feed-forward
         solved = vt[:TASK_RANK].T @ (inverse[:, None] * (u[:, :TASK_RANK].T @ rhs))
-        return x, error, sigma_min, -solved[:, 0], -solved[:, 1], vt[TASK_RANK]
+        return x, error, sigma_min, solved[:, 0], solved[:, 1], vt[TASK_RANK]
 
     def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
         """eq:inner_control_law on validated inputs, with the null-space term."""

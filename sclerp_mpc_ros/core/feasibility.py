@@ -39,13 +39,20 @@ follow the path (near a singularity, or out of reach), and the path is refused t
 
 
 class InfeasiblePathError(KeypointError):
-    """The arm cannot follow the path; the message names the keypoint, sample and joint."""
+    """
+    The arm cannot follow the path; the message names the keypoint, sample and joint or pair.
 
-    def __init__(self, message: str, keypoint: int, sample: int, joint: str | None) -> None:
+    ``pair``: the two links, or the link and the obstacle, that would collide
+    (:mod:`~sclerp_mpc_ros.core.collision`).
+    """
+
+    def __init__(self, message: str, keypoint: int, sample: int, joint: str | None,
+                 pair: tuple[str, str] | None = None) -> None:
         super().__init__(message)
         self.keypoint = keypoint
         self.sample = sample
         self.joint = joint
+        self.pair = pair
 
 
 @dataclass(frozen=True)

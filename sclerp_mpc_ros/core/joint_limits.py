@@ -200,7 +200,7 @@ class JointVelocityShaper:
             self._v_max * self._j_stop < self._a_stop ** 2,
             self._v_max ** 1.5 / np.sqrt(self._j_stop),
             self._v_max ** 2 / (2.0 * self._a_stop) + self._v_max * ratio) * (1.0 + 1e-9)
-        # Per-joint constants as floats for the scalar arithmetic of _step.
+        # Per-joint constants as floats for the scalar arithmetic of step_unchecked.
         self._joint_constants = tuple(zip(
             self._v_max.tolist(), self._a_max.tolist(), self._j_max.tolist(),
             self._j_dt.tolist()))
@@ -311,9 +311,9 @@ class JointVelocityShaper:
                              f'{target.shape} and {q.shape}')
         if not (np.isfinite(target).all() and np.isfinite(q).all()):
             raise ValueError(f'non-finite input: target_velocity {target}, q {q}')
-        return self._step(target, q)
+        return self.step_unchecked(target, q)
 
-    def _step(self, target: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def step_unchecked(self, target: np.ndarray, q: np.ndarray) -> np.ndarray:
         """
         :meth:`step` without input validation (inputs are finite float (7,) arrays).
 

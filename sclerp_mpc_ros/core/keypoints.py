@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.errors import SclerpMpcError
 import yaml
 
 QUATERNION_NORM_TOLERANCE = 1e-2
@@ -29,7 +30,7 @@ QUATERNION_WARN_TOLERANCE = 1e-6
 """Normalising a norm off by more than this is reported (below: rounding of the text)."""
 
 
-class KeypointError(ValueError):
+class KeypointError(SclerpMpcError):
     """A keypoint request that cannot be executed; the message says which value is wrong."""
 
 

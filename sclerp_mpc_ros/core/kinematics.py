@@ -140,6 +140,7 @@ class PandaKinematics:
         self._frame_id = model.getFrameId(tcp_frame)
         self._tcp_frame = tcp_frame
         self._urdf_path = path
+        self._columns = np.zeros((8, 8))   # [M(p) J6 | xi] of pose_jacobian_unchecked
 
     # ------------------------------------------------------------------ model
     @property
@@ -217,7 +218,7 @@ class PandaKinematics:
             Pose Jacobian [1/rad, and m/rad in the dual part].
 
         """
-        return self._pose_jacobian(_joint_vector(q))
+        return self.pose_jacobian_unchecked(_joint_vector(q))
 
     # -------------------------------------------------------------- internals
     def _twist_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -227,13 +228,26 @@ class PandaKinematics:
         # computeFrameJacobian runs the forward kinematics of the frame's support.
         return self._pose(pin.updateFramePlacement(model, data, fid)), jacobian
 
-    def _pose_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`pose_jacobian` of a validated ``q``."""
+    def pose_jacobian_unchecked(self, q: np.ndarray, xi: np.ndarray | None = None
+                                ) -> tuple[np.ndarray, np.ndarray]:
+        r"""
+        :meth:`pose_jacobian` of a ``q`` the caller has validated (a finite float (7,) array).
+
+        The 1 kHz path's fast form. With an integration twist ``xi`` (8,) it also returns the
+        pose rate that ``xi`` gives, ``vec8(1/2 xi x) = 1/2 H-8(x) xi``, as an eighth column of
+        the same product: ``J_xi = 1/2 H-8(x) [M(p) J6 | xi]`` (8, 8).
+        """
         x, j6 = self._twist_jacobian(q)
         px, py, pz = self._translation
         # M(p) j6: the integration twist (omega + eps (p_dot + p x omega)) of each column
         twist_map = (_TWIST_OPERATOR @ np.array([1.0, px, py, pz])).reshape(8, 6)
-        jacobian = (dq.hamilton_minus(x) @ twist_map) @ j6
+        if xi is None:
+            columns = twist_map @ j6
+        else:
+            columns = self._columns
+            np.matmul(twist_map, j6, out=columns[:, :7])
+            columns[:, 7] = xi
+        jacobian = dq.hamilton_minus(x) @ columns
         jacobian *= 0.5
         return x, jacobian
 

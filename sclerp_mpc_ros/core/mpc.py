@@ -112,7 +112,7 @@ class MpcConfig:
     jerk_rate_weight : np.ndarray
         (6,) R of eq:cost on ΔU [1/(m/s³)², 1/(rad/s³)²].
     solver : str
-        'daqp' (dual active set, exact) or 'osqp' (ADMM + polish, verified).
+        'daqp' (dual active set, exact) or 'osqp' (ADMM + exact finish, verified).
     time_budget : float or None
         [s]; a QP solve slower than this is discarded for the braking fallback.
     move_blocking : bool

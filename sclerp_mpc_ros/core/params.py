@@ -16,6 +16,7 @@ from pathlib import Path
 import re
 
 import numpy as np
+from sclerp_mpc_ros.core.errors import SclerpMpcError
 from sclerp_mpc_ros.core.sclerp import DURATION_CHOICES, SCREW_CHOICES, TIMINGS
 import yaml
 
@@ -25,7 +26,7 @@ TOPIC_NAME = r'[~/]?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*'
 """A ROS topic name (absolute, relative or private; no substitutions)."""
 
 
-class ParameterError(ValueError):
+class ParameterError(SclerpMpcError):
     """An invalid parameter; the message names the node, the parameter and the value."""
 
 
@@ -195,6 +196,14 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       'box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] '
                       'that every path sample of the TCP must stay inside (z_min: above the '
                       'table)', -5.0, 5.0, 6),
+        ParameterSpec('keep_out_boxes', [],
+                      'boxes [x_min, y_min, z_min, x_max, y_max, z_max, ...] in the base frame '
+                      '[m], 6 numbers a box, that no keypoint, path sample of the TCP or link '
+                      'may enter (empty: none)', -5.0, 5.0),
+        ParameterSpec('table_height', 0.0,
+                      'top of the table, z in the base frame [m] (0: the plane the arm stands '
+                      'on): no link but panda_link0 and panda_link1 may reach below it',
+                      -2.0, 1.0),
         *_CARTESIAN_LIMITS,
         _TCP_FRAME,
         *_REDUNDANCY,
@@ -220,6 +229,18 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       'QP solve time [s] over which the mpc node brakes instead (simulate '
                       'ignores it: its runs are deterministic)', 0.0, 1.0,
                       exclusive_minimum=True),
+        ParameterSpec('arm_tolerance', [0.005, 0.02],
+                      '[position m, angle rad]: the TCP at rest farther than this from a '
+                      'desired pose at rest for 0.5 s aborts the path and re-seeds the '
+                      'desired pose on the TCP (TRACKING_LOST)', 0.0, 1.0, 2,
+                      exclusive_minimum=True),
+        ParameterSpec('arm_lag_tolerance', [0.1, 0.5],
+                      '[position m, angle rad]: the same for the TCP farther than this from '
+                      'the moving desired pose for 3 samples', 0.0, 3.2, 2,
+                      exclusive_minimum=True),
+        ParameterSpec('arm_timeout', 1.0,
+                      'no measured TCP pose for this long [s] aborts the path and stops the '
+                      'steps until one comes (ARM_SILENT)', 0.0, 10.0, exclusive_minimum=True),
     ),
     'kinematic_controller': (
         ParameterSpec('base_frame', 'panda_link0', 'frame of poses'),
@@ -232,6 +253,14 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       '|vec8(e)| above which, for 20 periods, the status is TRACKING_ERROR '
                       '(about half the position error [m] plus half the angle [rad])', 0.0,
                       1.0, exclusive_minimum=True),
+        ParameterSpec('engage_tolerance', [0.01, 0.05],
+                      '[position m, angle rad]: a desired pose farther than this from the TCP '
+                      'is not taken up (DESIRED_POSE_FAR: brake; the mpc re-seeds)', 0.0, 1.0,
+                      2, exclusive_minimum=True),
+        ParameterSpec('joint_jump_tolerance', 0.01,
+                      'joint-state positions farther than this [rad] from the last state '
+                      'moved by its velocity are refused (POSITION_JUMP)', 0.0, 1.0,
+                      exclusive_minimum=True),
         *_COMMAND_INTERFACE,
         ParameterSpec('ee_pose_period', 0.01,
                       'period of /sclerp/ee_pose [s] (at most one per joint state; the arm '
@@ -267,6 +296,11 @@ def validate_node(node: str, values: Mapping) -> dict:
         raise ParameterError(
             f'mpc.control_horizon {out["control_horizon"]} exceeds '
             f'mpc.prediction_horizon {out["prediction_horizon"]}')
+    if node == 'keypoint_planner':   # the planner's own checks (boxes: 6 numbers, min < max)
+        try:
+            planner_config(out)
+        except ValueError as error:
+            raise ParameterError(f'keypoint_planner.{error}') from None
     return out
 
 
@@ -392,7 +426,8 @@ def planner_config(values: Mapping):
     from sclerp_mpc_ros.core.sclerp import PlannerConfig
     names = ('sample_period', 'nominal_linear_speed', 'nominal_angular_speed', 'blend_position',
              'blend_angle', 'timing', 'infeasible_durations', 'screw_choice', 'velocity_margin',
-             'acceleration_margin', 'joint_margin', 'max_keypoints', 'workspace_box')
+             'acceleration_margin', 'joint_margin', 'max_keypoints', 'workspace_box',
+             'keep_out_boxes', 'table_height')
     return PlannerConfig(**{name: values[name] for name in names})
 
 
@@ -411,9 +446,19 @@ def mpc_config(values: Mapping):
         solver=values['solver'], move_blocking=values['move_blocking'])
 
 
+def watch_config(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.tracker.WatchConfig` of the mpc values."""
+    from sclerp_mpc_ros.core.tracker import WatchConfig
+    (rest_position, rest_angle), (lag_position, lag_angle) = (values['arm_tolerance'],
+                                                              values['arm_lag_tolerance'])
+    return WatchConfig(lag_position=lag_position, lag_angle=lag_angle,
+                       rest_position=rest_position, rest_angle=rest_angle,
+                       timeout=values['arm_timeout'])
+
+
 def controller_config(values: Mapping):
-    """:class:`~sclerp_mpc_ros.core.controller.ControllerConfig` of the controller values."""
-    from sclerp_mpc_ros.core.controller import ControllerConfig
+    """:class:`~sclerp_mpc_ros.core.controller_types.ControllerConfig` of the controller values."""
+    from sclerp_mpc_ros.core.controller_types import ControllerConfig
     config = ControllerConfig(period=values['period'], gain=values['gain'],
                               feedforward=values['feedforward'],
                               redundancy=redundancy_config(values),
@@ -436,7 +481,7 @@ def planning_configs(values: Mapping):
     The planner checks paths with the controller's redundancy and times them inside the
     MPC's bounds; it holds copies of those parameters (:data:`SHARED`).
     """
-    from sclerp_mpc_ros.core.controller import ControllerConfig
+    from sclerp_mpc_ros.core.controller_types import ControllerConfig
     from sclerp_mpc_ros.core.mpc import MpcConfig
     return (planner_config(values), ControllerConfig(redundancy=redundancy_config(values)),
             MpcConfig(period=values['sample_period'],

@@ -4,9 +4,10 @@ A keypoint request, planned for the arm: geometry, joint feasibility, timing, sa
 1. :func:`~sclerp_mpc_ros.core.screw_path.build_path`: ScLERP screws through the keypoints,
    blended at the corners, stops and dwells;
 2. :func:`~sclerp_mpc_ros.core.feasibility.joint_path` from the measured joint state with the
-   controller's redundancy resolution, and the range / singularity check. Where the short
-   screw of a segment is infeasible, the long one (the same keypoints, the other way round)
-   is tried, and taken when ``screw_choice`` is ``feasible``;
+   controller's redundancy resolution, the range / singularity check, and the collision check
+   of every joint-path sample (:mod:`~sclerp_mpc_ros.core.collision`: itself, the table,
+   keep-out boxes). Where the short screw of a segment is infeasible, the long one (the same
+   keypoints, the other way round) is tried, and taken when ``screw_choice`` is ``feasible``;
 3. :func:`~sclerp_mpc_ros.core.timing.time_path`: the time-optimal timing under the joint
    and Cartesian limits, below each segment's ceiling (requested duration or nominal speeds);
    a requested duration the limits cannot meet is stretched with a warning, or refused when
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sclerp_mpc_ros.core.collision import collision_model
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import check_joint_path, InfeasiblePathError
 from sclerp_mpc_ros.core.feasibility import joint_path, JointPath
@@ -30,7 +32,8 @@ from sclerp_mpc_ros.core.mpc import MpcConfig
 from sclerp_mpc_ros.core.sclerp import path_from_poses, PlannerConfig, SampledPath
 from sclerp_mpc_ros.core.screw_path import build_path, GeometricPath, PathSettings
 from sclerp_mpc_ros.core.timing import time_path, Timing, TimingLimits
-from sclerp_mpc_ros.core.workspace import check_inside_box, check_reachable, UnreachableError
+from sclerp_mpc_ros.core.workspace import check_inside_box, check_outside_boxes
+from sclerp_mpc_ros.core.workspace import check_reachable, UnreachableError
 
 SMOOTHING_PERIODS = 4
 """Width of the moving average of the timed profile, in MPC periods (jerk-bounded start)."""
@@ -66,23 +69,27 @@ def feasible_geometry(start: np.ndarray, q0: np.ndarray, keypoints: Sequence[Key
     Raises
     ------
     InfeasiblePathError
-        Naming the keypoint, sample and joint where neither screw is feasible (or the short
-        one is not and ``screw_choice`` is ``short``).
+        Naming the keypoint, sample and joint (or colliding pair) where neither screw is
+        feasible (or the short one is not and ``screw_choice`` is ``short``).
 
     """
     settings = _settings(config)
+    collision = collision_model(controller.kinematics.urdf_path, config.table_height,
+                                config.keep_out_boxes)
     long_way: frozenset[int] = frozenset()
     warnings = []
+    short_errors: dict[int, str] = {}   # why the short screw of a keypoint was infeasible
     while True:
         geometry = build_path(start, keypoints, settings, long_way)
         try:
             joints = joint_path(geometry, q0, controller)
             check_joint_path(geometry, joints, controller, config.joint_margin)
+            collision.check_joint_path(geometry, joints)
             return geometry, joints, warnings
         except InfeasiblePathError as error:
             keypoint = error.keypoint
             if keypoint in long_way:
-                note = 'the short screw was infeasible too'
+                note = f'the short screw was infeasible too: {short_errors[keypoint]}'
             elif config.screw_choice == 'short':
                 note = 'screw_choice is short: the long screw was not tried'
             elif not _has_long_screw(geometry, keypoint):
@@ -91,10 +98,11 @@ def feasible_geometry(start: np.ndarray, q0: np.ndarray, keypoints: Sequence[Key
                 warnings.append(f'keypoint {keypoint}: the short screw is infeasible ({error});'
                                 f' taking the long screw (the same keypoints, the rotation '
                                 f'the other way round)')
+                short_errors[keypoint] = str(error)
                 long_way = long_way | {keypoint}
                 continue
             raise InfeasiblePathError(f'{error} ({note})', keypoint, error.sample,
-                                      error.joint) from None
+                                      error.joint, error.pair) from None
 
 
 def _has_long_screw(geometry: GeometricPath, keypoint: int) -> bool:
@@ -157,6 +165,7 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
                             f'max_keypoints = {config.max_keypoints}')
     try:   # the keypoints first: cheap, before the joint path
         check_inside_box([k.pose for k in keypoints], config.workspace_box, 'keypoint')
+        check_outside_boxes([k.pose for k in keypoints], config.keep_out_boxes, 'keypoint')
     except UnreachableError as error:
         raise KeypointError(str(error)) from None
     q0 = np.asarray(q0, dtype=float)
@@ -181,6 +190,7 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
     try:
         check_reachable(path.poses)
         check_inside_box(path.poses, config.workspace_box)
+        check_outside_boxes(path.poses, config.keep_out_boxes)
     except UnreachableError as error:
         raise KeypointError(str(error)) from None
     return Plan(path=path, geometry=geometry, joints=joints, timing=timing,

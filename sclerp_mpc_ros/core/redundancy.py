@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+import operator
 
 import numpy as np
 
@@ -84,22 +85,29 @@ class NullSpaceTerm:
     def __init__(self, config: RedundancyConfig | None = None) -> None:
         self.config = RedundancyConfig() if config is None else config
         limits = self.config.limits
-        self._upper = limits.position_max - self.config.limit_band
-        self._lower = limits.position_min + self.config.limit_band
-        self._band = self.config.limit_band
-        self._rest = np.array(self.config.rest_posture)
-        self._half_range = 0.5 * (limits.position_max - limits.position_min)
+        band = self.config.limit_band
+        weight = self.config.posture_weight
+        half_range = 0.5 * (limits.position_max - limits.position_min)
+        # per joint: (q_min + b, q_max - b, 1 / b, w_p / half range, rest posture)
+        self._joints = tuple(zip((limits.position_min + band).tolist(),
+                                 (limits.position_max - band).tolist(),
+                                 [1.0 / band] * 7, (weight / half_range).tolist(),
+                                 self.config.rest_posture))
         self._gain = float(self.config.gain)
+
+    def _descent(self, q: list[float]) -> list[float]:
+        """``g(q)`` of joint positions as floats: 7 joints cost less as scalars than in numpy."""
+        # max(0, (q_min + b) - q) - max(0, q - (q_max - b)) = clip(q, q_min + b, q_max - b) - q
+        return [(min(max(qi, low), high) - qi) * inverse_band - (qi - rest) * posture
+                for qi, (low, high, inverse_band, posture, rest) in zip(q, self._joints)]
 
     def descent(self, q: np.ndarray) -> np.ndarray:
         """``g(q)``, the descent direction of the secondary objective (7,)."""
-        over = np.maximum(q - self._upper, 0.0)
-        under = np.maximum(self._lower - q, 0.0)
-        posture = (q - self._rest) / self._half_range
-        return (under - over) / self._band - self.config.posture_weight * posture
+        return np.array(self._descent(np.asarray(q, dtype=float).tolist()))
 
     def velocity(self, q: np.ndarray, null_vector: np.ndarray, task_speed: float) -> np.ndarray:
         """``q̇_N = k_N |q̇_ff| n nᵀ g(q)`` [rad/s] (7,); ``task_speed = |q̇_ff|`` [rad/s]."""
         if self._gain == 0.0 or task_speed == 0.0:
             return np.zeros(7)
-        return (self._gain * task_speed * float(null_vector @ self.descent(q))) * null_vector
+        projection = sum(map(operator.mul, null_vector.tolist(), self._descent(q.tolist())))
+        return (self._gain * task_speed * projection) * null_vector

@@ -57,6 +57,13 @@ class PlannerConfig:
     workspace_box
         ``(x_min, y_min, z_min, x_max, y_max, z_max)`` [m] in the base frame: every path
         sample's TCP point must lie inside (``z_min`` keeps it above the table).
+    keep_out_boxes
+        Boxes ``(x_min, y_min, z_min, x_max, y_max, z_max)`` [m] in the base frame that
+        neither a keypoint, a path sample's TCP point nor any link may enter; given flat
+        (6 numbers a box), kept as a tuple of 6-tuples.
+    table_height
+        Top of the table [m], ``z`` in the base frame (0: the plane the arm is mounted on):
+        no link but ``panda_link0`` and ``panda_link1`` may reach below it.
 
     """
 
@@ -73,6 +80,8 @@ class PlannerConfig:
     joint_margin: float = 0.03
     max_keypoints: int = 1000
     workspace_box: tuple = (-0.95, -0.95, 0.05, 0.95, 0.95, 1.3)
+    keep_out_boxes: tuple = ()
+    table_height: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ('sample_period', 'nominal_linear_speed', 'nominal_angular_speed',
@@ -90,15 +99,34 @@ class PlannerConfig:
         if isinstance(self.max_keypoints, bool) or not (isinstance(self.max_keypoints, int)
                                                         and self.max_keypoints >= 1):
             raise ValueError(f'max_keypoints must be an integer >= 1, got {self.max_keypoints!r}')
-        box = np.asarray(self.workspace_box, dtype=float)
-        if box.shape != (6,) or not np.all(np.isfinite(box)) or np.any(box[:3] >= box[3:]):
-            raise ValueError(f'workspace_box must be 6 finite numbers, minima below maxima, '
-                             f'got {self.workspace_box!r}')
-        object.__setattr__(self, 'workspace_box', tuple(float(v) for v in box))
+        workspace = _boxes('workspace_box', self.workspace_box)
+        if len(workspace) != 1:
+            raise ValueError(f'workspace_box must be one box of 6 numbers, got '
+                             f'{self.workspace_box!r}')
+        object.__setattr__(self, 'workspace_box', workspace[0])
+        object.__setattr__(self, 'keep_out_boxes', _boxes('keep_out_boxes',
+                                                          self.keep_out_boxes))
+        if not (isinstance(self.table_height, (int, float)) and math.isfinite(self.table_height)):
+            raise ValueError(f'table_height must be a finite number, got {self.table_height!r}')
+        object.__setattr__(self, 'table_height', float(self.table_height))
         for name, choices in (('timing', TIMINGS), ('infeasible_durations', DURATION_CHOICES),
                               ('screw_choice', SCREW_CHOICES)):
             if getattr(self, name) not in choices:
                 raise ValueError(f'{name} must be one of {choices}, got {getattr(self, name)!r}')
+
+
+def _boxes(name: str, values) -> tuple[tuple[float, ...], ...]:
+    """Boxes of a flat list of 6 numbers each (``x_min y_min z_min x_max y_max z_max``) [m]."""
+    flat = np.asarray(values, dtype=float).ravel()
+    if flat.size % 6 or not np.all(np.isfinite(flat)):
+        raise ValueError(f'{name} must be finite numbers, 6 a box (x_min, y_min, z_min, x_max, '
+                         f'y_max, z_max), got {len(flat)}: {list(values)!r}')
+    boxes = flat.reshape(-1, 6)
+    for k, box in enumerate(boxes):
+        if np.any(box[:3] >= box[3:]):
+            raise ValueError(f'{name}: box {k} {box.tolist()} must have its minima below its '
+                             'maxima')
+    return tuple(tuple(float(v) for v in box) for box in boxes)
 
 
 @dataclass(frozen=True)

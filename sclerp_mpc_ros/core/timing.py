@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.errors import SclerpMpcError
 from sclerp_mpc_ros.core.feasibility import JointPath
 from sclerp_mpc_ros.core.joint_limits import JointLimits
 from sclerp_mpc_ros.core.screw_path import GeometricPath
@@ -40,7 +41,7 @@ _UNBOUNDED = 1e6
 """Stand-in for "no bound" in TOPP-RA's constraint rows."""
 
 
-class TimingError(ValueError):
+class TimingError(SclerpMpcError):
     """No timing could be found (TOPP-RA failed on a stretch)."""
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.errors import SclerpMpcError
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 
 SHOULDER_POINT = np.array([0.0, 0.0, 0.333])
@@ -33,7 +34,7 @@ REACH_RADIUS = MAX_SHOULDER_DISTANCE + REACH_MARGIN
 """Radius [m] of the reach sphere about :data:`SHOULDER_POINT`."""
 
 
-class UnreachableError(ValueError):
+class UnreachableError(SclerpMpcError):
     """A pose outside the Panda's reach; the message names the sample index and position."""
 
 
@@ -136,3 +137,27 @@ def check_inside_box(poses, box, label: str = 'sample') -> None:
             f'{label} {index} at position [{point[0]:.3f}, {point[1]:.3f}, {point[2]:.3f}] m '
             f'leaves the workspace box ({bound} m; {outside.size} of {len(points)} {label}s '
             'outside)')
+
+
+def check_outside_boxes(poses, boxes, label: str = 'sample') -> None:
+    """
+    Reject poses whose TCP point enters a keep-out box ``(x_min, y_min, z_min, x_max, ...)``.
+
+    A point is inside a box when ``min <= p <= max`` on every axis (base frame, metres).
+    Raises :class:`UnreachableError` naming the first pose inside (``label`` and index), its
+    position and the box (its index and bounds).
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    if len(poses) == 0:
+        return
+    points = dq.translation(poses)
+    for k, box in enumerate(boxes):
+        low, high = np.asarray(box[:3], dtype=float), np.asarray(box[3:], dtype=float)
+        inside = np.flatnonzero(np.all((points >= low) & (points <= high), axis=1))
+        if inside.size:
+            index = int(inside[0])
+            point = points[index]
+            raise UnreachableError(
+                f'{label} {index} at position [{point[0]:.3f}, {point[1]:.3f}, '
+                f'{point[2]:.3f}] m enters keep-out box {k} {[float(v) for v in box]} m '
+                f'({inside.size} of {len(points)} {label}s inside)')

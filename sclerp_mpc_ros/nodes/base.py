@@ -63,12 +63,14 @@ class CascadeNode(Node):
             if self.has_parameter(spec.name):   # use_sim_time: rclpy declares it itself
                 raw[spec.name] = _plain(self.get_parameter(spec.name).value)
                 continue
+            # an empty list default would be typed a byte array: declare the type instead
+            default = (Parameter.Type.DOUBLE_ARRAY if spec.default == [] else spec.default)
             try:
-                parameter = self.declare_parameter(spec.name, spec.default,
-                                                   self._descriptor(spec))
+                parameter = self.declare_parameter(spec.name, default, self._descriptor(spec))
             except ParameterException as error:
                 raise ParameterError(f'{name}.{spec.name}: {error}') from None
-            raw[spec.name] = _plain(parameter.value)
+            # no value: an empty list (the default, or `[]` in a parameter file)
+            raw[spec.name] = spec.default if parameter.value is None else _plain(parameter.value)
         self.values = validate_node(name, raw)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.diagnostic = DiagnosticStatus(level=DiagnosticStatus.OK, message='STARTING')
@@ -142,24 +144,29 @@ def _plain(value):
     return value
 
 
-def raise_priority(node: 'CascadeNode') -> None:
+def raise_priority(node_class: type) -> str | None:
     """
-    Give a process whose loop has a deadline a higher scheduling priority.
+    Give a process whose loop has a deadline a higher scheduling priority, for all its threads.
 
-    ``node.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority (the arm, which
-    clocks the 1 kHz loop: it sleeps between ticks and must wake on time), like ros2_control's
-    real-time thread; ``node.NICE`` < 0 lowers the niceness (controller, MPC). Without the
-    permission (not root, no CAP_SYS_NICE) the node runs at the normal priority and says so.
+    ``node_class.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority (the arm,
+    which clocks the 1 kHz loop: it sleeps between ticks and must wake on time), like
+    ros2_control's real-time thread; ``node_class.NICE`` < 0 lowers the niceness (controller,
+    MPC). Linux sets both per thread and a new thread inherits them from its creator: called
+    before ``rclpy.init``, so that the DDS threads (which receive the other nodes' messages)
+    get the priority too, not only the thread that spins. Returns the reason when the
+    permission is missing (not root, no CAP_SYS_NICE): the node then runs at the normal
+    priority and says so.
     """
-    realtime = getattr(node, 'REALTIME_PRIORITY', 0)
-    nice = getattr(node, 'NICE', 0)
+    realtime = getattr(node_class, 'REALTIME_PRIORITY', 0)
+    nice = getattr(node_class, 'NICE', 0)
     try:
         if realtime > 0:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
         elif nice != 0:
             os.setpriority(os.PRIO_PROCESS, 0, nice)
     except (OSError, AttributeError) as error:
-        node.get_logger().warning(f'cannot raise the process priority: {error}')
+        return f'cannot raise the process priority: {error}'
+    return None
 
 
 EXECUTOR_VARIABLE = 'SCLERP_MPC_EXECUTOR'
@@ -189,6 +196,7 @@ def run(node_class, args: list[str] | None = None) -> int:
     Returns the process exit status: 0 after a signal, 2 for invalid parameters.
     """
     localhost_discovery_default()
+    priority_refused = raise_priority(node_class)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for number in (signal.SIGINT, signal.SIGTERM):
@@ -200,7 +208,8 @@ def run(node_class, args: list[str] | None = None) -> int:
         except (ParameterError, ValueError) as error:
             print(f'[{node_class.__name__}] invalid parameters: {error}', file=sys.stderr)
             return EXIT_BAD_PARAMETERS
-        raise_priority(node)
+        if priority_refused:
+            node.get_logger().warning(priority_refused)
         executor = make_executor()
         executor.add_node(node)
         stopping = False

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import struct
 
 import numpy as np
+from sclerp_mpc_ros.core.errors import SclerpMpcError
 
 ENCAPSULATION = b'\x00\x01\x00\x00'
 """CDR, little endian."""
@@ -26,7 +27,7 @@ _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 
 
-class CdrError(ValueError):
+class CdrError(SclerpMpcError):
     """The bytes are not a little-endian CDR JointState."""
 
 

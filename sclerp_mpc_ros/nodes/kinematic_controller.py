@@ -8,17 +8,27 @@ velocity command, stamped with the state's stamp (``command_type: joint_state``,
 /forward_velocity_controller/commands). States and commands are CDR bytes
 (:mod:`~sclerp_mpc_ros.nodes.joint_state_cdr`: no Python message per sample at 1 kHz). The
 measured TCP pose goes to /sclerp/ee_pose every ``ee_pose_period`` (100 Hz by default: a
-monitor's rate; what the arm did is in /joint_states). The desired pose and twist are the
-MPC's segment (/sclerp/desired_trajectory) evaluated at the current time.
+monitor's rate; what the arm did is in /joint_states), stamped with the joint state's stamp
+(when the arm measured it: the MPC compares it with its desired pose at that time). The
+desired pose and twist are the MPC's segment (/sclerp/desired_trajectory) evaluated at the
+current time.
 
 Safety (docs/safety.md): without a segment, or with one older than ``TRAJECTORY_TIMEOUT`` (MPC
 silent), the joints are brought to rest by the jerk-limited shaper; if the joint states stop
 for ``JOINT_STATE_TIMEOUT_PERIODS``, the node itself ramps its command to zero inside the limits at
-its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. These
-modes and transitions are :class:`~sclerp_mpc_ros.core.supervisor.Supervisor`; the node keeps
-the timers and the messages. The status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT,
-JOINT_BOUND, TRACKING_ERROR, MPC_SILENT, JOINT_STATES_STALE, STOPPING, WAITING) goes to
-/sclerp/mpc_status at 10 Hz and on every change.
+its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. A
+(re)started controller tracks no segment stamped before it started, and it takes up a segment
+(at its start and after a fault) only if its pose is within ``engage_tolerance`` of the
+measured TCP (else DESIRED_POSE_FAR: brake; the MPC re-seeds). A joint state stamped before
+the last one, one whose positions the last velocity cannot explain (``joint_jump_tolerance``)
+or a second /joint_states publisher (counted at the status period) is an ERROR fault: the
+samples are refused and the command ramps to zero. These modes and transitions are
+:class:`~sclerp_mpc_ros.core.supervisor.Supervisor` and
+:class:`~sclerp_mpc_ros.core.supervisor.JointStateCheck`; the node keeps the timers and the
+messages. The status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT, JOINT_BOUND,
+TRACKING_ERROR, MPC_SILENT, JOINT_STATES_STALE, STOPPING, WAITING, DESIRED_POSE_FAR,
+MULTIPLE_PUBLISHERS, STAMP_BACKWARDS, POSITION_JUMP) goes to /sclerp/mpc_status at 10 Hz and
+on every change.
 """
 from __future__ import annotations
 
@@ -29,14 +39,15 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.core.metrics import pose_errors
 from sclerp_mpc_ros.core.params import controller_config
-from sclerp_mpc_ros.core.supervisor import Mode, Severity, severity, status_name
-from sclerp_mpc_ros.core.supervisor import StopAction, Supervisor
+from sclerp_mpc_ros.core.supervisor import JointStateCheck, Mode, Severity, severity
+from sclerp_mpc_ros.core.supervisor import status_name, StopAction, Supervisor
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import fill_pose, trajectory_to_segment
+from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns, trajectory_to_segment
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sensor_msgs.msg import JointState
@@ -63,7 +74,12 @@ class KinematicControllerNode(CascadeNode):
                                                controller_config(self.values))
         self._segment: MotionSegment | None = None
         self._q: np.ndarray | None = None
-        self._supervisor = Supervisor(self.values['period'])
+        self._supervisor = Supervisor(self.values['period'],
+                                      tuple(self.values['engage_tolerance']))
+        self._check = JointStateCheck(self.values['joint_jump_tolerance'],
+                                      float(PANDA_JOINT_LIMITS.acceleration.max()),
+                                      self._supervisor.state_timeout)
+        self._start_time = self.get_clock().now().nanoseconds * 1e-9
         self._last_command = np.zeros(len(PANDA_JOINT_NAMES))
         self._zero = np.zeros(len(PANDA_JOINT_NAMES))
         self._status: tuple[Mode, ControllerStatus | None] = (Mode.WAITING, None)
@@ -98,7 +114,7 @@ class KinematicControllerNode(CascadeNode):
         self._ramp_timer = self.create_timer(self.values['period'], self._ramp_tick)
         self._ramp_timer.cancel()
         self.create_timer(self._supervisor.state_timeout / 2, self._watchdog)
-        self.create_timer(STATUS_PERIOD, self._publish_status)
+        self.create_timer(STATUS_PERIOD, self._on_status_timer)
 
     def on_parameters_changed(self) -> None:
         """Apply a new gain or feed-forward switch: same shaper state, no jump in the command."""
@@ -111,10 +127,16 @@ class KinematicControllerNode(CascadeNode):
     # ------------------------------------------------------------------------ inputs
     def _on_trajectory(self, message: MultiDOFJointTrajectory) -> None:
         try:
-            self._segment = trajectory_to_segment(message)
+            segment = trajectory_to_segment(message)
         except ValueError as error:
             self.get_logger().error(f'desired trajectory refused: {error}',
                                     throttle_duration_sec=1.0)
+            return
+        if segment.start_time < self._start_time:
+            self.get_logger().info('desired trajectory from before this node started ignored',
+                                   throttle_duration_sec=1.0)
+            return
+        self._segment = segment
 
     def _on_joint_state(self, message: bytes) -> None:
         """Answer one serialized JointState with one velocity command (its stamp)."""
@@ -129,13 +151,20 @@ class KinematicControllerNode(CascadeNode):
         except ValueError as error:
             self.get_logger().error(f'joint state refused: {error}', throttle_duration_sec=1.0)
             return
+        velocity = values.get('velocity')
+        fault = self._check.sample(stamp, q, self._last_command if velocity is None else velocity)
+        if fault is not None or self._supervisor.fault is not None:
+            self._refuse(fault)
+            return
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         segment = self._segment
         mode, reseed = self._supervisor.joint_state(
             t, None if segment is None else segment.start_time)
         if reseed:
-            self._reseed(q, values.get('velocity'))
+            self._reseed(q, velocity)
+        if self._supervisor.engage_pending:
+            mode = self._engage(q, segment, t)
         self._q = q
         if not self._ramp_timer.is_canceled():
             self._ramp_timer.cancel()
@@ -152,7 +181,7 @@ class KinematicControllerNode(CascadeNode):
         self._publish(command, stamp)
         if t >= self._pose_due:
             self._pose_due = t + self.values['ee_pose_period'] - 0.5 * self.values['period']
-            self._pose.header.stamp = now.to_msg()
+            self._pose.header.stamp = time_from_ns(stamp)   # when the arm measured q
             fill_pose(self._pose.pose, pose if pose is not None else self._kinematics.fk(q))
             self._pose_pub.publish(self._pose)
         self._step_times.append(time.perf_counter() - began)
@@ -164,6 +193,36 @@ class KinematicControllerNode(CascadeNode):
         """Start (or restart after a gap) from the measured state: no jump in the command."""
         self._controller.reset(q, velocity=velocity)
         self.get_logger().info('seeded from the measured joint state')
+
+    def _engage(self, q: np.ndarray, segment: MotionSegment, t: float) -> Mode:
+        """Take up ``segment`` only if its pose now is within engage_tolerance of the TCP."""
+        desired, measured = segment.pose_at(t - segment.start_time), self._kinematics.fk(q)
+        position, angle = pose_errors(measured, desired)
+        mode = self._supervisor.engage(float(position), float(angle))
+        if mode != Mode.TRACKING:
+            self._tracking = (measured, desired)   # the status reports the gap
+            self.get_logger().warning(
+                f'desired pose {float(position):.4f} m, {float(angle):.4f} rad from the TCP: '
+                f'not taken up (engage_tolerance {self.values["engage_tolerance"]})',
+                throttle_duration_sec=1.0)
+        return mode
+
+    def _refuse(self, fault: Mode | None) -> None:
+        """Refuse a joint state: a fault (new or extended) ramps the command to zero."""
+        if fault is None:
+            return
+        self._untrust(fault, 'joint state refused: ' + (
+            'stamped before the last one' if fault == Mode.STAMP_BACKWARDS else
+            f'positions {self._check.last_jump:.4f} rad from the last state moved by its '
+            'velocity'))
+
+    def _untrust(self, fault: Mode, why: str) -> None:
+        t = self.get_clock().now().nanoseconds * 1e-9
+        if self._supervisor.untrust(fault, t, self._last_command):
+            self._ramp_timer.reset()
+        self._set_status((self._supervisor.mode, None))
+        self.get_logger().error(f'{why}: {self._supervisor.fault.name}, braking',
+                                throttle_duration_sec=1.0)
 
     def _brake(self, q: np.ndarray) -> np.ndarray:
         return self._controller.shaper.step(self._zero, q)
@@ -221,6 +280,23 @@ class KinematicControllerNode(CascadeNode):
             self._status_dirty = True
         if self._status_dirty and time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
             self._publish_status()
+
+    def _count_publishers(self) -> None:
+        """One arm: a second publisher of /joint_states is a fault (at the status period)."""
+        count = self.count_publishers(topics.JOINT_STATES)
+        t = self.get_clock().now().nanoseconds * 1e-9
+        if count > 1:
+            self._untrust(Mode.MULTIPLE_PUBLISHERS, f'{count} publishers on {topics.JOINT_STATES}')
+        else:
+            fault = self._supervisor.fault
+            if self._supervisor.clear_fault(t):
+                self.get_logger().info(f'{fault.name} cleared: waiting for a desired pose at '
+                                       'the TCP')
+                self._set_status((self._supervisor.mode, None))
+
+    def _on_status_timer(self) -> None:
+        self._count_publishers()
+        self._publish_status()
 
     def _publish_status(self) -> None:
         if self._supervisor.deadline_passed(time.monotonic()):

@@ -14,6 +14,16 @@ adds the timer, the catch-up, the messages and the abort on a singularity halt.
 The service /sclerp/stop (std_srvs/Trigger) stops a motion: the path is dropped, and the
 desired motion brakes to rest inside the twist, acceleration and jerk bounds (the MPC's own
 QP) and holds there; the arm follows it. The next request starts from where it stopped.
+
+No motion without a request (docs/safety.md): the node watches the measured TCP pose
+(/sclerp/ee_pose) with the tracker (``arm_tolerance``, ``arm_lag_tolerance``,
+``arm_timeout``) and the controller's
+status; the arm silent, the TCP out of tolerance, a singularity halt, the controller refusing
+the desired pose or its joint states, or more than one /joint_states publisher (counted every
+``GRAPH_PERIOD``) abort the path; the desired pose then follows the measured TCP pose to rest
+(re-seeded at rest on each one, :class:`~sclerp_mpc_ros.core.tracker.MpcTracker`), and the
+status names the cause meanwhile. While the arm is silent or its state is not trusted no step
+runs and nothing is published but the status.
 """
 from __future__ import annotations
 
@@ -22,23 +32,33 @@ import dataclasses
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from sclerp_mpc_ros.core.controller import ControllerStatus
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
 from sclerp_mpc_ros.core.mpc import MpcResult, MpcStatus, TwistMpc
-from sclerp_mpc_ros.core.params import mpc_config
+from sclerp_mpc_ros.core.params import mpc_config, watch_config
 from sclerp_mpc_ros.core.sclerp import path_from_poses
-from sclerp_mpc_ros.core.tracker import MpcTracker
+from sclerp_mpc_ros.core.supervisor import FAULTS, Mode
+from sclerp_mpc_ros.core.tracker import Loss, MpcTracker
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.conversions import from_time, segment_to_trajectory, to_time
-from sclerp_mpc_ros.nodes.diagnostics import OK, status_array, WARN
+from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 MAX_CATCH_UP = 5
 """Steps solved in one callback at most; further behind, the grid restarts at now."""
+GRAPH_PERIOD = 0.1
+"""Period [s] of the count of /joint_states publishers."""
+ERROR_LOSSES = frozenset({Loss.ARM_SILENT, Loss.STAMP_BACKWARDS, Loss.MULTIPLE_PUBLISHERS,
+                          Loss.CONTROLLER_FAULT})
+"""Losses reported as ERROR (the others as WARN)."""
+CONTROLLER_CODES = frozenset(ControllerStatus.__members__) | frozenset(Mode.__members__)
+"""The status codes of the kinematic_controller."""
+FAULT_NAMES = frozenset(mode.name for mode in FAULTS)
 
 
 class MpcNode(CascadeNode):
@@ -51,7 +71,7 @@ class MpcNode(CascadeNode):
         super().__init__('mpc', **kwargs)
         self._config = dataclasses.replace(mpc_config(self.values),
                                            time_budget=self.values['time_budget'])
-        self._tracker = MpcTracker(TwistMpc(self._config))
+        self._tracker = MpcTracker(TwistMpc(self._config), watch_config(self.values))
         self._period_ns = int(round(self._config.period * 1e9))
         self._segment: MotionSegment | None = None
         self._next_tick_ns: int | None = None
@@ -73,57 +93,104 @@ class MpcNode(CascadeNode):
         self._pose_msg = PoseStamped()
         for message in (self._twist_msg, self._reference_msg, self._pose_msg):
             message.header.frame_id = frame
-        self.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
-        self._seed_subscription = None
-        self._seed()
         self._controller_status = ''
-        self.aborts = 0
+        self.stops = 0
+        self._measured: tuple[float, np.ndarray] | None = None   # newest, not yet taken
+        self.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
+        # a group of its own: a late timer (catching up) does not hold the measured pose back
+        self.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee_pose,
+                                 topics.CONTROL_QOS,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
         self.create_subscription(DiagnosticArray, topics.MPC_STATUS, self._on_status,
                                  topics.EVENT_QOS)
         self.create_timer(self._config.period, self._on_timer)
+        self.create_timer(GRAPH_PERIOD, self._count_publishers)
         self.create_service(Trigger, topics.STOP, self._on_stop)
-        self.stops = 0
+
+    @property
+    def aborts(self) -> int:
+        """Return how many times the tracking was lost (path aborted, re-seeded)."""
+        return self._tracker.losses
 
     # ------------------------------------------------------------------------ inputs
-    def _seed(self) -> None:
-        """Listen to the measured TCP pose (1 kHz) until one sample has seeded the MPC."""
-        self._seed_subscription = self.create_subscription(
-            PoseStamped, topics.EE_POSE, self._on_ee_pose, topics.CONTROL_QOS)
-
     def _on_ee_pose(self, message: PoseStamped) -> None:
-        """Seed the desired pose at rest on the measured TCP, then stop listening."""
-        if self._seed_subscription is None:
+        """Keep the newest measured TCP pose for the timer (one assignment: no lock)."""
+        self._measured = (from_time(message.header.stamp), pose_to_dq(message.pose))
+
+    def _take_measured(self) -> None:
+        """Watch the measured TCP pose; it (re-)seeds the desired pose at rest when lost."""
+        measured, self._measured = self._measured, None
+        if measured is None:
             return
-        now = self.get_clock().now().nanoseconds
-        self._tracker.seed(pose_to_dq(message.pose))   # a path that came meanwhile starts now
-        self._next_tick_ns = now
-        self.destroy_subscription(self._seed_subscription)
-        self._seed_subscription = None
-        self.get_logger().info('desired pose seeded from the measured TCP pose')
+        active = self._tracker.active
+        loss = self._tracker.measure(*measured)
+        if loss != Loss.NONE:
+            what = ('measured TCP pose stamped before the last one refused'
+                    if loss == Loss.STAMP_BACKWARDS else
+                    f'TCP out of {self.values["arm_lag_tolerance"]} m, rad of the desired '
+                    f'pose, or at rest out of {self.values["arm_tolerance"]}')
+            self._lost(loss, what)
+        if self._tracker.active and not active:
+            self._next_tick_ns = self.get_clock().now().nanoseconds
+            self.get_logger().info('desired pose seeded from the measured TCP pose')
 
     def _on_status(self, message: DiagnosticArray) -> None:
         """
-        Abort the motion when the controller halts at a singularity (docs/safety.md).
+        Lose the tracking on the controller's halt, refusal or fault (docs/safety.md).
 
-        The rest of the path cannot be tracked; the desired pose is re-seeded at rest on the
-        measured TCP, so that the next request starts where the arm is. Edge-triggered: only
-        the change into SINGULARITY_HALT from another control status aborts it; the
-        supervisor's modes in between (MPC_SILENT while this node was late, ...) say nothing
-        of the singularity and do not re-arm it, so a path that leaves the halt is tracked.
+        SINGULARITY_HALT is edge-triggered: only the change into it from another control
+        status aborts; the supervisor's modes in between (MPC_SILENT while this node was
+        late, ...) do not re-arm it, so a path that leaves the halt is tracked.
+        DESIRED_POSE_FAR (the controller does not take up a desired pose that far from the
+        TCP) re-seeds at each status while active; a joint-state fault holds the tracking
+        lost until the controller reports something else.
         """
         for status in message.status:
-            if status.name != 'kinematic_controller' or \
-                    status.message not in ControllerStatus.__members__:
+            if status.name != 'kinematic_controller' or status.message not in CONTROLLER_CODES:
                 continue
+            code = status.message
             halt = ControllerStatus.SINGULARITY_HALT.name
-            entered = status.message == halt and self._controller_status != halt
-            self._controller_status = status.message
-            if entered and self._tracker.tracking and self._seed_subscription is None:
-                self.aborts += 1
-                self._tracker.abort()   # hold the desired pose until the re-seed
-                self.get_logger().warning('controller halted at a singularity: motion '
-                                          'aborted, re-seeding from the measured TCP pose')
-                self._seed()
+            entered = code == halt and self._controller_status != halt
+            if code in ControllerStatus.__members__:
+                self._controller_status = code
+            if entered and self._tracker.tracking and self._tracker.active:
+                self._tracker.lose(Loss.SINGULARITY_HALT)
+                self._lost(Loss.SINGULARITY_HALT, 'controller halted at a singularity')
+            elif code == Mode.DESIRED_POSE_FAR.name and self._tracker.active and \
+                    not self._tracker.settling:
+                self._tracker.lose(Loss.CONTROLLER_REFUSED)
+                self._lost(Loss.CONTROLLER_REFUSED, 'the controller refused the desired pose')
+            elif code in FAULT_NAMES:
+                if Loss.CONTROLLER_FAULT not in self._tracker.suspended:
+                    self._tracker.suspend(Loss.CONTROLLER_FAULT)
+                    self._lost(Loss.CONTROLLER_FAULT, f'the controller reports {code}')
+            else:
+                self._tracker.resume(Loss.CONTROLLER_FAULT)
+
+    def _count_publishers(self) -> None:
+        """Hold the tracking lost while /joint_states has more than one publisher."""
+        count = self.count_publishers(topics.JOINT_STATES)
+        if count > 1 and Loss.MULTIPLE_PUBLISHERS not in self._tracker.suspended:
+            self._tracker.suspend(Loss.MULTIPLE_PUBLISHERS)
+            self._lost(Loss.MULTIPLE_PUBLISHERS, f'{count} publishers on {topics.JOINT_STATES}')
+        elif count <= 1:
+            self._tracker.resume(Loss.MULTIPLE_PUBLISHERS)
+
+    def _lost(self, loss: Loss, what: str) -> None:
+        """Log and publish a loss of the tracking (the path is aborted, then re-seeded)."""
+        self.get_logger().warning(f'{what}: motion aborted ({loss.name}), the desired pose '
+                                  'follows the measured TCP pose to rest',
+                                  throttle_duration_sec=1.0)
+        self._publish_loss(detail=what)
+
+    def _publish_loss(self, detail: str = '') -> None:
+        loss = self._tracker.loss
+        values = {'status': int(loss), 'detail': detail, 'losses': self._tracker.losses,
+                  'fallbacks': self.fallbacks, 'settling': self._tracker.settling,
+                  'suspended': ' '.join(sorted(r.name for r in self._tracker.suspended))}
+        array = status_array('mpc', ERROR if loss in ERROR_LOSSES else WARN, loss.name,
+                             values, self.get_clock().now().to_msg())
+        self.report_status(self._status_pub, array)
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
@@ -146,6 +213,10 @@ class MpcNode(CascadeNode):
         if message.header.frame_id != self.values['base_frame']:
             self.get_logger().error(f'path in frame {message.header.frame_id!r} refused')
             return
+        if self._tracker.suspended:
+            names = sorted(loss.name for loss in self._tracker.suspended)
+            self.get_logger().error(f'path refused: the arm state is not trusted ({names})')
+            return
         try:
             poses = np.array([make_keypoint(*pose_arrays(p), name=f'path pose {k}')[0].pose
                               for k, p in enumerate(message.poses)])
@@ -160,9 +231,15 @@ class MpcNode(CascadeNode):
 
     # ------------------------------------------------------------------------- steps
     def _on_timer(self) -> None:
-        if not self._tracker.seeded:
-            return
+        self._take_measured()
         now = self.get_clock().now().nanoseconds
+        if self._tracker.check_silence(now * 1e-9) != Loss.NONE:
+            self._lost(Loss.ARM_SILENT, f'no measured TCP pose for '
+                                        f'{self.values["arm_timeout"]} s')
+        if not self._tracker.active:
+            if self._tracker.loss != Loss.NONE:
+                self._publish_loss()   # lost: no step, the status names why
+            return
         steps = 0
         while self._next_tick_ns <= now and steps < MAX_CATCH_UP:
             self._segment, result = self._tracker.step(self._next_tick_ns * 1e-9)
@@ -193,9 +270,13 @@ class MpcNode(CascadeNode):
         self._pose_msg.header.stamp = stamp
         fill_pose(self._pose_msg.pose, segment.pose)
         self._pose_pub.publish(self._pose_msg)
+        if self._tracker.settling and self._tracker.loss != Loss.NONE:
+            self._publish_loss()   # following the arm to rest: the status names the loss
+            return
         values = {'status': int(result.status), 'solve_us': f'{result.solve_time * 1e6:.1f}',
                   'iterations': result.iterations, 'fallbacks': self.fallbacks,
-                  'path_tick': self._tracker.path_index}
+                  'path_tick': self._tracker.path_index, 'losses': self._tracker.losses,
+                  'last_loss': self._tracker.loss.name}
         array = status_array('mpc', OK if result.status == MpcStatus.SOLVED else WARN,
                              result.status.name, values, stamp)
         self.report_status(self._status_pub, array)

@@ -21,6 +21,7 @@ from pathlib import Path
 import sqlite3
 
 import numpy as np
+from sclerp_mpc_ros.core.errors import SclerpMpcError
 import yaml
 
 PARAMETERS_KEY = 'sclerp_mpc_ros.parameters'
@@ -31,7 +32,7 @@ PARAMETER_FILES_KEY = 'sclerp_mpc_ros.parameter_files'
 BAG_VERSION = 9
 
 
-class BagError(ValueError):
+class BagError(SclerpMpcError):
     """A bag that cannot be read or lacks what a tool needs; the message says what."""
 
 

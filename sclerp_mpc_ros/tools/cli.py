@@ -3,10 +3,12 @@ The ``sclerp-mpc`` command.
 
 Exit status: 0 success (``simulate``: the goal was reached), 1 the goal was not reached,
 2 bad input (a message on stderr says which value is wrong).
+
+The command dispatches: each tool module registers its sub-command; ``simulate`` and ``plan``
+(offline, no ROS) are defined here. The tools import nothing from this module.
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 import sys
 
@@ -15,14 +17,11 @@ import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params as parameters
 from sclerp_mpc_ros.core.keypoints import KeypointError, load_keypoints, make_keypoint
-from sclerp_mpc_ros.tools import outputs
+from sclerp_mpc_ros.tools import bringup, common, demo, outputs, plot, record, report
+from sclerp_mpc_ros.tools import send_keypoints
+from sclerp_mpc_ros.tools.common import BadInput, EXIT_NOT_REACHED, EXIT_OK
 
-EXIT_OK, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
 PATH_COLUMNS = ('t', 'x', 'y', 'z', 'qx', 'qy', 'qz', 'qw', 'vx', 'vy', 'vz', 'wx', 'wy', 'wz')
-
-
-class BadInput(Exception):
-    """Input that the command refuses (exit status 2)."""
 
 
 def _load(args) -> tuple[dict, object]:
@@ -35,13 +34,6 @@ def _load(args) -> tuple[dict, object]:
     for warning in keypoints.warnings:
         print(f'warning: {warning}', file=sys.stderr)
     return values, keypoints
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not np.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f'must be finite and > 0, got {text}')
-    return value
 
 
 def command_simulate(args) -> int:
@@ -60,53 +52,9 @@ def command_simulate(args) -> int:
     outputs.write_csv(out / 'mpc.csv', MPC_COLUMNS, result.mpc_rows)
     outputs.write_csv(out / 'control.csv', CONTROL_COLUMNS, result.control_rows)
     outputs.write_json(out / 'metrics.json', result.metrics)
-    print(summary(result.metrics))
+    print(report.summary(result.metrics))
     print(f'wrote {out}/params.yaml, mpc.csv, control.csv, metrics.json')
     return EXIT_OK if result.metrics['reached'] else EXIT_NOT_REACHED
-
-
-def _optional(value, scale: float = 1.0, form: str = '.3f') -> str:
-    return 'n/a' if value is None else format(value * scale, form)
-
-
-def summary(metrics: dict) -> str:
-    """Return a few lines a person reads after a run (the arm first, then the MPC command)."""
-    settle = metrics['settle_time_s']
-    arm = metrics['arm']
-    command = metrics['mpc_command']
-    violations = arm['joint_violations']
-    lines = [
-        f"reached: {metrics['reached']}"
-        + (f'  settle time: {settle:.3f} s' if settle is not None else '')
-        + (f"  time to goal: {arm['time_to_goal_s']:.3f} s"
-           if arm['time_to_goal_s'] is not None else ''),
-        f"final error: {metrics['final_position_error_m'] * 1e3:.4f} mm, "
-        f"{metrics['final_orientation_error_rad']:.2e} rad",
-        f"arm tracking error: max {_optional(arm['max_tracking_error_m'], 1e3)} mm "
-        f"(p99 {_optional(arm['p99_tracking_error_m'], 1e3)}), "
-        f"max {_optional(arm['max_tracking_error_rad'], 1.0, '.4f')} rad; "
-        f"path deviation {arm['max_path_deviation_m'] * 1e3:.3f} mm; "
-        f"keypoint miss {arm['max_keypoint_miss_m'] * 1e3:.3f} mm, "
-        f"{arm['max_keypoint_miss_rad']:.4f} rad",
-        f"arm TCP max |value|/limit: twist {arm['max_twist_ratio']:.3f}, "
-        f"acceleration {arm['max_acceleration_ratio']:.3f}, "
-        f"jerk {arm['max_jerk_ratio']:.3f}",
-        f"arm joints max |value|/limit: velocity {arm['max_joint_velocity_ratio']:.3f}, "
-        f"acceleration {arm['max_joint_acceleration_ratio']:.3f}, "
-        f"jerk {arm['max_joint_jerk_ratio']:.3f}; violations {violations['velocity']}/"
-        f"{violations['acceleration']}/{violations['jerk']} (v/a/j ticks), "
-        f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']} "
-        f"({metrics['joint_limit_violations_at_missed_commands']} at missed or late commands)",
-        f"MPC command max |value|/limit: twist {command['max_twist_ratio']:.3f}, "
-        f"acceleration {command['max_acceleration_ratio']:.3f}, "
-        f"jerk {command['max_jerk_ratio']:.3f}",
-    ]
-    for key, name in (('mpc_solve_us', 'MPC solve'), ('controller_step_us', 'controller step')):
-        figures = metrics.get(key)
-        if figures:
-            lines.append(f"{name} [us]: p50 {figures['p50']:.1f}, p99 {figures['p99']:.1f}, "
-                         f"max {figures['max']:.1f}")
-    return '\n'.join(lines)
 
 
 def _start_pose(text: str) -> np.ndarray:
@@ -150,21 +98,18 @@ def command_plan(args) -> int:
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the argument parser of every sub-command."""
-    parser = argparse.ArgumentParser(prog='sclerp-mpc', description=__doc__.split('\n\n')[0])
-    sub = parser.add_subparsers(dest='command', required=True)
-
-    simulate = sub.add_parser('simulate', help='run the cascade offline in simulated time')
+def _register(subparsers) -> None:
+    """Add the offline ``simulate`` and ``plan`` to the sub-commands."""
+    simulate = subparsers.add_parser('simulate', help='run the cascade offline in simulated time')
     simulate.add_argument('keypoints', help='keypoint YAML file')
     simulate.add_argument('--params', action='append',
                           help='parameter YAML merged over the installed config (repeatable)')
     simulate.add_argument('--out', default='out/simulate', help='output folder')
-    simulate.add_argument('--time-limit', type=_positive_float, default=20.0,
+    simulate.add_argument('--time-limit', type=common.positive_float, default=20.0,
                           help='simulated seconds at most [s]')
     simulate.set_defaults(run=command_simulate)
 
-    plan = sub.add_parser('plan', help='write the sampled ScLERP path')
+    plan = subparsers.add_parser('plan', help='write the sampled ScLERP path')
     plan.add_argument('keypoints', help='keypoint YAML file')
     plan.add_argument('--start', help='start pose X,Y,Z,QX,QY,QZ,QW (default: the TCP at '
                       'fake_panda.initial_positions)')
@@ -172,52 +117,20 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument('--out', required=True, help='path CSV to write')
     plan.set_defaults(run=command_plan)
 
-    from sclerp_mpc_ros.tools import bringup, demo, plot, record, report, send_keypoints
-    for module in (bringup, send_keypoints, record, plot, report, demo):
-        module.register(sub)
-    return parser
+
+REGISTERS = (_register, bringup.register, send_keypoints.register, record.register,
+             plot.register, report.register, demo.register)
+"""Every sub-command, in the order of ``sclerp-mpc --help``."""
 
 
-VALUE_OPTIONS = ('--start',)
-"""Options whose value may start with a minus sign (a negative first coordinate)."""
-
-
-def attach_negative_values(argv: list[str]) -> list[str]:
-    """
-    Write ``--start -0.1,...`` as ``--start=-0.1,...``.
-
-    argparse takes a separate value that starts with ``-`` and is not a plain number for an
-    option and fails with "expected one argument"; the ``=`` form is unambiguous.
-    """
-    out, index = [], 0
-    while index < len(argv):
-        item = argv[index]
-        if (item in VALUE_OPTIONS and index + 1 < len(argv)
-                and argv[index + 1][:2] not in ('--', '-h')
-                and argv[index + 1].startswith('-')):
-            out.append(f'{item}={argv[index + 1]}')
-            index += 2
-            continue
-        out.append(item)
-        index += 1
-    return out
+def build_parser():
+    """Build the argument parser of every sub-command."""
+    return common.build_parser(REGISTERS, __doc__.split('\n\n')[0])
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``sclerp-mpc``."""
-    parser = build_parser()
-    argv = attach_negative_values(list(sys.argv[1:] if argv is None else argv))
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exit_:
-        return EXIT_BAD_INPUT if exit_.code else EXIT_OK
-    try:
-        return args.run(args)
-    except BadInput as error:
-        print(f'error: {error}', file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        return 130
+    return common.run(build_parser(), list(sys.argv[1:] if argv is None else argv))
 
 
 if __name__ == '__main__':

@@ -17,9 +17,11 @@ import sys
 import time
 
 from sclerp_mpc_ros.core import params as parameters
-from sclerp_mpc_ros.tools.bringup import child_environment, cpu_plan, NODES
+from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
+from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+from sclerp_mpc_ros.tools.outputs import write_yaml
+from sclerp_mpc_ros.tools.processes import child_environment
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 STOP_TIMEOUT = 15.0
 """Seconds a stopped process may take before it is killed."""
 LOG_TAIL = 40
@@ -50,7 +52,6 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
         shutil.rmtree(bag)
     values = parameters.load_parameters(params_files)
     effective = out / 'params.yaml'
-    from sclerp_mpc_ros.tools.outputs import write_yaml
     write_yaml(effective, parameters.to_parameter_document(values))
     env = child_environment()
     others = cpu_plan(NODES).get('others')

@@ -25,7 +25,8 @@ import sys
 
 import numpy as np
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
+from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_OK, tool_main
+
 AXES = ('vx', 'vy', 'vz', 'wx', 'wy', 'wz')
 POSE_AXES = ('x', 'y', 'z', 'qx', 'qy', 'qz', 'qw')
 SNAP = 0.01
@@ -204,12 +205,12 @@ def measured_tcp(data, values, start_ns) -> dict[str, tuple[np.ndarray, np.ndarr
     from sclerp_mpc_ros.core.metrics import tcp_poses, tcp_twists, time_derivative
     from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools import bag
-    from sclerp_mpc_ros.tools.report import _joint_columns
+    from sclerp_mpc_ros.tools.report import joint_columns
     joints = data.topic(topics.JOINT_STATES)
     if joints is None or 'position' not in joints.fields:
         return None
     try:
-        columns = _joint_columns(joints.joint_names)
+        columns = joint_columns(joints.joint_names)
     except ValueError:
         return None
     times = (bag.uniform_times(joints) - start_ns) * 1e-9
@@ -314,8 +315,7 @@ def register(subparsers) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m sclerp_mpc_ros.tools.plot BAG --out DIR`` (= ``sclerp-mpc plot``)."""
-    from sclerp_mpc_ros.tools import cli
-    return cli.main(['plot', *(sys.argv[1:] if argv is None else argv)])
+    return tool_main(register, 'plot', argv)
 
 
 if __name__ == '__main__':

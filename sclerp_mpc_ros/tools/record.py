@@ -12,7 +12,6 @@ Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unkn
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import os
 from pathlib import Path
@@ -22,7 +21,9 @@ import sys
 import threading
 import time
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, positive_float
+from sclerp_mpc_ros.tools.common import tool_main
+
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
 
@@ -251,13 +252,6 @@ def _executor(context):
         return SingleThreadedExecutor(context=context)
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0.0 or value == float('inf'):
-        raise argparse.ArgumentTypeError(f'must be > 0, got {text}')
-    return value
-
-
 def register(subparsers) -> None:
     """Add ``record`` to the sub-commands of ``sclerp-mpc``."""
     parser = subparsers.add_parser(
@@ -271,17 +265,16 @@ def register(subparsers) -> None:
     parser.add_argument('--params', action='append', metavar='FILE',
                         help='parameter YAML the nodes run with, stored in the bag for plot '
                              'and report (repeatable, merged over the installed config)')
-    parser.add_argument('--flush-period', type=_positive, default=0.5, metavar='S',
+    parser.add_argument('--flush-period', type=positive_float, default=0.5, metavar='S',
                         help='commit to disk every S seconds (default 0.5)')
-    parser.add_argument('--duration', type=_positive, metavar='S',
+    parser.add_argument('--duration', type=positive_float, metavar='S',
                         help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
     parser.set_defaults(run=command_record)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m sclerp_mpc_ros.tools.record DIR ...`` (the same as ``sclerp-mpc record``)."""
-    from sclerp_mpc_ros.tools import cli
-    return cli.main(['record', *(sys.argv[1:] if argv is None else argv)])
+    return tool_main(register, 'record', argv)
 
 
 if __name__ == '__main__':

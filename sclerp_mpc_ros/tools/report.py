@@ -24,7 +24,8 @@ import sys
 
 import numpy as np
 
-EXIT_OK, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
+from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_NOT_REACHED, EXIT_OK, tool_main
+
 RATE_TOPICS = ('/sclerp/twist', '/joint_states')
 
 
@@ -111,7 +112,8 @@ def interpolate_poses(sample_times: np.ndarray, sample_poses: np.ndarray,
     return out
 
 
-def _joint_columns(names: list[str]) -> list[int]:
+def joint_columns(names: list[str]) -> list[int]:
+    """Return where each Panda joint is in ``names`` (``panda_joint1`` first)."""
     from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
     missing = [name for name in PANDA_JOINT_NAMES if name not in names]
     if missing:
@@ -140,7 +142,7 @@ def bag_run(data, params_files=None) -> BagRun:
     selected = stamps >= start
     if not selected.any():
         raise ValueError(f'{data.path}: no {topics.JOINT_STATES} after the last {topics.PATH}')
-    columns = _joint_columns(joints.joint_names)
+    columns = joint_columns(joints.joint_names)
     stamps = stamps[selected]
     q = joints.fields['position'][selected][:, columns]
     period = values['kinematic_controller']['period']
@@ -218,6 +220,50 @@ def bag_report(path, params_files=None) -> tuple[dict, BagRun]:
     return metrics, run
 
 
+def _optional(value, scale: float = 1.0, form: str = '.3f') -> str:
+    return 'n/a' if value is None else format(value * scale, form)
+
+
+def summary(metrics: dict) -> str:
+    """Return a few lines a person reads after a run (the arm first, then the MPC command)."""
+    settle = metrics['settle_time_s']
+    arm = metrics['arm']
+    command = metrics['mpc_command']
+    violations = arm['joint_violations']
+    lines = [
+        f"reached: {metrics['reached']}"
+        + (f'  settle time: {settle:.3f} s' if settle is not None else '')
+        + (f"  time to goal: {arm['time_to_goal_s']:.3f} s"
+           if arm['time_to_goal_s'] is not None else ''),
+        f"final error: {metrics['final_position_error_m'] * 1e3:.4f} mm, "
+        f"{metrics['final_orientation_error_rad']:.2e} rad",
+        f"arm tracking error: max {_optional(arm['max_tracking_error_m'], 1e3)} mm "
+        f"(p99 {_optional(arm['p99_tracking_error_m'], 1e3)}), "
+        f"max {_optional(arm['max_tracking_error_rad'], 1.0, '.4f')} rad; "
+        f"path deviation {arm['max_path_deviation_m'] * 1e3:.3f} mm; "
+        f"keypoint miss {arm['max_keypoint_miss_m'] * 1e3:.3f} mm, "
+        f"{arm['max_keypoint_miss_rad']:.4f} rad",
+        f"arm TCP max |value|/limit: twist {arm['max_twist_ratio']:.3f}, "
+        f"acceleration {arm['max_acceleration_ratio']:.3f}, "
+        f"jerk {arm['max_jerk_ratio']:.3f}",
+        f"arm joints max |value|/limit: velocity {arm['max_joint_velocity_ratio']:.3f}, "
+        f"acceleration {arm['max_joint_acceleration_ratio']:.3f}, "
+        f"jerk {arm['max_joint_jerk_ratio']:.3f}; violations {violations['velocity']}/"
+        f"{violations['acceleration']}/{violations['jerk']} (v/a/j ticks), "
+        f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']} "
+        f"({metrics['joint_limit_violations_at_missed_commands']} at missed or late commands)",
+        f"MPC command max |value|/limit: twist {command['max_twist_ratio']:.3f}, "
+        f"acceleration {command['max_acceleration_ratio']:.3f}, "
+        f"jerk {command['max_jerk_ratio']:.3f}",
+    ]
+    for key, name in (('mpc_solve_us', 'MPC solve'), ('controller_step_us', 'controller step')):
+        figures = metrics.get(key)
+        if figures:
+            lines.append(f"{name} [us]: p50 {figures['p50']:.1f}, p99 {figures['p99']:.1f}, "
+                         f"max {figures['max']:.1f}")
+    return '\n'.join(lines)
+
+
 def rate_lines(rates: dict) -> list[str]:
     """One line per stream: rate and the period percentiles."""
     lines = []
@@ -235,7 +281,6 @@ def command_report(args) -> int:
     """Print (and with --json write) the metrics of a bag."""
     from sclerp_mpc_ros.core.params import ParameterError
     from sclerp_mpc_ros.tools import bag, outputs
-    from sclerp_mpc_ros.tools.cli import summary
     try:
         metrics, run = bag_report(args.bag, args.params)
     except (bag.BagError, ParameterError, FileNotFoundError, ValueError) as error:
@@ -270,8 +315,7 @@ def register(subparsers) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m sclerp_mpc_ros.tools.report BAG`` (the same as ``sclerp-mpc report``)."""
-    from sclerp_mpc_ros.tools import cli
-    return cli.main(['report', *(sys.argv[1:] if argv is None else argv)])
+    return tool_main(register, 'report', argv)
 
 
 if __name__ == '__main__':

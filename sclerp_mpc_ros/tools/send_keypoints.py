@@ -19,14 +19,16 @@ reached before the deadline, 2 bad file or parameters, 3 refused by the planner.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 
 import numpy as np
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_REFUSED = 0, 1, 2, 3
+from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from sclerp_mpc_ros.tools.common import positive_float, tool_main
+
+EXIT_REFUSED = 3
 HOLD_S = 0.2
 """How long the TCP must stay within the goal tolerances."""
 MATCH_SETTLE_S = 0.5
@@ -167,7 +169,7 @@ def command_send_keypoints(args) -> int:
                 status = client.wait_reached()
             return status
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
 
 
 class _PlannerClient:
@@ -298,13 +300,6 @@ class _PlannerClient:
         return EXIT_OK
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not 0.0 < value < float('inf'):
-        raise argparse.ArgumentTypeError(f'must be finite and > 0, got {text}')
-    return value
-
-
 def register(subparsers) -> None:
     """Add ``send-keypoints`` to the sub-commands of ``sclerp-mpc``."""
     parser = subparsers.add_parser('send-keypoints',
@@ -319,7 +314,7 @@ def register(subparsers) -> None:
     parser.add_argument('--min-subscribers', type=int, default=1, metavar='N',
                         help='wait for N matched subscribers of the keypoint topic (the '
                              'planner, plus a recorder that must record the request)')
-    parser.add_argument('--timeout', type=_positive, default=30.0, metavar='S',
+    parser.add_argument('--timeout', type=positive_float, default=30.0, metavar='S',
                         help='deadline for matching the planner and, with --wait, for '
                              'reaching the goal [s] (default 30)')
     parser.add_argument('--params', action='append', metavar='FILE',
@@ -330,8 +325,7 @@ def register(subparsers) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m sclerp_mpc_ros.tools.send_keypoints`` (= ``sclerp-mpc send-keypoints``)."""
-    from sclerp_mpc_ros.tools import cli
-    return cli.main(['send-keypoints', *(sys.argv[1:] if argv is None else argv)])
+    return tool_main(register, 'send-keypoints', argv)
 
 
 if __name__ == '__main__':

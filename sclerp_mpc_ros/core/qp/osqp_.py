@@ -1,95 +1,176 @@
 """
-OSQP backend (ADMM + polish, verified by the MPC): one block-diagonal problem for the 6 axes.
+OSQP backend: ADMM on the whitened problem picks the active rows, an exact finish solves.
 
-The variables are whitened, ``w = Lᵀ z`` with ``H = L Lᵀ``: without it cond(H) ~ 1e9 and ADMM
-neither converges nor polishes (docs/math.md §4.6). When OSQP's own polish fails, the active
-set guessed from the ADMM iterate is solved as a KKT system (:meth:`Backend.polish`).
+Per axis the QP ``min ½ zᵀH z + fᵀz, lower <= A z <= upper`` is whitened, ``w = Lᵀ z`` with
+``H = L Lᵀ``, into the projection ``min ½ |w + q|², q = L⁻¹ f, lower <= M w <= upper`` with
+``M = A L⁻ᵀ`` (cond(M) ≈ 15, against cond(H) ≈ 7e6). What stops ADMM is not the conditioning
+but degeneracy: where the MPC saturates, many more rows are active than the 10 variables, and
+dependent, so ADMM's tail is slow and OSQP's polish (equalities on a guessed, rank-deficient
+set) fails (docs/math.md §4.6). So OSQP runs a short ADMM (warm-started from its last
+iterate) and :func:`finish` solves the QP restricted to the rows it flags, exactly, adding any
+row the answer violates; the answer is then optimal for the whole QP (a relaxation's certified
+optimum that is feasible).
 """
 from __future__ import annotations
 
 import numpy as np
 import osqp
+from scipy.optimize import nnls
 import scipy.sparse as sparse
 
 from sclerp_mpc_ros.core.qp import QpBackend, QpSolution
 from sclerp_mpc_ros.core.qp.problem import QpProblem
 
+ADMM_ITERATIONS = 25
+"""ADMM iterations per step (one OSQP termination check), warm-started from the last step."""
+
+ADMM_BURSTS = 4
+"""Bursts of :data:`ADMM_ITERATIONS` at most in one step (:meth:`Backend.solve`)."""
+
+FINISH_ROUNDS = 10
+"""Rounds of :func:`finish` (each adds the rows the last answer violated) before giving up."""
+
+FEASIBILITY_TOLERANCE = 1e-10
+"""A row is violated when ``M w`` leaves its (normalised) bound by more than this."""
+
+CERTIFICATE_TOLERANCE = 1e-12
+"""Relative duality gap under which a :func:`least_distance` answer is accepted."""
+
+_FLAG_RELATIVE_DUAL = 1e-8
+"""A row is flagged when its ADMM dual exceeds this times the largest dual (or 1)."""
+
+
+def least_distance(m_rows: np.ndarray, bound: np.ndarray, start: np.ndarray,
+                   distance: float) -> np.ndarray | None:
+    """
+    Return ``argmin |w - start|`` s.t. ``m_rows w <= bound``; None if not certified optimal.
+
+    Lawson and Hanson's least-distance programme (Solving Least Squares Problems, ch. 23):
+    with ``G = m_rows``, ``h = (bound - G start) / distance`` and ``v = (w - start) / distance``,
+    the non-negative least squares ``min_{u >= 0} |E u - e|``, ``E = [-Gᵀ; -hᵀ]``,
+    ``e = (0, .., 0, 1)``, has residual ``r = E u - e``; ``v = -r[:n] / r[n]`` and the
+    multipliers are ``λ = u / |r[n]|`` (``v = -Gᵀλ``). The answer is accepted only with its
+    certificate: ``G v <= h + tol`` and the duality gap ``λᵀ(h - G v)`` below ``tol (1 + |v|²)``
+    (NNLS can be inexact where many rows are dependent, which is the case here).
+    ``distance``, an estimate of ``|w - start|``, keeps ``|v|`` and ``r[n]`` of order 1.
+    """
+    if m_rows.shape[0] == 0:
+        return start.copy()
+    slack = (bound - m_rows @ start) / distance
+    e_mat = np.vstack([-m_rows.T, -slack[None, :]])
+    target = np.zeros(e_mat.shape[0])
+    target[-1] = 1.0
+    u, _ = nnls(e_mat, target, maxiter=50 * e_mat.shape[1])
+    residual = e_mat @ u - target
+    if abs(residual[-1]) < 1e-14:
+        return None
+    v = -residual[:-1] / residual[-1]
+    remaining = slack - m_rows @ v
+    tolerance = CERTIFICATE_TOLERANCE * (1.0 + v @ v)
+    if remaining.min() < -FEASIBILITY_TOLERANCE / distance or \
+            abs(u @ remaining) / abs(residual[-1]) > tolerance:
+        return None
+    return start + distance * v
+
+
+def finish(m_mat: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+           w: np.ndarray, y: np.ndarray) -> np.ndarray | None:
+    """
+    Return the solution of ``min ½ |w + q|², lower <= M w <= upper`` from an ADMM iterate.
+
+    The rows whose dual ``y`` flags them (``y > 0`` upper, ``y < 0`` lower) are kept as
+    one-sided inequalities and the restricted problem is solved by :func:`least_distance`;
+    rows the answer violates by more than :data:`FEASIBILITY_TOLERANCE` are added, for at most
+    :data:`FINISH_ROUNDS` rounds. The restricted problem relaxes the whole one, so its certified
+    optimum, once feasible, is the optimum. The distance scale of :func:`least_distance` is
+    ``|w + q|`` of the ADMM iterate, else 1, else ``|w + q| / 10``: the first whose answer is
+    certified (on the bench loop the first fails in about 1 step in 1000). None if no scale
+    is certified or the rounds run out.
+    """
+    scale = max(1.0, float(np.max(np.abs(y))))
+    distance = max(float(np.linalg.norm(w + q)), 1e-6)
+    on_upper = y > _FLAG_RELATIVE_DUAL * scale
+    on_lower = y < -_FLAG_RELATIVE_DUAL * scale
+    for _ in range(FINISH_ROUNDS):
+        rows = np.vstack([m_mat[on_upper], -m_mat[on_lower]])
+        bound = np.concatenate([upper[on_upper], -lower[on_lower]])
+        for scale_distance in (distance, 1.0, 0.1 * distance):   # the first certified
+            solution = least_distance(rows, bound, -q, scale_distance)
+            if solution is not None:
+                break
+        else:
+            return None
+        value = m_mat @ solution
+        over = (value > upper + FEASIBILITY_TOLERANCE) & ~on_upper
+        under = (value < lower - FEASIBILITY_TOLERANCE) & ~on_lower
+        if not (over.any() or under.any()):
+            return solution
+        on_upper |= over
+        on_lower |= under
+    return None
+
 
 class Backend(QpBackend):
-    """OSQP set up once on the whitened block-diagonal problem; warm start from the shift."""
+    """OSQP set up once on the whitened block-diagonal problem of the 6 axes, then finished."""
 
     name = 'osqp'
 
     def __init__(self, problem: QpProblem) -> None:
-        """Factor the Hessians and set OSQP up on the whitened rows."""
+        """Factor the Hessians and set OSQP up on the whitened rows ``M = A L⁻ᵀ``."""
         super().__init__(problem)
         n_axes, m, n_c = problem.constraints.shape
         self._n_axes, self._m, self._n_c = n_axes, m, n_c
-        self._white = [np.linalg.inv(np.linalg.cholesky(h)) for h in self.hessian]
-        self._chol_t = [np.linalg.cholesky(h).T for h in self.hessian]
-        a_mat = sparse.block_diag(
-            [sparse.csc_matrix(c @ w.T) for c, w in zip(self.constraints, self._white)],
-            format='csc')
+        self._inv_chol = np.array([np.linalg.inv(np.linalg.cholesky(h)) for h in self.hessian])
+        self._white_rows = np.array([a @ inv.T for a, inv in
+                                     zip(self.constraints, self._inv_chol)])
         self._osqp = osqp.OSQP()
-        self._osqp.setup(sparse.eye(n_axes * n_c, format='csc'), np.zeros(n_axes * n_c),
-                         a_mat, -np.ones(n_axes * m), np.ones(n_axes * m), verbose=False,
-                         polishing=True, eps_abs=1e-6, eps_rel=1e-6, max_iter=10000,
-                         polish_refine_iter=10, warm_starting=True, adaptive_rho=True)
+        self._osqp.setup(
+            sparse.eye(n_axes * n_c, format='csc'), np.zeros(n_axes * n_c),
+            sparse.block_diag([sparse.csc_matrix(rows) for rows in self._white_rows],
+                              format='csc'),
+            -np.ones(n_axes * m), np.ones(n_axes * m), verbose=False, polishing=False,
+            eps_abs=1e-3, eps_rel=1e-3, max_iter=ADMM_ITERATIONS,
+            check_termination=ADMM_ITERATIONS, warm_starting=True, adaptive_rho=True)
         self.reset()
 
     def reset(self) -> None:
-        """Zero the primal and dual iterates used for the warm start."""
-        self._z_prev = np.zeros((self._n_axes, self._n_c))
-        self._y_prev = np.zeros(self._n_axes * self._m)
+        """Zero OSQP's primal and dual iterates: the next solve starts cold."""
+        self._osqp.warm_start(x=np.zeros(self._n_axes * self._n_c),
+                              y=np.zeros(self._n_axes * self._m))
 
     def discard(self) -> None:
-        """Do not warm start from the last answer."""
+        """Do not warm start from the last iterate."""
         self.reset()
 
     def solve(self, problem: QpProblem, warm: bool = True) -> QpSolution:
-        """Solve the 6 axes at once; warm start from the shifted last solution and duals."""
-        n_axes, n_c, m = self._n_axes, self._n_c, self._m
-        solver = self._osqp
-        q = np.concatenate([w @ problem.f[k] for k, w in enumerate(self._white)])
-        solver.update(q=q, l=problem.lower.reshape(-1), u=problem.upper.reshape(-1))
-        if warm:
-            shifted = np.hstack([self._z_prev[:, 1:], np.zeros((n_axes, 1))])
-            x0 = np.concatenate([lt @ shifted[k] for k, lt in enumerate(self._chol_t)])
-            solver.warm_start(x=x0, y=self._y_prev)
-        else:
-            solver.warm_start(x=np.zeros(n_axes * n_c), y=np.zeros(n_axes * m))
-        result = solver.solve(raise_error=False)
-        iterations = int(result.info.iter)
-        if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED or result.x is None:
-            return QpSolution(None, iterations)
-        self._y_prev = np.array(result.y, copy=True)
-        w = np.array(result.x).reshape(n_axes, n_c)
-        z = np.array([white.T @ w[k] for k, white in enumerate(self._white)])
-        if result.info.status_polish != 1:
-            z = self.polish(z, self._y_prev.reshape(n_axes, m), problem)
-        self._z_prev = z
-        return QpSolution(z, iterations)
-
-    def polish(self, z: np.ndarray, y: np.ndarray, problem: QpProblem) -> np.ndarray:
         """
-        Solve the KKT system on the active set guessed from an ADMM iterate, per axis.
+        Run ADMM on the 6 axes at once, then :func:`finish` each axis.
 
-        OSQP's own polish often fails on this ill-conditioned QP (cond(H) ~ 1e9); the result
-        is verified against every constraint by the MPC either way.
+        An axis the finish cannot certify gets another :data:`ADMM_ITERATIONS` iterations
+        (continuing from the iterate), for at most :data:`ADMM_BURSTS` bursts.
         """
-        polished = z.copy()
-        for k in range(self._n_axes):
-            rows = self.constraints[k] @ z[k]
-            upper, lower = problem.upper[k], problem.lower[k]
-            near_up = (upper - rows < 1e-5) | (y[k] > 1e-9)
-            near_lo = (rows - lower < 1e-5) | (y[k] < -1e-9)
-            active = near_up | near_lo
-            a_act = self.constraints[k][active]
-            b_act = np.where(near_up, upper, lower)[active]
-            n_act = a_act.shape[0]
-            kkt = np.block([[self.hessian[k], a_act.T],
-                            [a_act, np.zeros((n_act, n_act))]])
-            rhs = np.concatenate([-problem.f[k], b_act])
-            solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
-            polished[k] = solution[:self._n_c]
-        return polished
+        q = np.einsum('kij,kj->ki', self._inv_chol, problem.f)
+        self._osqp.update(q=q.reshape(-1), l=problem.lower.reshape(-1),
+                          u=problem.upper.reshape(-1))
+        if not warm:
+            self.reset()
+        z = np.empty((self._n_axes, self._n_c))
+        todo = list(range(self._n_axes))
+        iterations = 0
+        for _ in range(ADMM_BURSTS):
+            result = self._osqp.solve(raise_error=False)
+            iterations += int(result.info.iter)
+            if result.x is None or result.y is None or not (
+                    np.all(np.isfinite(result.x)) and np.all(np.isfinite(result.y))):
+                return QpSolution(None, iterations)
+            w_admm = np.reshape(result.x, (self._n_axes, self._n_c))
+            y_admm = np.reshape(result.y, (self._n_axes, self._m))
+            for k in list(todo):
+                w = finish(self._white_rows[k], q[k], problem.lower[k], problem.upper[k],
+                           w_admm[k], y_admm[k])
+                if w is not None:
+                    z[k] = self._inv_chol[k].T @ w
+                    todo.remove(k)
+            if not todo:
+                return QpSolution(z, iterations)
+        return QpSolution(None, iterations)

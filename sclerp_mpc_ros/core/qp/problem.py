@@ -203,6 +203,29 @@ def jerk_prediction(n_pred: int, moves) -> tuple[np.ndarray, np.ndarray]:
     return np.ones(n_pred), lower
 
 
+def constraint_rows(n_pred: int, moves) -> np.ndarray:
+    """
+    Return the rows of ``[v + a dt/2 (np); v - a dt/2 (np); a (np); jerk (nc)]`` the QP keeps.
+
+    Two sets are dropped because other rows imply them exactly, so the feasible set (and the
+    solution) is unchanged while the rows that are active together at a saturated solution
+    halve (docs/math.md §4.4):
+
+    * ``v_k - a_k dt/2`` for ``k >= 2`` equals ``v_{k-1} + a_{k-1} dt/2`` (with the jerk ``j``
+      constant over the step, ``v_k = v_{k-1} + a_{k-1} dt + j dt²/2`` and
+      ``a_k = a_{k-1} + j dt``); ``v_1 - a_1 dt/2 = v_0 + a_0 dt/2`` depends on the state only
+      and is kept;
+    * ``a_k`` where the jerk does not change at sample ``k`` (``k`` not a move step, ``k < np``):
+      ``a`` is linear over ``k-1 .. k+1``, so ``|a_k| <= a_max`` follows from its neighbours;
+      the acceleration rows kept are those at the move steps ``k_m`` (m >= 1) and at ``np``.
+    """
+    n_ctrl = len(_steps(moves))
+    kinks = sorted(set(_steps(moves)[1:]) | {n_pred})
+    return np.concatenate([np.arange(n_pred), [n_pred],
+                           2 * n_pred + np.array(kinks) - 1,
+                           3 * n_pred + np.arange(n_ctrl)]).astype(int)
+
+
 # --------------------------------------------------------------------------------------------
 # The problem of one step
 # --------------------------------------------------------------------------------------------
@@ -219,7 +242,8 @@ class QpProblem:
     f : np.ndarray
         (6, nc) linear term.
     constraints : np.ndarray
-        (6, m, nc) ``A``, rows normalised by their limits (m = 3 np + nc).
+        (6, m, nc) ``A``, rows normalised by their limits (the m rows of
+        :func:`constraint_rows`).
     lower, upper : np.ndarray
         (6, m) bounds on ``A z``.
     scale : np.ndarray
@@ -265,7 +289,8 @@ class QpModel:
              |J(z)| <= j_max (nc)
 
     with ``V``, ``A``, ``D``, ``J`` the predicted twist, acceleration, displacement and jerk
-    (affine in z). Every row is normalised by its limit.
+    (affine in z). Every row is normalised by its limit; the rows other rows imply are
+    dropped (:func:`constraint_rows`).
     """
 
     def __init__(self, config) -> None:
@@ -285,21 +310,23 @@ class QpModel:
         g_d = g_d[:, 1:]  # the displacement is zero at t_i
         g_u, phi_u = jerk_prediction(n_p, self.moves)
         # Constraint rows: v + a dt/2 (np), v - a dt/2 (np), a (np), jerk (at the nc move
-        # steps; it is constant in between and after the last). Free responses on
-        # [v, a, u_prev] and Φ blocks:
+        # steps; it is constant in between and after the last), of which constraint_rows are
+        # kept. Free responses on [v, a, u_prev] and Φ blocks:
         half = 0.5 * dt
         self._g = np.vstack([g_v + half * g_a, g_v - half * g_a, g_a, g_d])   # (4 np, 3)
         moved = list(self.moves)
         self._g_u = g_u[moved]
         self._phi_v, self._phi_d = phi_v, phi_d
-        phi_rows = np.vstack([phi_v + half * phi_a, phi_v - half * phi_a, phi_a, phi_u[moved]])
+        self._rows = constraint_rows(n_p, self.moves)
+        phi_rows = np.vstack([phi_v + half * phi_a, phi_v - half * phi_a, phi_a,
+                              phi_u[moved]])[self._rows]
         j_max = config.jerk_limit
         self.scale = j_max.copy()                       # Δu = j_max z
         v_qp = config.qp_twist_limit
         self._row_limits = np.vstack([
             np.tile(v_qp, (2 * n_p, 1)), np.tile(config.acceleration_limit, (n_p, 1)),
-            np.tile(j_max, (n_c, 1))])                  # (3 np + nc, 6)
-        self.n_rows = 3 * n_p + n_c
+            np.tile(j_max, (n_c, 1))])[self._rows]      # (m, 6)
+        self.n_rows = len(self._rows)
         w_v, w_p, r = config.twist_weight, config.pose_weight, config.jerk_rate_weight
         hessians, constraints = [], []
         for k in range(N_AXES):
@@ -329,7 +356,7 @@ class QpModel:
         err_v = cfg.twist_weight * (v_free - twist_reference)
         err_d = cfg.pose_weight * (d_free - displacement_reference)
         f = 2.0 * (self._phi_v.T @ err_v + self._phi_d.T @ err_d) * self.scale   # (nc, 6)
-        free_rows = np.vstack([free[:3 * n_p], u_free]) / self._row_limits
+        free_rows = np.vstack([free[:3 * n_p], u_free])[self._rows] / self._row_limits
         lower, upper = -1.0 - free_rows, 1.0 - free_rows
         return QpProblem(self.hessian, np.ascontiguousarray(f.T), self.constraints,
                          np.ascontiguousarray(lower.T), np.ascontiguousarray(upper.T),

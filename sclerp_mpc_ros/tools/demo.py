@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -20,7 +19,7 @@ from sclerp_mpc_ros.core import params as parameters
 from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
 from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from sclerp_mpc_ros.tools.outputs import write_yaml
-from sclerp_mpc_ros.tools.processes import child_environment
+from sclerp_mpc_ros.tools.processes import child_environment, stop_process
 
 STOP_TIMEOUT = 15.0
 """Seconds a stopped process may take before it is killed."""
@@ -30,18 +29,6 @@ LOG_TAIL = 40
 
 def _cli(*args: str) -> list[str]:
     return [sys.executable, '-m', 'sclerp_mpc_ros.tools.cli', *args]
-
-
-def _stop(process: subprocess.Popen, name: str) -> int:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(STOP_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            print(f'[demo] {name} did not stop in {STOP_TIMEOUT} s: killed', file=sys.stderr)
-            process.kill()
-            process.wait()
-    return process.returncode
 
 
 def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float) -> int:
@@ -78,9 +65,9 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
             time.sleep(0.5)  # the settled arm, recorded
         finally:
             # the nodes first: the controller brakes and its last, zero command is recorded
-            bringup_status = _stop(bringup, 'bringup')
+            bringup_status = stop_process(bringup, '[demo] bringup', STOP_TIMEOUT)
             time.sleep(0.3)
-            record_status = _stop(recorder, 'record')
+            record_status = stop_process(recorder, '[demo] record', STOP_TIMEOUT)
     print(f'[demo] send-keypoints exit {sent.returncode}, record exit {record_status}, '
           f'bringup exit {bringup_status} (130: stopped by SIGINT, as intended)')
     if sent.returncode != 0:

@@ -51,6 +51,23 @@ def child_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+def stop_process(process: subprocess.Popen, name: str, timeout: float) -> int:
+    """
+    Stop ``process`` with SIGINT, kill it after ``timeout`` [s]; return its exit status.
+
+    A process killed is reported on stderr as ``name``.
+    """
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            print(f'{name} did not stop in {timeout} s: killed', file=sys.stderr)
+            process.kill()
+            process.wait()
+    return process.returncode
+
+
 def _child_setup(cpus: frozenset[int] | None):
     """
     Return the preexec function of a child: SIGTERM if the supervisor dies, its CPUs.

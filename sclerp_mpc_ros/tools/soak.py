@@ -18,7 +18,6 @@ from __future__ import annotations
 from collections import Counter
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import tempfile
@@ -34,7 +33,7 @@ from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
-from sclerp_mpc_ros.tools.processes import child_environment
+from sclerp_mpc_ros.tools.processes import child_environment, stop_process
 
 REQUEST_PERIOD = 2.0
 """Seconds between two regular requests."""
@@ -353,18 +352,6 @@ def logged(path: Path) -> dict[str, dict[str, int]]:
     return counts
 
 
-def _stop(process: subprocess.Popen) -> int:
-    """Stop ``process`` with SIGINT (killed after :data:`STOP_TIMEOUT`); its exit status."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(STOP_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-    return process.returncode
-
-
 def measure(duration: float, bursts: int | None = None, warm_up: float | None = None,
             logs: str | None = None, seed: int = 0) -> dict:
     """
@@ -401,7 +388,7 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
                     finally:
                         client.close()
             finally:
-                stopped = _stop(bringup)
+                stopped = stop_process(bringup, 'bringup', STOP_TIMEOUT)
         figures['logged'] = logged(folder / 'bringup.log')
     nominal = {topics.JOINT_STATES: 1.0 / values['fake_panda']['period'],
                topics.TWIST: 1.0 / values['mpc']['period']}

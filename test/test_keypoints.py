@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core.keypoints import KeypointError, load_keypoints, make_keypoint
+from sclerp_mpc_ros.core.keypoints import KeypointError, load_keypoints, make_keypoint, make_poses
 from sclerp_mpc_ros.core.keypoints import parse_keypoints
 
 
@@ -68,3 +68,27 @@ def test_frame_and_structure_checks(tmp_path):
 def test_make_keypoint_names_the_value():
     with pytest.raises(KeypointError, match=r'--start orientation .* norm'):
         make_keypoint([0, 0, 0], [0, 0, 0, 2], name='--start')
+
+
+def test_make_poses_agrees_with_make_keypoint_and_names_the_bad_row():
+    rng = np.random.default_rng(3)
+    positions = rng.uniform(-1, 1, (20, 3))
+    quaternions = rng.normal(size=(20, 4))
+    quaternions /= np.linalg.norm(quaternions, axis=1)[:, None]
+    quaternions[5] *= 1.0 + 5e-3                              # normalised, as one keypoint is
+    poses = make_poses(positions, quaternions, name='path pose')
+    one_by_one = [make_keypoint(p, q)[0].pose for p, q in zip(positions, quaternions)]
+    np.testing.assert_allclose(poses, one_by_one, rtol=0, atol=1e-15)
+    bad = quaternions.copy()
+    bad[7] *= 2.0
+    with pytest.raises(KeypointError, match=r'path pose 7 orientation .* norm 2'):
+        make_poses(positions, bad, name='path pose')
+    bad[7] = 0.0
+    with pytest.raises(KeypointError, match='path pose 7 orientation is the zero quaternion'):
+        make_poses(positions, bad, name='path pose')
+    nan = positions.copy()
+    nan[11, 2] = np.nan
+    with pytest.raises(KeypointError, match='path pose 11 position must be finite'):
+        make_poses(nan, quaternions, name='path pose')
+    with pytest.raises(KeypointError, match=r'\(N, 3\) positions'):
+        make_poses(positions[:, :2], quaternions)

@@ -104,7 +104,11 @@ def test_a_gain_far_too_small_loses_the_tracking_and_a_restored_gain_does_not_ju
     controller = cascade.nodes[KinematicControllerNode]
     fake = cascade.nodes[FakePandaNode]
     mpc = cascade.nodes[MpcNode]
-    assert controller.set_parameters([Parameter('gain', value=1e-6)])[0].successful
+    # without feed-forward a gain of 1e-6 leaves the arm where it is (with it, the arm would
+    # follow the desired twist open loop, and end as near the goal as the machine's timing
+    # lets it): the desired pose goes to the goal, the TCP stays, the MPC must notice
+    assert all(result.successful for result in controller.set_parameters(
+        [Parameter('gain', value=1e-6), Parameter('feedforward', value=False)]))
     goal = offset_goal(start, [0.1, 0.05, 0.0])
     cascade.send([goal])
     assert cascade.wait_for(lambda: 'TRACKING_LOST' in cascade.status_messages('mpc'), 10.0)
@@ -115,7 +119,8 @@ def test_a_gain_far_too_small_loses_the_tracking_and_a_restored_gain_does_not_ju
     tolerance = params.load_parameters()['mpc']['arm_tolerance'][0]
     gap = np.linalg.norm(position(mpc._tracker.pose) - position(stopped))
     assert gap <= tolerance
-    assert controller.set_parameters([Parameter('gain', value=50.0)])[0].successful
+    assert all(result.successful for result in controller.set_parameters(
+        [Parameter('gain', value=50.0), Parameter('feedforward', value=True)]))
     cascade.wait_for(lambda: False, 1.0)
     moved = float(np.linalg.norm(position(cascade.last_ee()) - position(stopped)))
     print(f'\ngain restored: the TCP moved {moved * 1e3:.2f} mm (gap {gap * 1e3:.2f} mm)')

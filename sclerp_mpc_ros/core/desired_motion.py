@@ -26,6 +26,7 @@ not wrap (docs/math.md).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,6 +90,34 @@ class MotionSegment:
         """
         twist, acceleration = segment_at(self.twist, self.acceleration, self.jerk, tau)
         return segment_mean_twist(twist, acceleration, self.jerk, period)
+
+
+def plan_segments(first: MotionSegment, jerks: np.ndarray,
+                  period: float) -> tuple[MotionSegment, ...]:
+    """
+    Return the MPC's planned motion: ``first`` and the steps after it with ``jerks[1:]``.
+
+    ``jerks`` (m, 6) are the planned jerks of the moves (:attr:`MpcResult.planned_jerks`,
+    ``jerks[0]`` is ``first.jerk``); step ``k + 1`` starts ``period`` [s] after step ``k``,
+    in the state where step ``k`` ends (pose, twist and acceleration), so the plan is the
+    same continuous motion a controller gets from the MPC's steps as long as they come on
+    time, and the one it follows when they are late (the QP kept it inside the limits).
+    """
+    segments = [first]
+    for jerk in np.asarray(jerks, dtype=float)[1:]:
+        last = segments[-1]
+        twist, acceleration = segment_at(last.twist, last.acceleration, last.jerk, period)
+        segments.append(MotionSegment(last.start_time + period, last.pose_at(period), twist,
+                                      acceleration, jerk))
+    return tuple(segments)
+
+
+def plan_step(plan: Sequence[MotionSegment], t: float) -> MotionSegment:
+    """Return the step of ``plan`` (equal steps, :func:`plan_segments`) covering ``t`` [s]."""
+    if len(plan) == 1:
+        return plan[0]
+    k = int((t - plan[0].start_time) // (plan[1].start_time - plan[0].start_time))
+    return plan[min(max(k, 0), len(plan) - 1)]
 
 
 def displacement_reference(pose: np.ndarray, window_poses: np.ndarray,

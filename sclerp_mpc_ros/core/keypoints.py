@@ -63,6 +63,26 @@ def _finite_vector(value, size: int, what: str) -> np.ndarray:
     return array
 
 
+def _unit_quaternions(q: np.ndarray, names) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Normalise the quaternions ``q`` (N, 4), ``[x, y, z, w]``; ``names(k)`` names row ``k``.
+
+    Returns the unit quaternions and the rows whose norm was off by more than
+    ``QUATERNION_WARN_TOLERANCE``. Raises :class:`KeypointError` for the first row that is
+    the zero quaternion or whose norm is off by more than ``QUATERNION_NORM_TOLERANCE``.
+    """
+    norms = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero((norms < 1e-9) | (np.abs(norms - 1.0) > QUATERNION_NORM_TOLERANCE))
+    if bad.size:
+        k = int(bad[0])
+        if norms[k] < 1e-9:
+            raise KeypointError(f'{names(k)} orientation is the zero quaternion {q[k].tolist()}')
+        raise KeypointError(
+            f'{names(k)} orientation {q[k].tolist()} has norm {norms[k]:.6g}, more than '
+            f'{QUATERNION_NORM_TOLERANCE} from 1: not a rotation')
+    return q / norms[:, None], np.flatnonzero(np.abs(norms - 1.0) > QUATERNION_WARN_TOLERANCE)
+
+
 def make_keypoint(position, orientation_xyzw, duration=None,
                   name: str = 'keypoint') -> tuple[Keypoint, str | None]:
     """
@@ -82,24 +102,45 @@ def make_keypoint(position, orientation_xyzw, duration=None,
     """
     p = _finite_vector(position, 3, f'{name} position')
     q = _finite_vector(orientation_xyzw, 4, f'{name} orientation')
-    q_norm = float(np.linalg.norm(q))
-    if q_norm < 1e-9:
-        raise KeypointError(f'{name} orientation is the zero quaternion {q.tolist()}')
-    if abs(q_norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        raise KeypointError(
-            f'{name} orientation {q.tolist()} has norm {q_norm:.6g}, more than '
-            f'{QUATERNION_NORM_TOLERANCE} from 1: not a rotation')
-    warning = None
-    if abs(q_norm - 1.0) > QUATERNION_WARN_TOLERANCE:
-        warning = f'{name} orientation had norm {q_norm:.9g}; normalised'
+    unit, normalised = _unit_quaternions(q[None], lambda _: name)
     if duration is not None:
         if isinstance(duration, bool) or not isinstance(duration, (int, float)):
             raise KeypointError(f'{name} duration must be a number of seconds, got {duration!r}')
         if not math.isfinite(duration) or duration <= 0.0:
             raise KeypointError(f'{name} duration must be finite and > 0 s, got {duration!r}')
         duration = float(duration)
-    pose = dq.from_position_quaternion_xyzw(p, q / q_norm)
-    return Keypoint(pose=pose, duration=duration), warning
+    warning = None
+    if normalised.size:
+        warning = f'{name} orientation had norm {np.linalg.norm(q):.9g}; normalised'
+    return Keypoint(pose=dq.from_position_quaternion_xyzw(p, unit[0]), duration=duration), warning
+
+
+def make_poses(positions, orientations_xyzw, name: str = 'pose') -> np.ndarray:
+    """
+    Validate N poses at once (a path as it arrives): positions [m] and ``[x, y, z, w]``.
+
+    The same checks as :func:`make_keypoint`, vectorised; the first bad row is named
+    ``f'{name} {k}'``. Returns the unit dual quaternions, shape (N, 8).
+
+    Raises
+    ------
+    KeypointError
+        Shapes other than (N, 3) and (N, 4), non-finite values, a zero quaternion or a
+        quaternion norm off by more than ``QUATERNION_NORM_TOLERANCE``.
+
+    """
+    p = np.asarray(positions, dtype=float)
+    q = np.asarray(orientations_xyzw, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or q.shape != (len(p), 4):
+        raise KeypointError(f'{name}s must be (N, 3) positions and (N, 4) quaternions, got '
+                            f'{p.shape} and {q.shape}')
+    for values, what in ((p, 'position'), (q, 'orientation')):
+        bad = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
+        if bad.size:
+            k = int(bad[0])
+            raise KeypointError(f'{name} {k} {what} must be finite, got {values[k].tolist()}')
+    unit, _ = _unit_quaternions(q, lambda k: f'{name} {k}')
+    return dq.from_position_quaternion_xyzw(p, unit)
 
 
 def parse_keypoints(data, expected_frame: str | None = None) -> KeypointList:

@@ -232,6 +232,11 @@ class MpcResult:
         The MPC's state at t_i, where the step started (twist, acceleration, last jerk).
     problem : QpProblem or None
         The QP of the step (None for invalid input); ``problem.save`` keeps it for replay.
+    planned_jerks : np.ndarray or None
+        (m, 6) the jerks the QP planned for the steps from t_i on, one per step, ``m = nc``
+        (row 0 is ``jerk``): ``j_k = j_{i-1} + Σ_{k_m <= k} ΔU_m`` (eq:delta_U, the moves at
+        their steps ``k_m``, :func:`~sclerp_mpc_ros.core.qp.problem.jerk_prediction`). A
+        fallback plans its braking jerk for the step only (``m = 1``).
 
     """
 
@@ -243,6 +248,7 @@ class MpcResult:
     solve_time: float
     start: MotionState | None = None
     problem: QpProblem | None = None
+    planned_jerks: np.ndarray | None = None
 
 
 class TwistMpc:
@@ -261,6 +267,8 @@ class TwistMpc:
         self.config = config
         self._n_p, self._n_c = config.prediction_horizon, config.control_horizon
         self.model = QpModel(config)
+        # jerk of the steps 0 .. nc-1 from the moves ΔU (the planned_jerks of a result)
+        self._plan_map = jerk_prediction(self._n_c, self.model.moves)[1]
         rest = MotionState(np.zeros(N_AXES), np.zeros(N_AXES), np.zeros(N_AXES))
         shape = (self._n_p, N_AXES)
         self.backend = make_backend(
@@ -348,21 +356,23 @@ class TwistMpc:
         if problem.violated(z, CONSTRAINT_TOLERANCE):
             return self._fallback(MpcStatus.FALLBACK_CONSTRAINT_VIOLATION, iterations,
                                   solve_time, problem)
-        jerk = self._state.jerk + problem.scale * z[:, 0]
-        return self._advance(jerk, MpcStatus.SOLVED, iterations, solve_time, problem)
+        planned = self._state.jerk + self._plan_map @ (problem.scale[:, None] * z).T
+        return self._advance(planned, MpcStatus.SOLVED, iterations, solve_time, problem)
 
-    def _advance(self, jerk: np.ndarray, status: MpcStatus, iterations: int,
+    def _advance(self, planned: np.ndarray, status: MpcStatus, iterations: int,
                  solve_time: float, problem: QpProblem | None) -> MpcResult:
+        """Apply the first of the ``planned`` (m, 6) jerks over the step to t_{i+1}."""
         start = self._state
+        jerk = planned[0]
         twist, acceleration = segment_at(start.twist, start.acceleration, jerk,
                                          self.config.period)
         self._state = MotionState(twist, acceleration, jerk)
         return MpcResult(self._state.twist, self._state.acceleration, self._state.jerk,
-                         status, iterations, solve_time, start, problem)
+                         status, iterations, solve_time, start, problem, planned)
 
     def _fallback(self, status: MpcStatus, iterations: int, solve_time: float,
                   problem: QpProblem | None) -> MpcResult:
         """Apply the braking jerk of :func:`braking_jerk` and advance to t_{i+1}."""
         jerk = braking_jerk(self._state, self.config)
         self.backend.discard()
-        return self._advance(jerk, status, iterations, solve_time, problem)
+        return self._advance(jerk[None], status, iterations, solve_time, problem)

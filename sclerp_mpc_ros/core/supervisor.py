@@ -2,8 +2,8 @@
 The kinematic controller's modes and their transitions (docs/safety.md), free of ROS.
 
 On every joint state the supervisor decides whether the controller tracks the MPC's segment
-or brakes the joints to rest: without a segment (WAITING), with one older than
-:data:`TRAJECTORY_TIMEOUT` (MPC_SILENT) or after a stop request (STOPPING). If the joint
+or brakes the joints to rest: without a plan (WAITING), with one whose last step is older
+than :data:`TRAJECTORY_TIMEOUT` (MPC_SILENT) or after a stop request (STOPPING). If the joint
 states stop for :data:`JOINT_STATE_TIMEOUT_PERIODS` periods while the command is not zero, the
 watchdog starts a ramp of the command to zero at the node's own period
 (JOINT_STATES_STALE). A stop completes when the command is below :data:`REST_VELOCITY`, or
@@ -32,7 +32,10 @@ import numpy as np
 from sclerp_mpc_ros.core.controller import ControllerStatus
 
 TRAJECTORY_TIMEOUT = 0.03
-"""A desired segment older than this [s] (about 3 MPC periods) is stale: brake."""
+"""
+A plan whose last step started longer ago than this [s] (about 3 MPC periods) is stale:
+brake. The MPC plans ``nc`` steps ahead, so this is that long after its last message.
+"""
 JOINT_STATE_TIMEOUT_PERIODS = 20
 """No joint state for this many periods (20 ms at 1 kHz): ramp the command to zero."""
 REST_VELOCITY = 1e-6
@@ -51,7 +54,7 @@ class Mode(enum.IntEnum):
     TRACKING = 1
     """Follow the MPC's segment (the controller's own status says how)."""
     MPC_SILENT = 2
-    """The segment is older than TRAJECTORY_TIMEOUT: brake to rest."""
+    """The plan's last step is older than TRAJECTORY_TIMEOUT: brake to rest."""
     JOINT_STATES_STALE = 3
     """No joint state for the timeout: the command ramps to zero at the node's period."""
     STOPPING = 4
@@ -153,8 +156,8 @@ class Supervisor:
         """
         Return (mode, reseed) for a joint state at ``t`` and the segment starting then.
 
-        ``segment_start`` is the start time of the latest desired segment (None if none
-        came yet). ``reseed`` is True for the first joint state and after a gap longer than
+        ``segment_start`` is the start time of the last step of the latest plan (None if
+        none came yet). ``reseed`` is True for the first joint state and after a gap longer than
         the timeout: the controller restarts from the measured state. A joint state ends
         a ramp. With a fresh segment but not engaged, the mode stays the braking one it was
         and ``engage_pending`` is set: :meth:`engage` decides.

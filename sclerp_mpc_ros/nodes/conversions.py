@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Pose, Transform, Twist
+from geometry_msgs.msg import Pose, PoseArray, Transform, Twist
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
@@ -44,6 +44,14 @@ def pose_arrays(pose: Pose) -> tuple[list[float], list[float]]:
     return [p.x, p.y, p.z], [q.x, q.y, q.z, q.w]
 
 
+def pose_array_arrays(message: PoseArray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions [m] (N, 3) and quaternions [x, y, z, w] (N, 4) of a PoseArray, unvalidated."""
+    rows = np.array([(p.position.x, p.position.y, p.position.z, p.orientation.x,
+                      p.orientation.y, p.orientation.z, p.orientation.w)
+                     for p in message.poses], dtype=float).reshape(-1, 7)
+    return rows[:, :3], rows[:, 3:]
+
+
 def pose_to_dq(pose: Pose) -> np.ndarray:
     """
     Return the unit dual quaternion of a pose.
@@ -71,13 +79,6 @@ def fill_transform(transform: Transform, x: np.ndarray) -> Transform:
     (transform.rotation.x, transform.rotation.y, transform.rotation.z,
      transform.rotation.w) = (float(v) for v in q)
     return transform
-
-
-def transform_to_dq(transform: Transform) -> np.ndarray:
-    """Return the unit dual quaternion of a geometry_msgs/Transform."""
-    t, r = transform.translation, transform.rotation
-    return dq.normalize(dq.from_position_quaternion_xyzw([t.x, t.y, t.z],
-                                                         [r.x, r.y, r.z, r.w]))
 
 
 def fill_twist(twist: Twist, values: np.ndarray) -> Twist:
@@ -117,63 +118,73 @@ def joint_values(names: Sequence[str], values: Sequence[float],
     return out
 
 
-def segment_to_trajectory(segment: MotionSegment, period: float, frame_id: str,
-                          joint_name: str = 'tcp') -> MultiDOFJointTrajectory:
+def plan_to_trajectory(plan: Sequence[MotionSegment], period: float, frame_id: str,
+                       joint_name: str = 'tcp') -> MultiDOFJointTrajectory:
     """
-    One MPC step as a two-point trajectory: the start and end states of the segment.
+    Return the MPC's plan of ``m`` steps as ``m + 1`` points: the states between the steps.
 
-    ``header.stamp`` is the segment's start time; point 0 (time 0) carries pose, twist and
-    acceleration at the start, point 1 (time ``period``) at the end. The jerk of the step
-    is their acceleration difference over ``period``.
+    ``header.stamp`` is the first step's start time; point ``k`` (time ``k period``) carries
+    pose, twist and acceleration at the start of step ``k``, point ``m`` at the end of the
+    last step. The jerk of step ``k`` is the acceleration difference of points ``k + 1`` and
+    ``k`` over ``period``.
     """
     message = MultiDOFJointTrajectory()
-    message.header.stamp = to_time(segment.start_time)
+    message.header.stamp = to_time(plan[0].start_time)
     message.header.frame_id = frame_id
     message.joint_names = [joint_name]
-    end_pose, end_twist, end_acceleration = segment.sample(period)
-    for time, pose, twist, acceleration in (
-            (0.0, segment.pose, segment.twist, segment.acceleration),
-            (period, end_pose, end_twist, end_acceleration)):
+    states = [(segment.pose, segment.twist, segment.acceleration) for segment in plan]
+    states.append(plan[-1].sample(period))
+    for k, (pose, twist, acceleration) in enumerate(states):
         point = MultiDOFJointTrajectoryPoint()
         point.transforms = [fill_transform(Transform(), pose)]
         point.velocities = [fill_twist(Twist(), twist)]
         point.accelerations = [fill_twist(Twist(), acceleration)]
-        nanoseconds = int(round(time * 1e9))
+        nanoseconds = round(k * period * 1e9)
         point.time_from_start = Duration(sec=nanoseconds // 1_000_000_000,
                                          nanosec=nanoseconds % 1_000_000_000)
         message.points.append(point)
     return message
 
 
-def trajectory_to_segment(message: MultiDOFJointTrajectory) -> MotionSegment:
+STEP_TOLERANCE = 1e-6
+"""How far [s] a point's time may be from ``k`` equal steps (the nanosecond rounding)."""
+
+
+def trajectory_to_plan(message: MultiDOFJointTrajectory) -> tuple[MotionSegment, ...]:
     """
-    Return the :class:`MotionSegment` of a message made by :func:`segment_to_trajectory`.
+    Return the plan (one :class:`MotionSegment` a step) of a :func:`plan_to_trajectory` message.
 
     Raises
     ------
     ValueError
-        Not two points with one transform, velocity and acceleration each, non-finite
-        values, or a non-positive step.
+        Fewer than two points, a point without exactly one transform, velocity and
+        acceleration, steps not equal and > 0, or non-finite values.
 
     """
     points = message.points
-    if len(points) != 2 or any(len(p.transforms) != 1 or len(p.velocities) != 1
-                               or len(p.accelerations) != 1 for p in points):
-        raise ValueError('a desired trajectory must have 2 points with one transform, '
-                         'velocity and acceleration each')
-    period = (points[1].time_from_start.sec + points[1].time_from_start.nanosec * 1e-9
-              - points[0].time_from_start.sec - points[0].time_from_start.nanosec * 1e-9)
-    if not period > 0.0:
-        raise ValueError(f'trajectory step must be > 0 s, got {period}')
-    start = points[0]
-    twist = twist_to_array(start.velocities[0])
-    acceleration = twist_to_array(start.accelerations[0])
-    jerk = (twist_to_array(points[1].accelerations[0]) - acceleration) / period
-    t = start.transforms[0]
-    raw = [t.translation.x, t.translation.y, t.translation.z,
-           t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w]
-    if not (np.all(np.isfinite(raw)) and np.all(np.isfinite(twist))
-            and np.all(np.isfinite(acceleration)) and np.all(np.isfinite(jerk))):
+    if len(points) < 2 or any(len(p.transforms) != 1 or len(p.velocities) != 1
+                              or len(p.accelerations) != 1 for p in points):
+        raise ValueError('a desired trajectory must have at least 2 points with one '
+                         'transform, velocity and acceleration each')
+    times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+                      for p in points])
+    period = float(times[1] - times[0])
+    if not period > 0.0 or np.any(np.abs(times - times[0] - period * np.arange(len(times)))
+                                  > STEP_TOLERANCE):
+        raise ValueError(f'trajectory steps must be equal and > 0 s, got times {times}')
+    rows = np.array([(t.translation.x, t.translation.y, t.translation.z,
+                      t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w)
+                     for t in (p.transforms[0] for p in points[:-1])])
+    twists = np.array([twist_to_array(p.velocities[0]) for p in points[:-1]])
+    accelerations = np.array([twist_to_array(p.accelerations[0]) for p in points])
+    jerks = np.diff(accelerations, axis=0) / period
+    if not (np.all(np.isfinite(rows)) and np.all(np.isfinite(twists))
+            and np.all(np.isfinite(accelerations))):
         raise ValueError('non-finite values in the desired trajectory')
-    return MotionSegment(from_time(message.header.stamp), transform_to_dq(t), twist,
-                         acceleration, jerk)
+    norms = np.linalg.norm(rows[:, 3:], axis=1)
+    if np.any(np.abs(norms - 1.0) > 1e-6):
+        raise ValueError(f'desired trajectory quaternions of norm {norms} are not rotations')
+    poses = dq.from_position_quaternion_xyzw(rows[:, :3], rows[:, 3:] / norms[:, None])
+    start = from_time(message.header.stamp) + float(times[0])
+    return tuple(MotionSegment(start + k * period, poses[k], twists[k], accelerations[k],
+                               jerks[k]) for k in range(len(points) - 1))

@@ -10,20 +10,20 @@ velocity command, stamped with the state's stamp (``command_type: joint_state``,
 measured TCP pose goes to /sclerp/ee_pose every ``ee_pose_period`` (100 Hz by default: a
 monitor's rate; what the arm did is in /joint_states), stamped with the joint state's stamp
 (when the arm measured it: the MPC compares it with its desired pose at that time). The
-desired pose and twist are the MPC's segment (/sclerp/desired_trajectory) evaluated at the
-current time.
+desired pose and twist are the MPC's plan (/sclerp/desired_trajectory: its current step and
+the steps it planned after it) evaluated at the current time, in the step that covers it.
 
-Safety (docs/safety.md): without a segment, or with one older than ``TRAJECTORY_TIMEOUT`` (MPC
-silent), the joints are brought to rest by the jerk-limited shaper; if the joint states stop
-for ``JOINT_STATE_TIMEOUT_PERIODS``, the node itself ramps its command to zero inside the limits at
-its period; on SIGINT/SIGTERM it brakes the same way and sends a zero command last. A
-(re)started controller tracks no segment stamped before it started, and it takes up a segment
-(at its start and after a fault) only if its pose is within ``engage_tolerance`` of the
-measured TCP (else DESIRED_POSE_FAR: brake; the MPC re-seeds). A joint state stamped before
-the last one, one whose positions the last velocity cannot explain (``joint_jump_tolerance``)
-or a second /joint_states publisher (counted at the status period) is an ERROR fault: the
-samples are refused and the command ramps to zero. These modes and transitions are
-:class:`~sclerp_mpc_ros.core.supervisor.Supervisor` and
+Safety (docs/safety.md): without a plan, or with one whose last step started more than
+``TRAJECTORY_TIMEOUT`` ago (MPC silent), the joints are brought to rest by the jerk-limited
+shaper; if the joint states stop for ``JOINT_STATE_TIMEOUT_PERIODS``, the node itself ramps its
+command to zero inside the limits at its period; on SIGINT/SIGTERM it brakes the same way and
+sends a zero command last. A (re)started controller tracks no plan stamped before it started,
+and it takes up a plan (at its start and after a fault) only if its pose is within
+``engage_tolerance`` of the measured TCP (else DESIRED_POSE_FAR: brake; the MPC re-seeds). A
+joint state stamped before the last one, one whose positions the last velocity cannot explain
+(``joint_jump_tolerance``) or a second /joint_states publisher (counted at the status period)
+is an ERROR fault: the samples are refused and the command ramps to zero. These modes and
+transitions are :class:`~sclerp_mpc_ros.core.supervisor.Supervisor` and
 :class:`~sclerp_mpc_ros.core.supervisor.JointStateCheck`; the node keeps the timers and the
 messages. The status (OK, SINGULARITY_SLOWDOWN, SINGULARITY_HALT, JOINT_BOUND,
 TRACKING_ERROR, MPC_SILENT, JOINT_STATES_STALE, STOPPING, WAITING, DESIRED_POSE_FAR,
@@ -38,7 +38,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
-from sclerp_mpc_ros.core.desired_motion import MotionSegment
+from sclerp_mpc_ros.core.desired_motion import MotionSegment, plan_step
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.core.metrics import pose_errors
@@ -47,7 +47,7 @@ from sclerp_mpc_ros.core.supervisor import JointStateCheck, Mode, Severity, seve
 from sclerp_mpc_ros.core.supervisor import status_name, StopAction, Supervisor
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns, trajectory_to_segment
+from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns, trajectory_to_plan
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sensor_msgs.msg import JointState
@@ -72,7 +72,7 @@ class KinematicControllerNode(CascadeNode):
         self._kinematics = PandaKinematics(self.values['tcp_frame'])
         self._controller = KinematicController(self._kinematics,
                                                controller_config(self.values))
-        self._segment: MotionSegment | None = None
+        self._plan: tuple[MotionSegment, ...] | None = None   # the MPC's, step by step
         self._q: np.ndarray | None = None
         self._supervisor = Supervisor(self.values['period'],
                                       tuple(self.values['engage_tolerance']))
@@ -127,16 +127,16 @@ class KinematicControllerNode(CascadeNode):
     # ------------------------------------------------------------------------ inputs
     def _on_trajectory(self, message: MultiDOFJointTrajectory) -> None:
         try:
-            segment = trajectory_to_segment(message)
+            plan = trajectory_to_plan(message)
         except ValueError as error:
             self.get_logger().error(f'desired trajectory refused: {error}',
                                     throttle_duration_sec=1.0)
             return
-        if segment.start_time < self._start_time:
+        if plan[0].start_time < self._start_time:
             self.get_logger().info('desired trajectory from before this node started ignored',
                                    throttle_duration_sec=1.0)
             return
-        self._segment = segment
+        self._plan = plan
 
     def _on_joint_state(self, message: bytes) -> None:
         """Answer one serialized JointState with one velocity command (its stamp)."""
@@ -158,9 +158,10 @@ class KinematicControllerNode(CascadeNode):
             return
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
-        segment = self._segment
+        plan = self._plan
+        segment = None if plan is None else plan_step(plan, t)
         mode, reseed = self._supervisor.joint_state(
-            t, None if segment is None else segment.start_time)
+            t, None if plan is None else plan[-1].start_time)
         if reseed:
             self._reseed(q, velocity)
         if self._supervisor.engage_pending:

@@ -3,10 +3,12 @@ mpc: the jerk-bounded twist MPC at ``period`` (9 ms) on the latest path.
 
 Time runs on a nominal grid ``t_i = t_0 + i dt`` of the node clock; a late timer callback
 catches up by solving the missed steps (at most ``MAX_CATCH_UP``), so the desired motion stays
-on wall time. Each step publishes the motion segment of ``[t_i, t_i + dt]``
-(/sclerp/desired_trajectory, the controller's input), the smoothed twist, the reference twist
-and the desired pose at ``t_i``, and a status. The desired pose is seeded from the measured
-TCP pose (/sclerp/ee_pose); a new path starts at the next tick without resetting the MPC's
+on wall time. Each step publishes the MPC's plan from ``t_i``: the step ``[t_i, t_i + dt]``
+and the ``PLAN_STEPS - 1`` steps the QP planned after it (/sclerp/desired_trajectory,
+``PLAN_STEPS + 1`` points, the controller's input: a late MPC leaves the controller on its
+plan, inside the limits, instead of braking), the smoothed twist, the reference twist and
+the desired pose at ``t_i``, and a status. The desired pose is seeded from the measured TCP
+pose (/sclerp/ee_pose); a new path starts at the next tick without resetting the MPC's
 twist, acceleration and jerk, so replanning never steps them. The tracking loop itself is
 :class:`~sclerp_mpc_ros.core.tracker.MpcTracker` (the same as the simulation's); this node
 adds the timer, the catch-up, the messages and the abort on a singularity halt.
@@ -34,8 +36,8 @@ from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from sclerp_mpc_ros.core.controller import ControllerStatus
-from sclerp_mpc_ros.core.desired_motion import MotionSegment
-from sclerp_mpc_ros.core.keypoints import KeypointError, make_keypoint
+from sclerp_mpc_ros.core.desired_motion import MotionSegment, plan_segments
+from sclerp_mpc_ros.core.keypoints import KeypointError, make_poses
 from sclerp_mpc_ros.core.mpc import MpcResult, MpcStatus, TwistMpc
 from sclerp_mpc_ros.core.params import mpc_config, watch_config
 from sclerp_mpc_ros.core.sclerp import path_from_poses
@@ -43,14 +45,25 @@ from sclerp_mpc_ros.core.supervisor import FAULTS, Mode
 from sclerp_mpc_ros.core.tracker import Loss, MpcTracker
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_arrays, pose_to_dq
-from sclerp_mpc_ros.nodes.conversions import from_time, segment_to_trajectory, to_time
+from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_array_arrays, pose_to_dq
+from sclerp_mpc_ros.nodes.conversions import from_time, plan_to_trajectory, to_time
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-MAX_CATCH_UP = 5
-"""Steps solved in one callback at most; further behind, the grid restarts at now."""
+PLAN_STEPS = 4
+"""
+Steps of the MPC's plan sent to the controller (at most ``nc``). With the controller's
+TRAJECTORY_TIMEOUT the controller follows the plan through an MPC 57 ms late (the longest
+seen in a demo here: 38 ms); each step costs about 40 µs to build and 30 µs to convert at
+either end, and the controller converts at 111 Hz beside its 1 kHz loop.
+"""
+MAX_CATCH_UP = 10
+"""
+Steps solved in one callback at most; further behind, the grid restarts at now. More than
+the plan a controller follows while the MPC is late (PLAN_STEPS and the controller's
+TRAJECTORY_TIMEOUT: 7 steps), so that the MPC resumes on the plan the arm followed.
+"""
 GRAPH_PERIOD = 0.1
 """Period [s] of the count of /joint_states publishers."""
 ERROR_LOSSES = frozenset({Loss.ARM_SILENT, Loss.STAMP_BACKWARDS, Loss.MULTIPLE_PUBLISHERS,
@@ -218,15 +231,18 @@ class MpcNode(CascadeNode):
             self.get_logger().error(f'path refused: the arm state is not trusted ({names})')
             return
         try:
-            poses = np.array([make_keypoint(*pose_arrays(p), name=f'path pose {k}')[0].pose
-                              for k, p in enumerate(message.poses)])
+            poses = make_poses(*pose_array_arrays(message), name='path pose')
         except KeypointError as error:
             self.get_logger().error(f'path refused: {error}')
             return
         if len(poses) == 0:
             self.get_logger().error('empty path refused')
             return
-        self._tracker.set_path(path_from_poses(poses, self._config.period))
+        path = path_from_poses(poses, self._config.period)
+        # Ticks already due are stepped first, without the new path: a late callback must not
+        # start the motion in the past, ahead of the arm, which held still meanwhile.
+        self._on_timer()
+        self._tracker.set_path(path)
         self.get_logger().info(f'new path: {len(poses)} samples')
 
     # ------------------------------------------------------------------------- steps
@@ -259,8 +275,9 @@ class MpcNode(CascadeNode):
     def _publish(self, result: MpcResult, reference: np.ndarray) -> None:
         segment = self._segment
         stamp = to_time(segment.start_time)
-        self._trajectory_pub.publish(segment_to_trajectory(
-            segment, self._config.period, self.values['base_frame']))
+        plan = plan_segments(segment, result.planned_jerks[:PLAN_STEPS], self._config.period)
+        self._trajectory_pub.publish(plan_to_trajectory(
+            plan, self._config.period, self.values['base_frame']))
         self._twist_msg.header.stamp = stamp
         fill_twist(self._twist_msg.twist, segment.twist)
         self._twist_pub.publish(self._twist_msg)

@@ -116,3 +116,24 @@ def test_a_constant_axis_turn_has_the_exact_angular_velocity():
     for tau in np.linspace(h, config.period - h, 5):
         omega = dq.displacement(segment.pose_at(tau - h), segment.pose_at(tau + h))[3:] / (2 * h)
         np.testing.assert_allclose(omega, segment.sample(tau)[1][3:], rtol=0.0, atol=1e-7)
+
+
+def test_the_path_s_turns_give_the_same_reference_as_the_window_s_own():
+    """SampledPath.turns (computed once per path) against the increments of the window."""
+    rng = np.random.default_rng(4)
+    poses = [turned(0.0)]
+    for _ in range(160):                       # 3.4 rad about a tilted axis, and a line
+        step = dq.exp(dq.pure(0.5 * 0.02 * np.array([0.3, 0.2, 1.0]),
+                              0.5 * 0.002 * np.array([1.0, 0.0, 0.3])))
+        poses.append(dq.normalize(dq.mul(step, poses[-1])))
+    path = path_from_poses(np.array(poses), 0.009)
+    assert np.linalg.norm(path.turns[-1]) > np.pi     # beyond half a turn
+    for index in (0, 37, 90, 140, 170):               # the last ones past the end
+        pose = dq.normalize(path.poses[min(index, 160)] + 1e-3 * rng.normal(size=8))
+        expected = rng.normal(size=3)
+        window, _ = path.window(index, 50)
+        rows = path.window_rows(index, 50)
+        np.testing.assert_allclose(
+            displacement_reference(pose, window, expected, path.positions[rows],
+                                   path.turns[rows]),
+            displacement_reference(pose, window, expected), rtol=0, atol=1e-13)

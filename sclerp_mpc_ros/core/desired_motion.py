@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.sclerp import rotation_turns
 from sclerp_mpc_ros.core.segment import segment_at, segment_mean_twist
 
 
@@ -121,7 +122,9 @@ def plan_step(plan: Sequence[MotionSegment], t: float) -> MotionSegment:
 
 
 def displacement_reference(pose: np.ndarray, window_poses: np.ndarray,
-                           expected: np.ndarray | None = None) -> np.ndarray:
+                           expected: np.ndarray | None = None,
+                           positions: np.ndarray | None = None,
+                           turns: np.ndarray | None = None) -> np.ndarray:
     r"""
     Return the MPC's (np, 6) pose reference ``[Δp; φ]`` of the window poses.
 
@@ -138,14 +141,23 @@ def displacement_reference(pose: np.ndarray, window_poses: np.ndarray,
     reference of the same path sample, less the MPC's rotation since): of the rotation
     vectors of ``R_1 R_d^T``, ``(θ + 2πn) u``, the nearest to it is taken, so the reference
     stays continuous in time too while the desired pose lags the path by more than π.
+
+    ``positions`` (np, 3) and ``turns`` (np, 3), if given, are the window poses' positions
+    and :func:`~sclerp_mpc_ros.core.sclerp.rotation_turns` along their path
+    (``SampledPath.positions`` and ``SampledPath.turns`` of the window's rows, computed once
+    per path): then ``φ_k = φ_1 + turns_k - turns_1``, the same sum.
     """
     window_poses = np.asarray(window_poses, dtype=float)
-    reference = dq.displacement(pose, window_poses)
+    if positions is None:
+        positions = dq.translation(window_poses)
+    if turns is None:
+        turns = rotation_turns(window_poses)
+    first = dq.displacement(pose, window_poses[0])[3:]
     if expected is not None:
-        reference[0, 3:] = _nearest_turn(reference[0, 3:], np.asarray(expected, dtype=float))
-    if len(window_poses) > 1:
-        steps = dq.displacement(window_poses[:-1], window_poses[1:])[:, 3:]
-        reference[1:, 3:] = reference[0, 3:] + np.cumsum(steps, axis=0)
+        first = _nearest_turn(first, np.asarray(expected, dtype=float))
+    reference = np.empty((len(window_poses), 6))
+    reference[:, :3] = positions - dq.translation(pose)
+    reference[:, 3:] = first + (turns - turns[0])
     return reference
 
 

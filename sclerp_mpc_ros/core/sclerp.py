@@ -11,6 +11,7 @@ poses it receives (:func:`path_from_poses`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 import math
 
 import numpy as np
@@ -157,6 +158,16 @@ class SampledPath:
     twists: np.ndarray
     keypoint_indices: tuple[int, ...]
 
+    @cached_property
+    def positions(self) -> np.ndarray:
+        """(N, 3) TCP positions of the samples [m], base frame (computed once)."""
+        return dq.translation(self.poses)
+
+    @cached_property
+    def turns(self) -> np.ndarray:
+        """(N, 3) :func:`rotation_turns` of the samples [rad] (computed once)."""
+        return rotation_turns(self.poses)
+
     @property
     def sample_period(self) -> float:
         """Time between samples [s]."""
@@ -183,12 +194,30 @@ class SampledPath:
             is the goal and the twist is zero.
 
         """
-        rows = np.arange(index + 1, index + 1 + horizon)
-        past_end = rows >= len(self.times)
-        rows = np.minimum(rows, len(self.times) - 1)
+        rows = self.window_rows(index, horizon)
         twists = self.twists[rows]
-        twists[past_end] = 0.0
+        twists[np.arange(index + 1, index + 1 + horizon) >= len(self.times)] = 0.0
         return self.poses[rows], twists
+
+    def window_rows(self, index: int, horizon: int) -> np.ndarray:
+        """Sample rows of :meth:`window`: ``index+1 ... index+horizon``, the last one held."""
+        return np.minimum(np.arange(index + 1, index + 1 + horizon), len(self.times) - 1)
+
+
+def rotation_turns(poses: np.ndarray) -> np.ndarray:
+    r"""
+    Return the rotation turned along ``poses`` (N, 8) from the first, (N, 3) [rad], base axes.
+
+    .. math:: φ_0 = 0,\qquad φ_k = φ_{k-1} + \log(R_k R_{k-1}^T)
+
+    (``log`` the rotation vector of the shorter rotation): the sum of the small rotations
+    between consecutive samples, so it does not wrap where the poses turn beyond half a turn.
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    turns = np.zeros((len(poses), 3))
+    if len(poses) > 1:
+        turns[1:] = np.cumsum(dq.displacement(poses[:-1], poses[1:])[:, 3:], axis=0)
+    return turns
 
 
 def path_from_poses(poses: np.ndarray, sample_period: float,

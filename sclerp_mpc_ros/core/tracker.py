@@ -299,7 +299,13 @@ class MpcTracker:
         if self._pose is None:
             raise RuntimeError('MpcTracker.step before seed')
         poses, twists = self._window = self._path_window()
-        reference = displacement_reference(self._pose, poses, self._expected)
+        if self._path is None:
+            reference = np.zeros((self._horizon, 6))   # the held pose: no displacement
+        else:
+            rows = self._path.window_rows(self._index, self._horizon)
+            reference = displacement_reference(self._pose, poses, self._expected,
+                                               self._path.positions[rows],
+                                               self._path.turns[rows])
         result = self.mpc.step(twists, reference)
         start = result.start
         segment = MotionSegment(t, self._pose, start.twist, start.acceleration, result.jerk)

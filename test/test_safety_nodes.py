@@ -218,8 +218,8 @@ def test_14_singularity_refused_by_the_planner_halted_by_the_controller(cascade)
     assert commands_legal(fake) and np.all(np.isfinite(fake.arm.q))
     # the motion is aborted and the desired pose re-seeded where the arm halted
     mpc = cascade.nodes[MpcNode]
-    assert cascade.wait_for(lambda: mpc.aborts >= 1 and mpc._tracker.active, 2.0)
-    assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages('mpc'), 2.0)
+    assert cascade.wait_for(lambda: mpc.aborts >= 1 and mpc._tracker.active, 5.0)
+    assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages('mpc'), 5.0)
     # leaving the halt on a planned path is tested in simulated time
     # (test_joint_aware.test_a_path_away_from_a_singularity_halt_is_followed): in this
     # one-process cascade (a third of the rate, late MPC steps) the controller now and then

@@ -103,7 +103,10 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     cascade.wait_for(lambda: False, 0.5)
     # holds: only the last of the feedback's convergence (< 0.1 mm)
     assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(held)) < 1e-4
-    assert np.linalg.norm(dq.translation(held) - dq.translation(goal)) > 0.02   # stopped short
+    # stopped short: when the stop comes depends on the load of this one-process cascade (the
+    # request is sent at 0.15 m/s; it was taken at 0.28 m/s once, 18 mm before the goal), so
+    # the margin is 5 mm, five times the on-goal tolerance
+    assert np.linalg.norm(dq.translation(held) - dq.translation(goal)) > 0.005
     assert twist_inside_limits(*cascade.twist_log())
     assert commands_legal(fake)
     assert cascade.nodes[MpcNode].stops == 1

@@ -196,7 +196,7 @@ class SampledPath:
         """
         rows = self.window_rows(index, horizon)
         twists = self.twists[rows]
-        twists[np.arange(index + 1, index + 1 + horizon) >= len(self.times)] = 0.0
+        twists[max(0, len(self.times) - 1 - index):] = 0.0   # rows past the end
         return self.poses[rows], twists
 
     def window_rows(self, index: int, horizon: int) -> np.ndarray:

@@ -1,7 +1,7 @@
 """
 The kinematic controller's modes and their transitions (docs/safety.md), free of ROS.
 
-On every joint state the supervisor decides whether the controller tracks the MPC's segment
+On every joint state the supervisor decides whether the controller tracks the MPC's plan
 or brakes the joints to rest: without a plan (WAITING), with one whose last step is older
 than :data:`TRAJECTORY_TIMEOUT` (MPC_SILENT) or after a stop request (STOPPING). If the joint
 states stop for :data:`JOINT_STATE_TIMEOUT_PERIODS` periods while the command is not zero, the
@@ -152,11 +152,11 @@ class Supervisor:
         self._fault_time = 0.0
         self._stop_started = 0.0
 
-    def joint_state(self, t: float, segment_start: float | None) -> tuple[Mode, bool]:
+    def joint_state(self, t: float, last_step_start: float | None) -> tuple[Mode, bool]:
         """
-        Return (mode, reseed) for a joint state at ``t`` and the segment starting then.
+        Return (mode, reseed) for a joint state at ``t`` and the latest plan.
 
-        ``segment_start`` is the start time of the last step of the latest plan (None if
+        ``last_step_start`` is the start time of the last step of the latest plan (None if
         none came yet). ``reseed`` is True for the first joint state and after a gap longer than
         the timeout: the controller restarts from the measured state. A joint state ends
         a ramp. With a fresh segment but not engaged, the mode stays the braking one it was
@@ -169,9 +169,9 @@ class Supervisor:
         self.engage_pending = False
         if self.stopping:
             self.mode = Mode.STOPPING
-        elif segment_start is None:
+        elif last_step_start is None:
             self.mode = Mode.WAITING
-        elif t - segment_start > TRAJECTORY_TIMEOUT:
+        elif t - last_step_start > TRAJECTORY_TIMEOUT:
             self.mode = Mode.MPC_SILENT
         elif self._engaged:
             self.mode = Mode.TRACKING

@@ -64,9 +64,12 @@ class Cascade:
         self.lock = threading.Lock()
         self.twists, self.twist_stamps, self.ee, self.statuses = [], [], [], []
         self.commands, self.command_stamps = [], []
+        self.desired = None
         self.probe.create_subscription(TwistStamped, topics.TWIST, self._on_twist,
                                        topics.CONTROL_QOS)
         self.probe.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee,
+                                       topics.CONTROL_QOS)
+        self.probe.create_subscription(PoseStamped, topics.DESIRED_POSE, self._on_desired,
                                        topics.CONTROL_QOS)
         # a deep queue, like a recorder's: the probe itself should not drop commands
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -106,6 +109,9 @@ class Cascade:
     def _on_ee(self, message):
         with self.lock:
             self.ee.append(pose_to_dq(message.pose))
+
+    def _on_desired(self, message):
+        self.desired = pose_to_dq(message.pose)   # one assignment: no lock
 
     def _on_command(self, message):
         with self.lock:
@@ -184,6 +190,20 @@ class Cascade:
             x = self.ee[-1]
         return (np.linalg.norm(dq.translation(x) - dq.translation(goal)) <= tol_p
                 and dq.rotation_angle(dq.mul(dq.conj(goal), x)) <= tol_r)
+
+    def settled(self, tol_p=5e-5):
+        """
+        Whether the MPC is at rest, the arm too, and the TCP on the MPC's desired pose.
+
+        All three: the arm also comes to rest where it is when its commands go stale (a
+        starved one-process cascade), and then moves again when they resume.
+        """
+        with self.lock:
+            resting = bool(self.twists) and np.max(np.abs(self.twists[-1])) < 1e-9
+        fake = self.nodes[FakePandaNode]
+        desired = self.desired
+        return (resting and desired is not None and np.max(np.abs(fake.arm.dq)) < 1e-6
+                and self.on_goal(desired, tol_p, 10 * tol_p))
 
     def close(self):
         """Shut the executor down and destroy everything."""

@@ -98,7 +98,7 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     assert cascade.wait_for(future.done, 5.0)
     assert future.result().success and 'braking to rest' in future.result().message
     fake = cascade.nodes[FakePandaNode]
-    assert cascade.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-6, 10.0), 'not at rest'
+    assert cascade.wait_for(cascade.settled, 10.0), 'not at rest on the desired pose'
     held = cascade.last_ee()
     cascade.wait_for(lambda: False, 0.5)
     # holds: only the last of the feedback's convergence (< 0.1 mm)

@@ -1,11 +1,12 @@
 """
 ``plot`` and ``report`` on a synthetic bag written with rosbags, whose figures are known.
 
-* joint_states stamped every 1 ms for 1 s from T0 (the path's receive time): joint 1 (the
+* joint_states stamped every 1 ms for 1 s from T0 (the path's stamp): joint 1 (the
   base z axis) from the ready pose with a triangle velocity v_k = alpha k dt up to tick 150,
   alpha (300 - k) dt down to 0 at tick 300 (alpha = 4 rad/s^2, q_k = q_(k-1) + v_k dt), so
   the TCP circles the base z axis by 0.09 rad; samples 100 and 101 lost;
-* path received at T0, 34 samples of that arc; a keypoint request 2 mm above the TCP at
+* path stamped and received at T0 (or received late, as a late recorder gets it), 34
+  samples of that arc; a keypoint request 2 mm above the TCP at
   tick 150, rotated 0.01 rad, then the goal (the arc's end);
 * desired_pose every 9 ms: the TCP pose 3 mm above the measured one; ee_pose every 1 ms;
 * twist every 1 ms for 0.2 s (the MPC command): vx = 3.75 t, wy = 20 t (accelerations
@@ -132,8 +133,8 @@ def twist_at(seconds: float) -> list[float]:
     return [VX_ACCELERATION * seconds, 0.0, 0.0, 0.0, WY_ACCELERATION * seconds, 0.0]
 
 
-def write_run(path) -> None:
-    """Write the synthetic bag of the module docstring, with recorded parameters."""
+def write_run(path, path_delay_ns: int = 0) -> None:
+    """Write the synthetic bag of the module docstring (the path ``path_delay_ns`` late)."""
     from rosbags.rosbag2 import Writer
     build = _Messages()
     kinds = dict(topics.TOPIC_TYPES)
@@ -143,7 +144,7 @@ def write_run(path) -> None:
         T0 - 100 * MS, [above(TCP[PEAK], KEYPOINT_ABOVE, KEYPOINT_ROTATION), TCP[-1]])))
     messages.append((T0 - 50 * MS, topics.MPC_STATUS,
                      build.diagnostics(T0 - 50 * MS, 'mpc', {'solve_us': 5000})))
-    messages.append((T0, topics.PATH, build.pose_array(T0, TCP[PATH_TICKS])))
+    messages.append((T0 + path_delay_ns, topics.PATH, build.pose_array(T0, TCP[PATH_TICKS])))
     for k in TICKS:
         stamp = T0 + int(k) * MS
         if k not in LOST_JOINT_STATES:
@@ -255,6 +256,20 @@ def test_report_figures_are_the_known_ones(run_bag):
     assert joint_states['p50'] == pytest.approx(1000.0)
     assert joint_states['max'] == pytest.approx(3000.0)
     assert metrics['rates'][topics.TWIST]['max'] == pytest.approx(2000.0)
+
+
+def test_a_latched_path_received_late_starts_the_run_at_its_stamp(run_bag, tmp_path):
+    # a recorder that matched the planner late (or a lost fragment repaired at the next
+    # heartbeat) receives the path 0.9 s after it was published, when the motion is over
+    late = tmp_path / 'late'
+    write_run(late, path_delay_ns=900 * MS)
+    metrics, run = report.bag_report(late)
+    expected, _ = report.bag_report(run_bag)
+    assert run.start_ns == T0 and len(run.data.times) == len(TICKS) - len(LOST_JOINT_STATES)
+    assert metrics['reached'] is True
+    for key in ('max_tracking_error_m', 'max_keypoint_miss_m', 'max_twist_ratio',
+                'max_joint_jerk_ratio', 'time_to_goal_s'):
+        assert metrics['arm'][key] == pytest.approx(expected['arm'][key], rel=1e-12), key
 
 
 def test_report_command_params_override_and_json(run_bag, tmp_path, capsys):

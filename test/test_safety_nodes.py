@@ -60,8 +60,10 @@ def commands_inside_limits(cascade, count, dt=CONTROL_PERIOD):
     """
     Check the last ``count`` commands and the finite differences the arm checks.
 
-    Only differences between consecutive samples (stamps one period apart) are taken: the
-    probe, like any best-effort subscriber, may miss a sample.
+    The probe, like any best-effort subscriber, may miss a sample, and a loaded arm timer
+    skips ticks (the stamps then step by n periods): between commands n periods apart the
+    velocity may change by at most n periods of the acceleration limit; jerk is checked on
+    consecutive samples (stamps one period apart) only.
     """
     with cascade.lock:
         v = np.array(cascade.commands[-count:])
@@ -69,10 +71,11 @@ def commands_inside_limits(cascade, count, dt=CONTROL_PERIOD):
     limits = PANDA_JOINT_LIMITS
     assert np.all(np.abs(v) <= limits.velocity * (1 + 1e-9))
     step = np.rint(np.diff(stamps) / dt)
-    a = np.diff(v, axis=0) / dt
+    forward = step >= 1
+    assert forward.sum() >= 10, 'too few samples to check'
+    a = np.diff(v, axis=0) / (np.maximum(step, 1)[:, None] * dt)
+    assert np.all(np.abs(a[forward]) <= limits.acceleration * (1 + 1e-9))
     consecutive = step == 1
-    assert consecutive.sum() >= 10, 'too few consecutive samples to check'
-    assert np.all(np.abs(a[consecutive]) <= limits.acceleration * (1 + 1e-9))
     both = consecutive[1:] & consecutive[:-1]
     j = np.diff(a, axis=0) / dt
     assert np.all(np.abs(j[both]) <= limits.jerk * (1 + 1e-9))

@@ -1,10 +1,11 @@
 """
 ``sclerp-mpc demo``: the whole pipeline over DDS, recorded, plotted and reported.
 
-Bringup (the four nodes as processes) and the recorder start; the keypoint file is sent and the
-command waits until the arm has settled on the last keypoint; then the nodes and the recorder
-are stopped with SIGINT (the controller brakes and sends zero last), and the bag is plotted
-and reported. Everything goes into ``--out``: ``bag/``, ``figures/``, ``metrics.json``, the logs.
+Bringup (the four nodes as processes) and the recorder start; once the recorder hears the
+planner and the arm, the keypoint file is sent and the command waits until the arm has settled
+on the last keypoint; then the nodes and the recorder are stopped with SIGINT (the controller
+brakes and sends zero last), and the bag is plotted and reported. Everything goes into
+``--out``: ``bag/``, ``figures/``, ``metrics.json``, the logs.
 """
 from __future__ import annotations
 
@@ -25,6 +26,31 @@ STOP_TIMEOUT = 15.0
 """Seconds a stopped process may take before it is killed."""
 LOG_TAIL = 40
 """Lines of the nodes' log shown when the keypoints were not executed."""
+RECORDER_TIMEOUT = 30.0
+"""Longest wait [s] for the recorder to hear the planner and the arm before sending."""
+
+
+def _recorder_hears(log: Path, topic_names: tuple[str, ...]) -> bool:
+    """Whether the recorder's log shows a first message on each of ``topic_names``."""
+    text = log.read_text(encoding='utf-8', errors='replace')
+    return all(f'first message on {name} ' in text for name in topic_names)
+
+
+def wait_for_recorder(log: Path, recorder: subprocess.Popen, timeout: float) -> bool:
+    """
+    Wait until the recorder has received the planner's latched status and a joint state.
+
+    The planner's status is latched: its arrival shows that the recorder has matched the
+    planner's endpoints (the path's among them), so the path and the whole motion are
+    recorded; a fixed sleep is not enough on a loaded machine. False on timeout or exit.
+    """
+    from sclerp_mpc_ros.nodes import topics
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and recorder.poll() is None:
+        if _recorder_hears(log, (topics.PLANNER_STATUS, topics.JOINT_STATES)):
+            return True
+        time.sleep(0.1)
+    return False
 
 
 def _cli(*args: str) -> list[str]:
@@ -57,7 +83,9 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
                                     env=env, stdout=record_log, stderr=subprocess.STDOUT,
                                     preexec_fn=off_controller)
         try:
-            time.sleep(1.0)
+            if not wait_for_recorder(out / 'record.log', recorder, RECORDER_TIMEOUT):
+                print(f'[demo] warning: the recorder heard no planner status and joint state '
+                      f'within {RECORDER_TIMEOUT:g} s; sending anyway', file=sys.stderr)
             sent = subprocess.run(_cli('send-keypoints', keypoints, '--wait', '--timeout',
                                        str(timeout), '--params', str(effective),
                                        '--min-subscribers', '2'), env=env,  # + recorder

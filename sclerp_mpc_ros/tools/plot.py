@@ -14,7 +14,7 @@ Limits (the mpc twist/acceleration/jerk limits of ``--params`` if given, else th
 recorded in the bag, else the installed config) are dashed lines; samples of the measured
 TCP beyond them are shaded red (of the command alone when no joint states were recorded).
 Time is seconds from the first message of the bag; path sample ``i`` is drawn
-at its receive time plus ``i * sample_period``.
+at the path's header stamp (receive time if unstamped) plus ``i * sample_period``.
 
 Exit status: 0 figures written, 2 bad input (unreadable bag, nothing to plot).
 """
@@ -135,10 +135,11 @@ def _pose_figure(data, start_ns, sample_period, out: Path) -> Path | None:
             ref_t, ref_q = t, q
         series.append((label, style, t, topic.fields['position'], q))
     if path is not None:
+        path_times = bag.uniform_times(path)
         for index, poses in enumerate(path.poses):
             if not len(poses):
                 continue
-            t = (path.receive_ns[index] - start_ns) * 1e-9 + sample_period * np.arange(
+            t = (path_times[index] - start_ns) * 1e-9 + sample_period * np.arange(
                 len(poses))
             q = _align(ref_t, ref_q, t, poses[:, 3:]) if len(ref_q) else _continuous(
                 poses[:, 3:])

@@ -1,11 +1,15 @@
 """
 ``sclerp-mpc report BAG``: the run metrics of ``simulate`` computed from a recorded bag.
 
-The run is the motion of the last ``/sclerp/path`` in the bag: time 0 is its receive time,
-the goal its last pose, the reference ends ``(samples - 1) * sample_period`` later. The arm
+The run is the motion of the last ``/sclerp/path`` in the bag: time 0 is its header stamp
+(the planner's publish time; a recorder that joins late gets the latched path late, and a
+lost fragment of a large path is only repaired at the writer's next heartbeat, so the
+receive time can lag by seconds; the receive time is used only when a stamp is zero), the
+goal its last pose, the reference ends ``(samples - 1) * sample_period`` later. The arm
 is measured from ``/joint_states`` (header stamps from time 0 on): the TCP is the forward
 kinematics of the positions, the joint signal their velocities on the 1 ms tick grid of the
-stamps (a gap of n ticks holds the last sample n - 1 ticks, as libfranka does). The MPC's
+stamps (a gap of n ticks, samples the recorder lost, holds the last sample n - 1 ticks: a
+conservative guess; the arm counts its own violations). The MPC's
 desired pose at those instants is ``/sclerp/desired_pose`` interpolated by ScLERP, the path
 that ``/sclerp/path``, the intermediate keypoints those of the last ``/sclerp/keypoints``
 request before it (all but its last pose). The MPC's command is ``/sclerp/twist`` (uniform
@@ -132,7 +136,7 @@ def bag_run(data, params_files=None) -> BagRun:
     if path is None or not any(len(p) for p in path.poses):
         raise ValueError(f'{data.path}: no {topics.PATH} message with poses: goal unknown')
     last = max(i for i, p in enumerate(path.poses) if len(p))
-    start = int(path.receive_ns[last])
+    start = int(bag.uniform_times(path)[last])
     path_poses = _array_poses(path.poses[last])
     goal = path_poses[-1]
     joints = data.topic(topics.JOINT_STATES)
@@ -165,8 +169,8 @@ def bag_run(data, params_files=None) -> BagRun:
 
     twist = data.topic(topics.TWIST)
     filled = 0
-    if twist is not None and (twist.receive_ns >= start).sum() >= 1:
-        chosen = twist.receive_ns >= start
+    if twist is not None and (bag.uniform_times(twist) >= start).sum() >= 1:
+        chosen = bag.uniform_times(twist) >= start
         twists, twist_period, filled = uniform_twists(bag.uniform_times(twist)[chosen],
                                                       twist.fields['twist'][chosen])
         if not np.isfinite(twist_period):
@@ -177,7 +181,7 @@ def bag_run(data, params_files=None) -> BagRun:
     keypoints = np.zeros((0, 8))
     requests = data.topic(topics.KEYPOINTS)
     if requests is not None:
-        before = [i for i, t in enumerate(requests.receive_ns)
+        before = [i for i, t in enumerate(bag.uniform_times(requests))
                   if t <= start and len(requests.poses[i])]
         if before:
             keypoints = _array_poses(requests.poses[before[-1]])[:-1]

@@ -223,6 +223,45 @@ def test_static_goal_5cm_converges_within_joint_limits(kinematics):
     np.testing.assert_allclose(out.velocity_command, 0.0, atol=1e-6)
 
 
+def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):
+    """
+    Run the 20 cm static goal (shaped at the joint limits) over a lossy link.
+
+    The link loses a command every 29 ticks and delivers one a tick late every 41.
+    ``bridged``: the arm's own model
+    (``hold``, ``step(lag=1)``); else the last command is applied again and a late one as it
+    comes (a velocity-holding arm). Returns the arm and the final position error [m].
+    """
+    arm = FakePanda(FakeArmConfig(period=DT))
+    controller = KinematicController(kinematics, ControllerConfig())
+    q = arm.q
+    direction = np.array([1.0, 1.0, -0.6])
+    x_d = dq.integrate(kinematics.fk(q), np.concatenate(
+        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
+    applied, late = np.zeros(7), None
+    for k in range(ticks):
+        command = controller.step(q, x_d, np.zeros(6)).velocity_command
+        if late is not None:
+            arm.step(late, lag=1) if bridged else arm.step(late)
+            applied, late = late, None
+        elif k % 29 == 5 or k % 41 == 7:
+            arm.hold() if bridged else arm.step(applied)
+            late = command if k % 41 == 7 else None
+        else:
+            arm.step(command)
+            applied = command
+        q = arm.q
+    return arm, pose_errors(kinematics.fk(q), x_d)[0]
+
+
+def test_lost_and_late_commands_are_bridged_without_a_violation(kinematics):
+    arm, error = lossy_link_run(kinematics, bridged=True)
+    assert arm.total_violations == 0 and error < 1e-9
+    holding, error = lossy_link_run(kinematics, bridged=False)
+    assert holding.violations['acceleration'] > 10 and holding.violations['jerk'] > 50
+    assert error < 1e-9
+
+
 def test_tracking_on_fake_arm_has_no_violations(kinematics):
     arm = FakePanda(FakeArmConfig(period=DT, reflex=True))
     errors = track_screw(kinematics, feedforward=True, seconds=1.0, arm=arm)

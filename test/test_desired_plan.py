@@ -118,3 +118,15 @@ def test_a_malformed_plan_is_refused_with_the_reason():
     broken.points[4].accelerations[0].linear.y = float('nan')
     with pytest.raises(ValueError, match='non-finite'):
         trajectory_to_plan(broken)
+
+
+def test_the_controller_evaluates_the_plan_at_the_joint_state_stamp():
+    from sclerp_mpc_ros.nodes.kinematic_controller import control_time, STAMP_TRUST
+    now = 1_700_000_000 * 10**9
+    ms = 10**6
+    # the arm's tick grid may run ahead of this clock (rounded ticks), a late state behind it
+    for offset in (-0.6 * ms, -1, 0, 0.4 * ms, 3 * ms, STAMP_TRUST * 1e9):
+        assert control_time(int(now - offset), now) == pytest.approx((now - offset) * 1e-9)
+    # a stamp of another clock (far from this one): the current time
+    for offset in (-2 * STAMP_TRUST * 1e9, 2 * STAMP_TRUST * 1e9, now):
+        assert control_time(int(now - offset), now) == pytest.approx(now * 1e-9)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda, ReflexReason
+from sclerp_mpc_ros.core.fake_arm import BRIDGED_PERIODS, FakeArmConfig, FakePanda, ReflexReason
 from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import READY_POSE
 
@@ -133,35 +133,82 @@ def test_bad_config_raises():
         FakeArmConfig(tolerance=0.5)
 
 
-def test_a_missed_command_is_checked_per_tick_like_the_real_arm():
-    """A hold while accelerating is a jerk; the next command is checked against the hold."""
-    arm = make_arm()
-    joint = np.eye(7)[0]          # panda_joint1: 15 rad/s^2, 7500 rad/s^3
-    velocity = np.zeros(7)
-    for acceleration in (5.0, 10.0):    # jerk 5000 each: inside
-        velocity = velocity + acceleration * DT * joint
-        arm.step(velocity)
+JOINT1 = np.eye(7)[0]     # panda_joint1: 2.175 rad/s, 15 rad/s^2, 7500 rad/s^3
+RAMP = 1.0 * np.arange(1, 15)     # its acceleration ramp [rad/s^2]: jerk 1000 rad/s^3
+SIGNAL = np.cumsum(RAMP) * DT     # the command signal v_k [rad/s]
+
+
+def test_a_lost_command_is_bridged_with_constant_acceleration_as_by_the_fci():
+    """Bridge v = u + a_u dt: the resume costs a jerk step of 3 j (3000), a hold one of 9 j."""
+    arm, holding = make_arm(), make_arm()
+    for k in range(3):
+        arm.step(SIGNAL[k] * JOINT1)
+        holding.step(SIGNAL[k] * JOINT1)
+    arm.hold()                       # command 3 lost
+    np.testing.assert_allclose(arm.dq[0], SIGNAL[2] + RAMP[2] * DT, rtol=1e-12)
+    holding.step(SIGNAL[2] * JOINT1)    # what holding the velocity would apply instead
+    for k in range(4, 10):
+        arm.step(SIGNAL[k] * JOINT1)
+        holding.step(SIGNAL[k] * JOINT1)
     assert arm.total_violations == 0
-    arm.hold()                    # 10 -> 0 rad/s^2 in one tick: 10000 rad/s^3
-    assert arm.violations == {**arm.violations, 'jerk': 1, 'acceleration': 0}
-    np.testing.assert_allclose(arm.dq, velocity, atol=1e-15)
-    arm.step(velocity + 2 * 10.0 * DT * joint)   # two ticks' worth in one: 20 rad/s^2
-    assert arm.violations['acceleration'] == 1 and arm.violations['jerk'] == 2
+    assert holding.violations == {**holding.violations, 'jerk': 1}     # 0 -> 9 rad/s^2
+    np.testing.assert_allclose(arm.dq, SIGNAL[9] * JOINT1, rtol=1e-12)
+
+
+def test_after_the_bridged_periods_the_velocity_is_held():
+    arm = make_arm()
+    for k in range(8):
+        arm.step(SIGNAL[k] * JOINT1)
+    applied = []
+    for _ in range(BRIDGED_PERIODS + 2):
+        arm.hold()
+        applied.append(arm.dq[0])
+    bridged = SIGNAL[7] + RAMP[7] * DT * np.arange(1, BRIDGED_PERIODS + 1)
+    np.testing.assert_allclose(applied, [*bridged, bridged[-1], bridged[-1]], rtol=1e-12)
+    # the held velocity while accelerating at 8 rad/s^2: a jerk of 8000 rad/s^3
+    assert arm.violations['jerk'] == 1 and arm.missed_command_violations == 1
     reflex = make_arm(reflex=True)
-    reflex.step(5.0 * DT * joint)
-    reflex.step(15.0 * DT * joint)
-    reflex.hold()
+    for k in range(8):
+        reflex.step(SIGNAL[k] * JOINT1)
+    for _ in range(BRIDGED_PERIODS + 1):
+        reflex.hold()
     assert reflex.stopped and reflex.reflex == ReflexReason.JERK
+
+
+def test_a_bridge_stops_a_joint_at_zero_rather_than_reverse_it():
+    arm = make_arm()
+    arm.step(0.004 * JOINT1)
+    arm.step(0.002 * JOINT1)          # braking at 2 rad/s^2 ...
+    arm.hold()                         # ... would reach 0
+    arm.hold()                         # ... and reverse: stopped at zero instead
+    np.testing.assert_allclose(arm.dq[0], [0.0], atol=0.0)
+    assert arm.total_violations == 0
+
+
+def test_a_late_command_is_advanced_to_the_period_it_is_applied_in():
+    arm = make_arm()
+    for k in range(4):
+        arm.step(SIGNAL[k] * JOINT1)
+    arm.hold()                                  # command 4 is late ...
+    arm.step(SIGNAL[4] * JOINT1, lag=1)         # ... and comes one period later
+    np.testing.assert_allclose(arm.dq[0], SIGNAL[4] + RAMP[4] * DT, rtol=1e-12)
+    arm.step(SIGNAL[3] * JOINT1, lag=3)         # out of date: bridged as if lost
+    np.testing.assert_allclose(arm.dq[0], SIGNAL[4] + 2 * RAMP[4] * DT, rtol=1e-12)
+    for k in range(7, 12):
+        arm.step(SIGNAL[k] * JOINT1)     # from 5 rad/s^2 bridged to the signal's 11: 6000
+    assert arm.total_violations == 0
+    with pytest.raises(ValueError, match='lag'):
+        arm.step(SIGNAL[12] * JOINT1, lag=-1)
 
 
 def test_violations_of_a_late_or_missed_command_are_told_apart():
     arm = make_arm()
-    joint = np.eye(7)[0]
-    arm.step(5.0 * DT * joint)
-    arm.step(25.0 * DT * joint)                   # on time, but too fast: the command's fault
+    arm.step(5.0 * DT * JOINT1)
+    arm.step(25.0 * DT * JOINT1)                  # on time, but too fast: the command's fault
     assert arm.total_violations == 2 and arm.missed_command_violations == 0
-    arm.hold()                                    # a missed command while accelerating
-    assert arm.violations['jerk'] == 2 and arm.missed_command_violations == 1
-    arm.step(35.0 * DT * joint)                   # after the miss: meets the held velocity
-    arm.step(55.0 * DT * joint, on_time=False)    # late
-    assert arm.missed_command_violations == arm.total_violations - 2
+    for _ in range(BRIDGED_PERIODS + 1):          # a long loss: held after the bridge
+        arm.hold()
+    assert arm.missed_command_violations == arm.total_violations - 2 > 0
+    before = arm.total_violations
+    arm.step(5.0 * DT * JOINT1, lag=1)            # late, and a jump
+    assert arm.missed_command_violations == arm.total_violations - 2 > before - 2

@@ -5,6 +5,16 @@ The real arm checks the commanded joint velocity at every period with the finite
 ``a[k] = (v[k] - v[k-1]) / dt`` and ``j[k] = (a[k] - a[k-1]) / dt`` against its limits, starting
 from ``v = a = 0`` (docs/conventions.md), and stops with a reflex when one is violated. This
 arm counts every violation; with ``reflex=True`` it also stops the way the real one does.
+
+A period without a command on time is bridged as the Franka Control Interface does for a lost
+packet ("FCI assumes a constant acceleration model", libfranka ``rate_limiting.h``): the
+command signal is continued with its last acceleration, ``v = u + n a_u dt`` for the ``n``
+periods since the newest command ``u`` was due (``a_u``: its finite difference to the command
+before, clipped to the acceleration limit; a joint whose continuation would reverse stops at
+zero), for at most :data:`BRIDGED_PERIODS`; after that the velocity is held. A command that
+comes ``n`` periods late is advanced the same way to the period it is applied in. A loss while
+the signal's jerk is ``j`` thus costs a jerk step of about ``3 j``, not the ``a / dt`` of a
+held velocity (docs/math.md §5.7).
 """
 from __future__ import annotations
 
@@ -27,6 +37,9 @@ class ReflexReason(enum.Enum):
     JERK = 'jerk'
     POSITION = 'position'
 
+
+BRIDGED_PERIODS = 3
+"""Periods a missing command is bridged by the constant-acceleration model; then held."""
 
 # Priority when several kinds are violated in one period.
 _CHECK_ORDER = (ReflexReason.NON_FINITE_COMMAND, ReflexReason.VELOCITY,
@@ -138,11 +151,10 @@ class FakePanda:
         """
         Return the part of ``total_violations`` due to the timing of the command stream.
 
-        Counted in the periods without a new command (``hold``: a missed command while the
-        joints accelerate by more than ``jerk dt`` is a jerk step), in those whose command came
-        late (``step(..., on_time=False)``: computed from an older state than the last), and
-        in the two periods after either (the finite differences of those periods reach back
-        to a held or skipped command).
+        Counted in the periods without a new command (``hold``: bridged, or held after
+        :data:`BRIDGED_PERIODS`), in those whose command came late (``step(..., lag > 0)``:
+        computed from an older state than the last), and in the two periods after either
+        (the finite differences of those periods reach back to a bridged command).
         """
         return self._missed_command_violations
 
@@ -182,6 +194,9 @@ class FakePanda:
         self._dq = np.zeros(N_JOINTS)
         self._command = np.zeros(N_JOINTS)        # last checked command
         self._command_acceleration = np.zeros(N_JOINTS)
+        # the newest received command: its value, its signal's acceleration, the period
+        # (value of ``steps``) it was due in; 0: none yet, the signal at rest
+        self._signal = (np.zeros(N_JOINTS), np.zeros(N_JOINTS), 0)
         self._violations = {reason.value: 0 for reason in _CHECK_ORDER}
         self._missed_command_violations = 0
         self._on_time = 2   # how many of the last two periods had a command on time
@@ -189,12 +204,12 @@ class FakePanda:
         self._steps = 0
 
     # ------------------------------------------------------------------- step
-    def step(self, velocity_command, on_time: bool = True) -> None:
+    def step(self, velocity_command, lag: int = 0) -> None:
         """
         One period with a new command: check it, count violations, integrate.
 
         The checks are those of the real arm, per period of its own clock, against the
-        velocity it applied in the previous period (a held one included):
+        velocity it applied in the previous period (a bridged one included):
         ``a = (v - v_prev) / dt``, ``j = (a - a_prev) / dt``. A non-finite command (or one of
         the wrong shape) is counted as ``NON_FINITE_COMMAND`` and not applied: the arm holds
         its position. With ``reflex=True`` the first violated kind stops the arm before the
@@ -204,9 +219,12 @@ class FakePanda:
         ----------
         velocity_command : array_like, shape (7,)
             Commanded joint velocities [rad/s].
-        on_time : bool
-            The command answers the state of the period before (else its violations also
-            count as ``missed_command_violations``).
+        lag : int
+            Periods the command is late: 0 when it answers the state of the period before,
+            ``n`` when it answers the state ``n`` periods older. A late command is advanced
+            ``n`` periods along its signal's acceleration (bridged, see the module); its
+            violations also count as ``missed_command_violations``. One due no later than the
+            newest command already received is out of date and changes nothing.
 
         """
         self._steps += 1
@@ -218,6 +236,57 @@ class FakePanda:
             self._violate(ReflexReason.NON_FINITE_COMMAND)
             self._dq[:] = 0.0
             return
+        lag = int(lag)
+        if lag < 0:
+            raise ValueError(f'lag must be >= 0 periods, got {lag}')
+        last, _, last_due = self._signal
+        due = self._steps - lag
+        if last_due == 0:            # the first command: the signal starts from rest
+            due = max(due, 1)
+        elif due <= last_due:
+            self._apply(self._bridged(), on_time=False)
+            return
+        acceleration = (command - last) / ((due - last_due) * self._config.period)
+        self._signal = (command.copy(), acceleration, due)
+        self._apply(command if due == self._steps else self._bridged(), on_time=lag == 0)
+
+    def hold(self) -> None:
+        """
+        One period without a new command: bridged like a lost packet of the real arm.
+
+        The newest command is continued with its signal's acceleration for up to
+        :data:`BRIDGED_PERIODS` periods after it was due, then the velocity is held (see the
+        module). The check is the usual one: a bridge that cannot follow the signal's jerk,
+        or a held velocity while the joints accelerate, is a violation
+        (``missed_command_violations``).
+        """
+        self._steps += 1
+        if self.stopped:
+            self._dq[:] = 0.0
+            return
+        self._apply(self._bridged(), on_time=False)
+
+    def _bridged(self) -> np.ndarray:
+        """
+        Return the command of this period by the constant-acceleration model.
+
+        ``u + n clip(a_u) dt`` for the ``n = steps - due`` periods since the newest command
+        ``u`` was due (its signal acceleration ``a_u`` clipped to the limit), zero for a joint
+        whose velocity would change sign, clipped to the velocity limit; the last applied
+        velocity after :data:`BRIDGED_PERIODS`.
+        """
+        command, acceleration, due = self._signal
+        periods = self._steps - due
+        if periods > BRIDGED_PERIODS:
+            return self._command
+        limits = self._config.limits
+        bridged = command + periods * self._config.period * np.clip(
+            acceleration, -limits.acceleration, limits.acceleration)
+        bridged[bridged * command < 0.0] = 0.0
+        return np.clip(bridged, -limits.velocity, limits.velocity)
+
+    def _apply(self, command: np.ndarray, on_time: bool) -> None:
+        """Check and integrate ``command``; count its violations as missed unless on time."""
         before = self.total_violations
         if self._check(command):
             self._command = command.copy()
@@ -225,23 +294,6 @@ class FakePanda:
         if not (on_time and self._on_time == 2):
             self._missed_command_violations += self.total_violations - before
         self._on_time = min(self._on_time + 1, 2) if on_time else 0
-
-    def hold(self) -> None:
-        """
-        One period without a new command: the last one is applied again (as libfranka does).
-
-        Its acceleration is zero, so the step from the previous period's acceleration is
-        checked as a jerk: a command missed while the joints accelerate is a violation.
-        """
-        self._steps += 1
-        if self.stopped:
-            self._dq[:] = 0.0
-            return
-        before = self.total_violations
-        if self._check(self._command):
-            self._integrate(self._command)
-        self._missed_command_violations += self.total_violations - before
-        self._on_time = 0
 
     def _check(self, command: np.ndarray) -> bool:
         """Count the violations of applying ``command`` now; False if a reflex stopped."""

@@ -231,9 +231,10 @@ def joint_signal_figures(velocities: np.ndarray, period: float,
     .. math:: a_k = \frac{v_k - v_{k-1}}{dt},\qquad j_k = \frac{a_k - a_{k-1}}{dt}
 
     against its limits (:data:`PANDA_JOINT_LIMITS`, rad/s, rad/s², rad/s³). A tick without
-    a new sample holds the last one (``v_k = v_{k-1}``), and the next sample is checked
-    against the held one over one tick: a lost sample shows as the acceleration and jerk
-    the arm really sees.
+    a sample (one a recorder lost) holds the last one (``v_k = v_{k-1}``), and the next
+    sample is checked against the held one over one tick: conservative, since the arm
+    bridges a lost command with constant acceleration (:mod:`fake_arm`) and counts its own
+    violations.
 
     Parameters
     ----------

@@ -2,16 +2,17 @@
 fake_panda: a simulated Panda that clocks the control loop at ``period`` (1 kHz).
 
 Every period it publishes /joint_states stamped on the arm's tick grid ``t_0 + k dt`` (a
-late timer callback still gets the next tick of the grid; a skipped tick is integrated with
-the held command); the controller answers each state with a velocity command stamped with
-that state's stamp (or, with ``command_type: float64_multi_array``, a
+late timer callback still gets the next tick of the grid; a skipped tick is integrated like
+a tick without a command); the controller answers each state with a velocity command stamped
+with that state's stamp (or, with ``command_type: float64_multi_array``, a
 ``std_msgs/Float64MultiArray`` in joint order, as ros2_control's forward controllers take
 it; without a stamp a late command cannot be told apart). At each tick the arm applies the
-newest command (matched by joint name) once; a tick without a new command applies the last
-one again (a missed sample, as libfranka does). Every tick is checked against the joint
-limits like the real arm (core.fake_arm): against the velocity applied at the tick before,
-over one period. A command older than ``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps
-to rest inside its limits instead of integrating it forever.
+newest command (matched by joint name) once, advanced by the periods it is late; a tick
+without a new command is bridged with the command signal's last acceleration, the Franka
+Control Interface's model of a lost packet (core.fake_arm). Every tick is checked against
+the joint limits like the real arm: against the velocity applied at the tick before, over
+one period. A command older than ``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest
+inside its limits instead of integrating it forever.
 """
 from __future__ import annotations
 
@@ -103,14 +104,21 @@ class FakePandaNode(CascadeNode):
         self._pending = (command, stamp)
         self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
 
-    def _apply(self, now: float, skipped: bool) -> None:
+    def _lag(self, stamp: int | None) -> int:
+        """Periods a command answering the state stamped ``stamp`` [ns] is late at this tick."""
+        if stamp is None or self._t0 is None:
+            return 0
+        answered = round((stamp - self._t0) / self._period_ns)
+        return max(0, self._tick - 1 - answered)
+
+    def _apply(self, now: float) -> None:
         """Apply the newest command (on time: it answers the state of the tick before)."""
         fresh = (self._last_command_time is not None
                  and now - self._last_command_time <= self._command_timeout)
         if self._pending is not None and fresh:
             self._ramping = False
             command, stamp = self._pending
-            self.arm.step(command, on_time=not skipped and stamp == self._state_stamp)
+            self.arm.step(command, lag=self._lag(stamp))
             self._pending = None
         elif fresh:
             self.missed_commands += 1
@@ -146,12 +154,12 @@ class FakePandaNode(CascadeNode):
         if self._t0 is None:
             self._t0 = now_ns   # [ns]: the tick grid is exact integer nanoseconds
         tick = max(self._tick + 1, round((now_ns - self._t0) / self._period_ns))
-        skipped = tick - self._tick - 1    # ticks this timer was late for: held
+        skipped = tick - self._tick - 1    # ticks this timer was late for: bridged
         for _ in range(skipped):
             self.missed_commands += 1
             self.arm.hold()
         self._tick = tick
-        self._apply(now, skipped > 0)
+        self._apply(now)
         self._state_stamp = self._t0 + tick * self._period_ns
         self._publisher.publish(self._states.encode(self._state_stamp, self.arm.q, self.arm.dq))
 

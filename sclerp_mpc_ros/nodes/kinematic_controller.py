@@ -11,7 +11,10 @@ measured TCP pose goes to /sclerp/ee_pose every ``ee_pose_period`` (100 Hz by de
 monitor's rate; what the arm did is in /joint_states), stamped with the joint state's stamp
 (when the arm measured it: the MPC compares it with its desired pose at that time). The
 desired pose and twist are the MPC's plan (/sclerp/desired_trajectory: its current step and
-the steps it planned after it) evaluated at the current time, in the step that covers it.
+the steps it planned after it) evaluated at the joint state's stamp, in the step that covers
+it: the desired and the measured pose of the same instant, whatever the state's delivery
+and this node's scheduling delayed (the current time only for a stamp more than
+``STAMP_TRUST`` away from it: another clock).
 
 Safety (docs/safety.md): without a plan, or with one whose last step started more than
 ``TRAJECTORY_TIMEOUT`` ago (MPC silent), the joints are brought to rest by the jerk-limited
@@ -58,6 +61,23 @@ LEVELS = {Severity.OK: OK, Severity.WARN: WARN, Severity.ERROR: ERROR}
 STATUS_PERIOD = 0.1
 """Status message period [s] (and on every change, at most every STATUS_MIN_INTERVAL)."""
 STATUS_MIN_INTERVAL = 0.01
+STAMP_TRUST = 0.05
+"""Largest distance [s] of a joint state's stamp from now at which the plan is evaluated at it."""
+
+
+def control_time(stamp_ns: int, now_ns: int) -> float:
+    """
+    Return the time [s] the plan is evaluated at for a joint state stamped ``stamp_ns``.
+
+    The state's stamp when ``|now - stamp| <= STAMP_TRUST``, else the current time (a stamp
+    of another clock). The stamp, always: the command answering it moves the arm from the
+    state's positions over the period after the stamp (the arm's tick grid, which may run
+    up to half a period ahead of this clock), and at 1 kHz the delivery and scheduling of
+    the state vary by 0.1-1 ms; at 0.2 m/s the desired pose of the current time moves
+    20-200 um against the measured pose, noise the feedback turns into jerk.
+    """
+    offset = (now_ns - stamp_ns) * 1e-9
+    return stamp_ns * 1e-9 if abs(offset) <= STAMP_TRUST else now_ns * 1e-9
 
 
 class KinematicControllerNode(CascadeNode):
@@ -156,8 +176,7 @@ class KinematicControllerNode(CascadeNode):
         if fault is not None or self._supervisor.fault is not None:
             self._refuse(fault)
             return
-        now = self.get_clock().now()
-        t = now.nanoseconds * 1e-9
+        t = control_time(stamp, self.get_clock().now().nanoseconds)
         plan = self._plan
         segment = None if plan is None else plan_step(plan, t)
         mode, reseed = self._supervisor.joint_state(

@@ -35,8 +35,9 @@ Four nodes and a probe share one Python interpreter here: at 1 kHz the loop miss
 (the arm then integrates the held command) and the joint-limit checks count what is load, not
 control. The multi-process test (test_nodes_multiprocess) runs the real rates.
 """
-SLOW = {**{cls: [Parameter('period', value=CONTROL_PERIOD)]
-           for cls in (FakePandaNode, KinematicControllerNode)},
+SLOW = {FakePandaNode: [Parameter('period', value=CONTROL_PERIOD)],
+        KinematicControllerNode: [Parameter('period', value=CONTROL_PERIOD),
+                                  Parameter('joint_jump_tolerance', value=0.05)],
         MpcNode: [Parameter('arm_lag_tolerance', value=[1.0, 3.0])]}
 """
 The reduced rate of the arm and the controller, and an MPC that lets the arm lag its desired
@@ -44,6 +45,11 @@ pose by up to 1 m, 3 rad (default 0.1 m, 0.5 rad): in this one-process cascade t
 controller often finds the MPC's segment stale (MPC_SILENT) under load and brakes, the arm
 then lags by more than 0.1 m and the MPC would abort the path (TRACKING_LOST). The default
 tolerances are tested over DDS with the nodes as processes (test_no_motion_without_request).
+Likewise a joint-state jump tolerance of 0.05 rad (default 0.01): a stall of tens of ms of
+this one process lets the controller's shaper run on while the arm holds its velocity; the
+command that comes after is a velocity step, and the next state 0.02 rad off what the last
+one's velocity predicts was seen once in 30 runs on a loaded machine (POSITION_JUMP). The
+check itself is tested in test_supervisor.
 """
 
 

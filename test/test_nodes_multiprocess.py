@@ -23,7 +23,7 @@ KEYPOINTS = params.default_config_path().parent / 'keypoints_default.yaml'
 def demo_run(tmp_path_factory):
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     out = tmp_path_factory.mktemp('demo')
-    status = run_demo(str(KEYPOINTS), out, [], timeout=40.0)
+    status = run_demo(str(KEYPOINTS), out, [], timeout=90.0)   # demo's default
     return status, out
 
 
@@ -77,7 +77,7 @@ def test_demo_through_a_forward_velocity_controller_interface(tmp_path):
         f'{node}:\n  ros__parameters:\n    command_type: float64_multi_array\n'
         f'    command_topic: /forward_velocity_controller/commands\n'
         for node in ('kinematic_controller', 'fake_panda')))
-    status = run_demo(str(KEYPOINTS), tmp_path / 'out', [str(override)], timeout=40.0)
+    status = run_demo(str(KEYPOINTS), tmp_path / 'out', [str(override)], timeout=90.0)
     assert status == 0          # send-keypoints --wait: the arm reached the goal
     metrics = json.loads((tmp_path / 'out' / 'metrics.json').read_text())
     assert metrics['reached'] and metrics['final_position_error_m'] <= 1e-3

@@ -1,6 +1,8 @@
 """Parameter schema, the installed YAML and the checks across nodes."""
+import dataclasses
 import math
 
+import numpy as np
 import pytest
 from sclerp_mpc_ros.core import params
 import yaml
@@ -11,6 +13,35 @@ def test_installed_file_equals_the_schema_defaults():
     assert set(data) == set(params.SCHEMA)
     for node, specs in params.SCHEMA.items():
         assert data[node] == {spec.name: spec.default for spec in specs}, node
+
+
+def _same(built, default, where):
+    """Field by field: what the YAML builds equals the dataclass's own default, exactly."""
+    for field in dataclasses.fields(default):
+        value, expected = getattr(built, field.name), getattr(default, field.name)
+        if dataclasses.is_dataclass(expected):
+            _same(value, expected, f'{where}.{field.name}')
+        else:
+            assert np.array_equal(np.asarray(value), np.asarray(expected)), \
+                (f'{where}.{field.name}', value, expected)
+
+
+def test_the_dataclass_defaults_equal_the_installed_file():
+    from sclerp_mpc_ros.core.controller_types import ControllerConfig
+    from sclerp_mpc_ros.core.fake_arm import FakeArmConfig
+    from sclerp_mpc_ros.core.mpc import MpcConfig
+    from sclerp_mpc_ros.core.redundancy import RedundancyConfig
+    from sclerp_mpc_ros.core.sclerp import PlannerConfig
+    from sclerp_mpc_ros.core.tracker import WatchConfig
+    values = params.load_parameters()
+    for built, default in (
+            (params.mpc_config(values['mpc']), MpcConfig()),
+            (params.watch_config(values['mpc']), WatchConfig()),
+            (params.controller_config(values['kinematic_controller']), ControllerConfig()),
+            (params.redundancy_config(values['keypoint_planner']), RedundancyConfig()),
+            (params.planner_config(values['keypoint_planner']), PlannerConfig()),
+            (params.fake_arm_config(values['fake_panda']), FakeArmConfig())):
+        _same(built, default, type(default).__name__)
 
 
 def test_default_limits_guarantee_the_panda_magnitude_limits():

@@ -4,8 +4,8 @@ import pytest
 from sclerp_mpc_ros.core.controller import ControllerStatus
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.supervisor import (
-    FAULT_CLEAR, JOINT_STATE_TIMEOUT_PERIODS, JointStateCheck, Mode, Severity, severity,
-    status_name, STOP_DEADLINE, StopAction, Supervisor, TRAJECTORY_TIMEOUT)
+    FAULT_CLEAR, JOINT_STATE_TIMEOUT_PERIODS, JointStateCheck, Mode, parse_status, Severity,
+    severity, status_name, STOP_DEADLINE, StopAction, Supervisor, TRAJECTORY_TIMEOUT)
 
 PERIOD = 0.001
 MOVING = np.full(7, 0.1)
@@ -74,6 +74,10 @@ def test_status_names_and_severities_are_those_of_the_node():
         (Mode.POSITION_JUMP, None): ('POSITION_JUMP', Severity.ERROR)}
     for status, (name, level) in expected.items():
         assert status_name(*status) == name and severity(*status) == level
+        # and back, to the same member of the same enum (the MPC node reads them so)
+        parsed = parse_status(name)
+        assert parsed is (status[1] if status[0] is Mode.TRACKING else status[0])
+    assert parse_status('TRACKING') is None and parse_status('REFLEX_JERK') is None
 
 
 TOLERANCE = (0.005, 0.02)

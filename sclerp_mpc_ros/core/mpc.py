@@ -41,16 +41,18 @@ from sclerp_mpc_ros.core.qp.problem import (  # noqa: F401 (re-exported)
     augment_velocity_form, double_integrator, incremental_state, jerk_prediction,
     prediction_matrices, triple_integrator)
 from sclerp_mpc_ros.core.segment import (  # noqa: F401 (re-exported)
-    braking_jerk, N_AXES, segment_at, segment_mean_twist, segment_peak, twist_bound_margin)
+    braking_jerk, N_AXES, per_axis_bounds, segment_at, segment_mean_twist, segment_peak,
+    twist_bound_margin)
 
 SOLVERS = tuple(BACKENDS)
 
 # Relative tolerance with which a solver's answer must satisfy the (normalised) constraints.
 CONSTRAINT_TOLERANCE = 1e-9
 
-_DEFAULT_TWIST_LIMIT = np.array([1.7, 1.7, 1.7, 2.5, 2.5, 2.5]) / np.sqrt(3.0)
-_DEFAULT_ACCELERATION_LIMIT = np.array([13.0, 13.0, 13.0, 25.0, 25.0, 25.0]) / np.sqrt(3.0)
-_DEFAULT_JERK_LIMIT = np.array([6500.0, 6500.0, 6500.0, 12500.0, 12500.0, 12500.0]) / np.sqrt(3.0)
+# the Panda's Cartesian magnitude limits [m/s, rad/s, ...], per axis
+_DEFAULT_TWIST_LIMIT = per_axis_bounds(1.7, 2.5)
+_DEFAULT_ACCELERATION_LIMIT = per_axis_bounds(13.0, 25.0)
+_DEFAULT_JERK_LIMIT = per_axis_bounds(6500.0, 12500.0)
 _DEFAULT_TWIST_WEIGHT = np.full(6, 30.0)
 _DEFAULT_POSE_WEIGHT = np.full(6, 1.0e4)
 _DEFAULT_JERK_RATE_WEIGHT = np.full(6, 1.0e-5)

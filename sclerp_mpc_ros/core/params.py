@@ -18,9 +18,9 @@ import re
 import numpy as np
 from sclerp_mpc_ros.core.errors import SclerpMpcError
 from sclerp_mpc_ros.core.sclerp import DURATION_CHOICES, SCREW_CHOICES, TIMINGS
+from sclerp_mpc_ros.core.segment import per_axis_bounds
 import yaml
 
-SQRT3 = math.sqrt(3.0)
 PACKAGE = 'sclerp_mpc_ros'
 TOPIC_NAME = r'[~/]?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*'
 """A ROS topic name (absolute, relative or private; no substitutions)."""
@@ -100,8 +100,8 @@ class ParameterSpec:
 
 
 def _per_axis(linear: float, angular: float) -> list[float]:
-    """Per-axis bounds that guarantee the magnitude limits: ``limit / sqrt(3)``, rounded down."""
-    return [math.floor(v / SQRT3 * 1e4) / 1e4 for v in (linear,) * 3 + (angular,) * 3]
+    """:func:`~sclerp_mpc_ros.core.segment.per_axis_bounds` as a parameter default."""
+    return per_axis_bounds(linear, angular).tolist()
 
 
 READY_POSE = [0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+import enum
 
 import numpy as np
 
@@ -39,6 +40,25 @@ SMOOTHING_PERIODS = 4
 """Width of the moving average of the timed profile, in MPC periods (jerk-bounded start)."""
 DURATION_TOLERANCE = 0.05
 """A segment timed more than this fraction (and two periods) over its request is stretched."""
+
+
+class PlannerStatus(enum.IntEnum):
+    """
+    The planner's status (its name is the message of /sclerp/planner_status).
+
+    WAITING (no desired pose and joint state yet) and READY before a request; each request is
+    answered PLANNED (executed) or REFUSED (nothing moves).
+    """
+
+    WAITING = 0
+    READY = 1
+    PLANNED = 2
+    REFUSED = 3
+
+    @classmethod
+    def parse(cls, name: str) -> 'PlannerStatus | None':
+        """Return the status published as ``name``, None for another name."""
+        return cls.__members__.get(name)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,17 @@ import numpy as np
 N_AXES = 6
 
 
+def per_axis_bounds(linear: float, angular: float) -> np.ndarray:
+    r"""
+    Return per-axis bounds ``[vx vy vz wx wy wz]`` that guarantee two magnitude limits.
+
+    A vector whose three components are each at most :math:`L/\sqrt 3` has a norm of at
+    most ``L``; the bounds are rounded down to 1e-4 (the defaults of the parameter file and
+    of :class:`~sclerp_mpc_ros.core.mpc.MpcConfig`, the same numbers).
+    """
+    return np.floor(np.array([linear] * 3 + [angular] * 3) / np.sqrt(3.0) * 1e4) / 1e4
+
+
 def _tau_columns(tau):
     tau = np.asarray(tau, dtype=float)
     return tau if tau.ndim == 0 else tau[..., None]

@@ -99,6 +99,21 @@ def status_name(mode: Mode, controller_status: ControllerStatus | None = None) -
     return Mode(mode).name
 
 
+def parse_status(name: str) -> Mode | ControllerStatus | None:
+    """
+    Return the status published as ``name`` (the inverse of :func:`status_name`).
+
+    A :class:`ControllerStatus` for the tracking statuses, a :class:`Mode` for the others,
+    None for a name neither has. Both are IntEnums over the same small integers: compare the
+    result by identity (``is``) or after an ``isinstance``, never by value.
+    """
+    if name in ControllerStatus.__members__:
+        return ControllerStatus[name]
+    if name in Mode.__members__ and name != Mode.TRACKING.name:
+        return Mode[name]
+    return None
+
+
 def severity(mode: Mode, controller_status: ControllerStatus | None = None) -> Severity:
     """Return OK when tracking normally or waiting, ERROR when the arm cannot follow, else WARN."""
     if mode == Mode.TRACKING:

@@ -73,6 +73,7 @@ class CascadeNode(Node):
             raw[spec.name] = spec.default if parameter.value is None else _plain(parameter.value)
         self.values = validate_node(name, raw)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
         self.diagnostic = DiagnosticStatus(level=DiagnosticStatus.OK, message='STARTING')
         """The node's latest status (:meth:`report_status`), for /diagnostics."""
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
@@ -108,21 +109,30 @@ class CascadeNode(Node):
             descriptor.additional_constraints = f'one of {list(spec.choices)}'
         return descriptor
 
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+    def _changed_values(self, parameters: list[Parameter]) -> dict:
+        """Return the values with ``parameters`` set, validated (ParameterError, ValueError)."""
         candidate = dict(self.values)
+        for parameter in parameters:
+            if parameter.name not in self._specs:
+                raise ParameterError(f'unknown parameter {parameter.name}')
+            candidate[parameter.name] = _plain(parameter.value)
+        candidate = validate_node(self.get_name(), candidate)
+        self.check_parameters(candidate)
+        return candidate
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Validate a runtime change; nothing is applied before rclpy has set it."""
         try:
-            for parameter in parameters:
-                if parameter.name not in self._specs:
-                    raise ParameterError(f'unknown parameter {parameter.name}')
-                candidate[parameter.name] = _plain(parameter.value)
-            candidate = validate_node(self.get_name(), candidate)
-            self.check_parameters(candidate)
+            self._changed_values(parameters)
         except (ParameterError, ValueError) as error:
             self.get_logger().warning(f'parameter change refused: {error}')
             return SetParametersResult(successful=False, reason=str(error))
-        self.values = candidate
-        self.on_parameters_changed()
         return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
+        """Apply a change that rclpy has set (the post-set callback; it was validated)."""
+        self.values = self._changed_values(parameters)
+        self.on_parameters_changed()
 
     def check_parameters(self, values: dict) -> None:
         """Extra checks of a parameter change; raise ValueError to refuse it."""

@@ -37,7 +37,7 @@ from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, make_keypoint
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.core.params import planning_configs
-from sclerp_mpc_ros.core.planning import Plan, plan_request
+from sclerp_mpc_ros.core.planning import Plan, plan_request, PlannerStatus
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
@@ -121,7 +121,7 @@ class KeypointPlannerNode(CascadeNode):
         self._readiness = self.create_timer(READINESS_PERIOD, self._take_inputs)
         self.requests = 0
         self.rejections = 0
-        self._publish_status(WARN, 'WAITING', 'no desired pose and joint state yet')
+        self._publish_status(WARN, PlannerStatus.WAITING, 'no desired pose and joint state yet')
 
     def on_parameters_changed(self) -> None:
         """Apply new nominal speeds from the next request on."""
@@ -146,7 +146,7 @@ class KeypointPlannerNode(CascadeNode):
                 setattr(self, name, taken[0])
         if self.ready and not self._readiness.is_canceled():
             self._readiness.cancel()
-            self._publish_status(OK, 'READY', 'desired pose and joint state received')
+            self._publish_status(OK, PlannerStatus.READY, 'desired pose and joint state received')
 
     def plan(self, message: PoseArray | MultiDOFJointTrajectory
              ) -> tuple[Plan, list[Keypoint]]:
@@ -206,7 +206,8 @@ class KeypointPlannerNode(CascadeNode):
         except KeypointError as error:
             self.rejections += 1
             self.get_logger().error(f'keypoints refused, current motion unchanged: {error}')
-            self._last_answer = self._publish_status(ERROR, 'REFUSED', str(error), request)
+            self._last_answer = self._publish_status(ERROR, PlannerStatus.REFUSED, str(error),
+                                                     request)
             return
         for warning in plan.warnings:
             self.get_logger().warning(warning)
@@ -224,17 +225,17 @@ class KeypointPlannerNode(CascadeNode):
         self.get_logger().info(
             f'path of {count} keypoints: {len(path.times)} samples, {path.duration:.3f} s')
         self._last_answer = self._publish_status(
-            WARN if plan.warnings else OK, 'PLANNED', '; '.join(plan.warnings), request,
-            duration=f'{path.duration:.3f}')
+            WARN if plan.warnings else OK, PlannerStatus.PLANNED, '; '.join(plan.warnings),
+            request, duration=f'{path.duration:.3f}')
 
-    def _publish_status(self, level: bytes, code: str, detail: str,
+    def _publish_status(self, level: bytes, code: PlannerStatus, detail: str,
                         request: int | None = None, **values) -> DiagnosticArray:
         """Publish (latched) and return a status; ``request``: the answered stamp [ns]."""
         values = {'detail': detail, topics.PLANNER_READY: self.ready,
                   'requests': self.requests, 'rejections': self.rejections, **values}
         if request is not None:
             values[topics.PLANNER_REQUEST] = request
-        array = status_array('keypoint_planner', level, code, values,
+        array = status_array('keypoint_planner', level, code.name, values,
                              self.get_clock().now().to_msg())
         self.report_status(self._status_pub, array)
         return array

@@ -41,7 +41,7 @@ from sclerp_mpc_ros.core.keypoints import KeypointError, make_poses
 from sclerp_mpc_ros.core.mpc import MpcResult, MpcStatus, TwistMpc
 from sclerp_mpc_ros.core.params import mpc_config, watch_config
 from sclerp_mpc_ros.core.sclerp import path_from_poses
-from sclerp_mpc_ros.core.supervisor import FAULTS, Mode
+from sclerp_mpc_ros.core.supervisor import FAULTS, Mode, parse_status
 from sclerp_mpc_ros.core.tracker import Loss, MpcTracker
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
@@ -69,9 +69,6 @@ GRAPH_PERIOD = 0.1
 ERROR_LOSSES = frozenset({Loss.ARM_SILENT, Loss.STAMP_BACKWARDS, Loss.MULTIPLE_PUBLISHERS,
                           Loss.CONTROLLER_FAULT})
 """Losses reported as ERROR (the others as WARN)."""
-CONTROLLER_CODES = frozenset(ControllerStatus.__members__) | frozenset(Mode.__members__)
-"""The status codes of the kinematic_controller."""
-FAULT_NAMES = frozenset(mode.name for mode in FAULTS)
 
 
 class MpcNode(CascadeNode):
@@ -106,7 +103,7 @@ class MpcNode(CascadeNode):
         self._pose_msg = PoseStamped()
         for message in (self._twist_msg, self._reference_msg, self._pose_msg):
             message.header.frame_id = frame
-        self._controller_status = ''
+        self._controller_status: ControllerStatus | None = None
         self.stops = 0
         self._measured: tuple[float, np.ndarray] | None = None   # newest, not yet taken
         self.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
@@ -159,24 +156,25 @@ class MpcNode(CascadeNode):
         lost until the controller reports something else.
         """
         for status in message.status:
-            if status.name != 'kinematic_controller' or status.message not in CONTROLLER_CODES:
+            code = parse_status(status.message) if status.name == 'kinematic_controller' \
+                else None
+            if code is None:
                 continue
-            code = status.message
-            halt = ControllerStatus.SINGULARITY_HALT.name
-            entered = code == halt and self._controller_status != halt
-            if code in ControllerStatus.__members__:
+            halt = ControllerStatus.SINGULARITY_HALT
+            entered = code is halt and self._controller_status is not halt
+            if isinstance(code, ControllerStatus):
                 self._controller_status = code
             if entered and self._tracker.tracking and self._tracker.active:
                 self._tracker.lose(Loss.SINGULARITY_HALT)
                 self._lost(Loss.SINGULARITY_HALT, 'controller halted at a singularity')
-            elif code == Mode.DESIRED_POSE_FAR.name and self._tracker.active and \
+            elif code is Mode.DESIRED_POSE_FAR and self._tracker.active and \
                     not self._tracker.settling:
                 self._tracker.lose(Loss.CONTROLLER_REFUSED)
                 self._lost(Loss.CONTROLLER_REFUSED, 'the controller refused the desired pose')
-            elif code in FAULT_NAMES:
+            elif isinstance(code, Mode) and code in FAULTS:
                 if Loss.CONTROLLER_FAULT not in self._tracker.suspended:
                     self._tracker.suspend(Loss.CONTROLLER_FAULT)
-                    self._lost(Loss.CONTROLLER_FAULT, f'the controller reports {code}')
+                    self._lost(Loss.CONTROLLER_FAULT, f'the controller reports {code.name}')
             else:
                 self._tracker.resume(Loss.CONTROLLER_FAULT)
 

@@ -134,6 +134,8 @@ def register(subparsers) -> None:
     parser.add_argument('--out', default='out/demo', help='output folder')
     parser.add_argument('--params', action='append', metavar='FILE',
                         help='parameter YAML merged over the installed config (repeatable)')
-    parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
-                        help='longest wait for the arm to settle [s]')
+    parser.add_argument('--timeout', type=float, default=90.0, metavar='S',
+                        help='deadline of send-keypoints (discovery, planning and motion) '
+                             '[s] (default 90: a loaded 2-core machine took 30 s to match '
+                             'the planner and 8 s to plan)')
     parser.set_defaults(run=command_demo)

@@ -216,11 +216,12 @@ class _PlannerClient:
 
     def _on_status(self, array) -> None:
         from sclerp_mpc_ros.nodes.diagnostics import first_status
-        _, code, values = first_status(array)
+        from sclerp_mpc_ros.core.planning import PlannerStatus
+        _, name, values = first_status(array)
         self.ready = values.get(self.topics.PLANNER_READY) == 'True'
         if (self.sent_ns is not None
                 and values.get(self.topics.PLANNER_REQUEST) == str(self.sent_ns)):
-            self.answers.append((code, values))
+            self.answers.append((PlannerStatus.parse(name), values))
 
     def _spin_until(self, done, on_deadline, every=None) -> bool:
         """
@@ -259,6 +260,7 @@ class _PlannerClient:
 
     def request(self, message) -> int:
         """Send ``message`` until the planner answers it (by its stamp); the exit status."""
+        from sclerp_mpc_ros.core.planning import PlannerStatus
         from sclerp_mpc_ros.nodes.conversions import stamp_ns
         self.sent_ns = stamp_ns(message.header.stamp)
         self.publisher.publish(message)
@@ -276,7 +278,7 @@ class _PlannerClient:
             return EXIT_FAILED
         code, values = self.answers[0]
         detail = values.get('detail')
-        if code != 'PLANNED':
+        if code is not PlannerStatus.PLANNED:
             print(f'error: the planner refused the keypoints: {detail}', file=sys.stderr)
             return EXIT_REFUSED
         print(f'planned: {values.get("duration")} s' + (f' ({detail})' if detail else ''),

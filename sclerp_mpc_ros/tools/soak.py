@@ -31,6 +31,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import metrics
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.planning import PlannerStatus
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
 from sclerp_mpc_ros.tools.processes import child_environment, stop_process
@@ -53,6 +54,11 @@ READY_TIMEOUT, ANSWER_TIMEOUT, SETTLE_TIMEOUT = 60.0, 30.0, 15.0
 """Longest waits [s]: stack ready, answer to a burst's last request, settling after its path."""
 STOP_TIMEOUT = 20.0
 """Seconds the bringup may take to stop after SIGINT before it is killed."""
+
+
+def _answer_name(code: PlannerStatus | None) -> str:
+    """Return the planner's answer as reported: its name, or UNANSWERED."""
+    return 'UNANSWERED' if code is None else code.name
 
 
 def random_goal(rng: np.random.Generator, ready: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -160,14 +166,16 @@ class _Client:
 
     def _on_planner(self, array) -> None:
         from sclerp_mpc_ros.nodes.diagnostics import first_status
-        _, code, values = first_status(array)
+        _, name, values = first_status(array)
+        code = PlannerStatus.parse(name)
         self.ready = self.ready or values.get(topics.PLANNER_READY) == 'True'
         request = values.get(topics.PLANNER_REQUEST)
         if request is None or int(request) not in self.goals or int(request) in self.answers:
             return
         duration = float(values.get('duration', 'nan'))
         self.answers[int(request)] = (code, duration)
-        if int(request) == self.watched and code == 'PLANNED' and self.monitor is not None:
+        if int(request) == self.watched and code is PlannerStatus.PLANNED and \
+                self.monitor is not None:
             self.monitor.active_from = time.monotonic() + duration
 
     def _on_arm(self, array) -> None:
@@ -210,7 +218,7 @@ class _Client:
 
     def tally(self, stamps: list[int]) -> dict[str, int]:
         """Count the requests ``stamps`` planned, refused and not answered (yet)."""
-        codes = [self.answers.get(s, ('UNANSWERED',))[0] for s in stamps]
+        codes = [_answer_name(self.answers.get(s, (None,))[0]) for s in stamps]
         return {key.lower(): codes.count(key) for key in ('PLANNED', 'REFUSED', 'UNANSWERED')}
 
     def path_is(self, stamp: int) -> bool:
@@ -271,11 +279,12 @@ class _Soak:
         result = {'at_s': round(begin - self.start, 1),
                   'sent_in_s': round(time.monotonic() - begin, 3)}
         self.wait(lambda: stamps[-1] in client.answers, ANSWER_TIMEOUT)
-        code, duration = client.answers.get(stamps[-1], ('UNANSWERED', 0.0))
-        path = code == 'PLANNED' and self.wait(lambda: client.path_is(stamps[-1]), 5.0)
+        code, duration = client.answers.get(stamps[-1], (None, 0.0))
+        path = code is PlannerStatus.PLANNED and self.wait(
+            lambda: client.path_is(stamps[-1]), 5.0)
         reached = path and self.wait(lambda: client.reached, duration + SETTLE_TIMEOUT)
         position, angle = client.monitor.last_error
-        result.update({'last': code, 'path': path and client.path_is(stamps[-1]),
+        result.update({'last': _answer_name(code), 'path': path and client.path_is(stamps[-1]),
                        'reached': reached, 'error_mm': position * 1e3, 'error_mrad': angle * 1e3,
                        **client.tally(stamps)})
         result['won'] = result['path'] and reached

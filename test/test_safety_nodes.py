@@ -11,14 +11,18 @@ import pytest
 from rclpy.parameter import Parameter
 from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal, SLOW
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
 from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
+
+SLOW_TCP_FRAME = params.load_parameters()['kinematic_controller']['tcp_frame']
+"""The TCP frame of the cascade's controller (its ee_pose)."""
 
 
 @pytest.fixture
@@ -286,7 +290,11 @@ def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
     assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0)
     cascade.remove(MpcNode)
     fake = cascade.nodes[FakePandaNode]
-    assert cascade.wait_for(lambda: at_rest(fake), 3.0)
+    rest = PandaKinematics(SLOW_TCP_FRAME)
+    # at rest, and the TCP stream caught up with it (under load the newest ee_pose can be
+    # tens of ms older than the arm's state, from before it stopped)
+    assert cascade.wait_for(lambda: at_rest(fake) and cascade.on_goal(
+        rest.fk(fake.arm.q), tol_p=1e-9, tol_r=1e-9), 3.0)
     here = cascade.last_ee()
     mpc = cascade.add(MpcNode)       # the latched old path must not be replayed
     assert cascade.wait_for(lambda: mpc.steps > 50, 5.0)

@@ -144,6 +144,9 @@ class CascadeNode(Node):
         """Begin a safe shutdown; the default has nothing to wind down."""
         self.finished = True
 
+    def on_linger(self) -> None:
+        """Repeat what must arrive last (every 10 ms between finishing and destruction)."""
+
 
 def _plain(value):
     """Parameter values as Python scalars and lists (ROS gives arrays for lists)."""
@@ -232,6 +235,7 @@ def run(node_class, args: list[str] | None = None) -> int:
         # controller's final zero command, before the node is destroyed.
         linger_end = time.monotonic() + LINGER
         while rclpy.ok() and time.monotonic() < linger_end:
+            node.on_linger()
             executor.spin_once(timeout_sec=0.01)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):

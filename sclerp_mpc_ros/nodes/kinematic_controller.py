@@ -286,6 +286,11 @@ class KinematicControllerNode(CascadeNode):
         self._publish(self._zero, self.get_clock().now().nanoseconds)
         self.finished = True
 
+    def on_linger(self) -> None:
+        """Send the zero command again: best effort, a single last one can be lost."""
+        if self.finished:
+            self._publish(self._zero, self.get_clock().now().nanoseconds)
+
     @property
     def status(self) -> str:
         """Name of the current status, as published."""

@@ -152,6 +152,32 @@ def test_sigkill_keeps_all_but_the_last_second(tmp_path, ros_popen, publisher):
     assert bag.read_bag(path).topic(topics.PATH) is not None
 
 
+def test_a_lagging_recorder_writes_what_was_delivered_before_the_stop(
+        tmp_path, ros_popen, publisher):
+    """
+    A recorder behind its publishers still records what DDS delivered before SIGINT.
+
+    SIGSTOP stands for a starved process; the recorder drains the executor before it closes.
+    """
+    path = tmp_path / 'bag'
+    process, lines, seen, _ = _start_recording(ros_popen, publisher, path)
+    process.send_signal(signal.SIGSTOP)
+    try:
+        during = publisher.sequence() + 1
+        time.sleep(0.6)
+        last = publisher.sequence()
+        process.send_signal(signal.SIGINT)  # pending until it runs again
+    finally:
+        process.send_signal(signal.SIGCONT)
+    assert process.wait(timeout=15) == 0
+    recorded = set(_sequences(path).tolist())
+    sent = range(during, last + 1)
+    assert len(sent) > 0.5 * RATE_HZ * 0.6
+    kept = sum(seq in recorded for seq in sent)
+    assert kept > 0.8 * len(sent), f'recorded {kept} of the {len(sent)} sent while it lagged'
+    _drain(lines, seen)
+
+
 def test_bad_arguments_exit_2(tmp_path, capsys):
     existing = tmp_path / 'exists'
     existing.mkdir()

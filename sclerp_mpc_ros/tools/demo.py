@@ -27,7 +27,7 @@ STOP_TIMEOUT = 15.0
 LOG_TAIL = 40
 """Lines of the nodes' log shown when the keypoints were not executed."""
 RECORDER_TIMEOUT = 30.0
-"""Longest wait [s] for the recorder to hear the planner and the arm before sending."""
+"""Longest wait [s] for the recorder: the planner and the arm before sending, the path after."""
 
 
 def _recorder_hears(log: Path, topic_names: tuple[str, ...]) -> bool:
@@ -36,18 +36,19 @@ def _recorder_hears(log: Path, topic_names: tuple[str, ...]) -> bool:
     return all(f'first message on {name} ' in text for name in topic_names)
 
 
-def wait_for_recorder(log: Path, recorder: subprocess.Popen, timeout: float) -> bool:
+def wait_for_recorder(log: Path, recorder: subprocess.Popen, topic_names: tuple[str, ...],
+                      timeout: float) -> bool:
     """
-    Wait until the recorder has received the planner's latched status and a joint state.
+    Wait until the recorder has written a first message of each of ``topic_names``.
 
-    The planner's status is latched: its arrival shows that the recorder has matched the
-    planner's endpoints (the path's among them), so the path and the whole motion are
-    recorded; a fixed sleep is not enough on a loaded machine. False on timeout or exit.
+    Before sending: the planner's latched status and a joint state (the recorder has matched
+    the planner and the arm; a fixed sleep is not enough on a loaded machine). After the
+    motion: the path, which the report needs (a late match, or a recorder that lags its
+    publishers, has it seconds after the planner sent it). False on timeout or exit.
     """
-    from sclerp_mpc_ros.nodes import topics
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and recorder.poll() is None:
-        if _recorder_hears(log, (topics.PLANNER_STATUS, topics.JOINT_STATES)):
+        if _recorder_hears(log, topic_names):
             return True
         time.sleep(0.1)
     return False
@@ -59,6 +60,7 @@ def _cli(*args: str) -> list[str]:
 
 def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float) -> int:
     """Run the demo into ``out``; return 0 when the arm reached the goal and the tools ran."""
+    from sclerp_mpc_ros.nodes import topics
     out.mkdir(parents=True, exist_ok=True)
     bag, figures = out / 'bag', out / 'figures'
     if bag.exists():
@@ -83,13 +85,19 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
                                     env=env, stdout=record_log, stderr=subprocess.STDOUT,
                                     preexec_fn=off_controller)
         try:
-            if not wait_for_recorder(out / 'record.log', recorder, RECORDER_TIMEOUT):
+            if not wait_for_recorder(out / 'record.log', recorder,
+                                     (topics.PLANNER_STATUS, topics.JOINT_STATES),
+                                     RECORDER_TIMEOUT):
                 print(f'[demo] warning: the recorder heard no planner status and joint state '
                       f'within {RECORDER_TIMEOUT:g} s; sending anyway', file=sys.stderr)
             sent = subprocess.run(_cli('send-keypoints', keypoints, '--wait', '--timeout',
                                        str(timeout), '--params', str(effective),
                                        '--min-subscribers', '2'), env=env,  # + recorder
                                   preexec_fn=off_controller)
+            if sent.returncode == 0 and not wait_for_recorder(
+                    out / 'record.log', recorder, (topics.PATH,), RECORDER_TIMEOUT):
+                print(f'[demo] warning: the recorder has not written the path '
+                      f'{RECORDER_TIMEOUT:g} s after the motion', file=sys.stderr)
             time.sleep(0.5)  # the settled arm, recorded
         finally:
             # the nodes first: the controller brakes and its last, zero command is recorded

@@ -26,6 +26,10 @@ from sclerp_mpc_ros.tools.common import tool_main
 
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
+DRAIN_QUIET = 0.2
+"""A stopped recorder closes the bag once no message came for this long [s] ..."""
+DRAIN_TIMEOUT = 2.0
+"""... or after this long [s] at most (a live stream keeps coming)."""
 
 
 def subscriber_qos(offered):
@@ -216,9 +220,11 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
         with tool_node('sclerp_recorder') as node:
             clock = node.get_clock()
             put = thread.inbox.put
+            taken = [0]  # messages handed over by the executor, for the drain
             for index, (topic, msgtype, qos) in enumerate(selected):
-                def callback(data, index=index, now=clock.now, put=put):
+                def callback(data, index=index, now=clock.now, put=put, taken=taken):
                     put((index, now().nanoseconds, data))
+                    taken[0] += 1
                 node.create_subscription(message_class(msgtype), topic, callback,
                                          subscriber_qos(qos), raw=True)
             executor = _executor(node.context)
@@ -231,10 +237,31 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
                 if deadline is not None and time.monotonic() >= deadline:
                     break
                 executor.spin_once(timeout_sec=0.05)
+            if stop.signal is not None:
+                _drain(executor, taken, thread)
             return thread.error is not None or not thread.is_alive()
     except Exception as error:  # noqa: BLE001 - reported, the bag is still closed
         print(f'error: {error!r}', file=sys.stderr)
         return True
+
+
+def _drain(executor, taken: list[int], thread: BagWriterThread) -> None:
+    """
+    Take what DDS has delivered but the executor has not handed over yet.
+
+    A recorder that lags its publishers (a loaded machine) would otherwise lose the end of
+    the run, or a large latched message still queued, at SIGINT. Spins until no message came
+    for :data:`DRAIN_QUIET` s, at most :data:`DRAIN_TIMEOUT` s.
+    """
+    deadline = time.monotonic() + DRAIN_TIMEOUT
+    last_count, last_change = taken[0], time.monotonic()
+    while thread.is_alive() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.02)
+        now = time.monotonic()
+        if taken[0] != last_count:
+            last_count, last_change = taken[0], now
+        elif now - last_change >= DRAIN_QUIET:
+            return
 
 
 def _executor(context):

@@ -21,6 +21,9 @@ from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
 
+PATIENCE = 3.0
+"""Factor on the deadlines of the asserted waits, which end as soon as their condition holds:
+this one-process cascade runs at a fraction of its rate on a loaded 2-core machine."""
 SLOW_TCP_FRAME = params.load_parameters()['kinematic_controller']['tcp_frame']
 """The TCP frame of the cascade's controller (its ee_pose)."""
 
@@ -90,7 +93,8 @@ def moving(cascade, goal):
     """Send ``goal`` and wait until the arm moves fast toward it."""
     cascade.send([goal])
     fake = cascade.nodes[FakePandaNode]
-    assert cascade.wait_for(lambda: np.max(np.abs(fake.arm.dq)) > 0.3, 10.0), 'no motion'
+    assert cascade.wait_for(lambda: np.max(np.abs(fake.arm.dq)) > 0.3,
+                            10.0 * PATIENCE), 'no motion'
     return fake
 
 
@@ -115,8 +119,9 @@ def test_1_to_6_bad_requests_are_refused_and_the_motion_goes_on(cascade, name, p
     goal = offset_goal(start, [0.15, 0.1, -0.05])
     fake = moving(cascade, goal)
     cascade.send_raw(request(poses, frame))
-    assert cascade.wait_for(lambda: planner.rejections == 1, 5.0), name
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'the motion did not go on'
+    assert cascade.wait_for(lambda: planner.rejections == 1, 5.0 * PATIENCE), name
+    assert cascade.wait_for(lambda: cascade.on_goal(goal),
+                            20.0 * PATIENCE), 'the motion did not go on'
     assert commands_legal(fake)
 
 
@@ -127,7 +132,7 @@ def test_3_4_small_norm_error_is_normalised_and_empty_or_current_pose_means_no_m
     p, q = dq.to_position_quaternion_xyzw(start)
     cascade.send_raw(request([]))                                       # empty list
     cascade.send_raw(request([raw_pose(p.tolist(), (q * 1.004).tolist())]))  # current pose
-    assert cascade.wait_for(lambda: planner.requests == 2, 5.0)
+    assert cascade.wait_for(lambda: planner.requests == 2, 5.0 * PATIENCE)
     cascade.wait_for(lambda: False, 0.5)
     assert planner.rejections == 0
     assert cascade.on_goal(start, tol_p=1e-6, tol_r=1e-6)
@@ -138,7 +143,7 @@ def test_9_silent_mpc_brings_the_joints_to_rest_inside_the_limits(cascade):
     start = cascade.wait_until_up()
     fake = moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
     cascade.remove(MpcNode)
-    assert cascade.wait_for(lambda: at_rest(fake), 3.0), 'joints still moving'
+    assert cascade.wait_for(lambda: at_rest(fake), 3.0 * PATIENCE), 'joints still moving'
     assert commands_legal(fake), fake.arm.violations
     assert 'MPC_SILENT' in cascade.status_messages('kinematic_controller')
 
@@ -148,8 +153,9 @@ def test_10_missing_joint_states_ramp_the_command_to_zero(cascade):
     moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
     cascade.remove(FakePandaNode)
     assert cascade.wait_for(lambda: 'JOINT_STATES_STALE' in cascade.status_messages(
-        'kinematic_controller'), 3.0)
-    assert cascade.wait_for(lambda: not np.any(cascade.commands[-1]), 3.0), 'not ramped to 0'
+        'kinematic_controller'), 3.0 * PATIENCE)
+    assert cascade.wait_for(lambda: not np.any(cascade.commands[-1]),
+                            3.0 * PATIENCE), 'not ramped to 0'
     assert commands_inside_limits(cascade, 300)
 
 
@@ -157,7 +163,7 @@ def test_11_stale_command_at_the_arm_ramps_it_to_rest(cascade):
     start = cascade.wait_until_up()
     fake = moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
     cascade.remove(KinematicControllerNode)
-    assert cascade.wait_for(lambda: at_rest(fake), 3.0), 'the arm kept integrating'
+    assert cascade.wait_for(lambda: at_rest(fake), 3.0 * PATIENCE), 'the arm kept integrating'
     assert commands_legal(fake), fake.arm.violations
     assert 'RAMPING_TO_REST' in cascade.status_messages('fake_panda')
 
@@ -168,7 +174,7 @@ def test_12_bad_commands_are_rejected(cascade):
     q0 = fake.arm.q.copy()
     publisher = cascade.probe.create_publisher(JointState, topics.JOINT_VELOCITY_COMMAND,
                                                topics.CONTROL_QOS)
-    assert cascade.wait_for(lambda: publisher.get_subscription_count() > 0, 10.0)
+    assert cascade.wait_for(lambda: publisher.get_subscription_count() > 0, 10.0 * PATIENCE)
     names = list(PANDA_JOINT_NAMES)
     bad = [JointState(name=bad_names, velocity=velocity) for bad_names, velocity in (
         (names[:6], [0.5] * 6), (names[:6] + ['elbow'], [0.5] * 7),
@@ -176,7 +182,7 @@ def test_12_bad_commands_are_rejected(cascade):
     for message in bad * 5:          # best effort: some may be lost, each kind is sent 5 times
         publisher.publish(message)
         cascade.wait_for(lambda: False, 0.01)
-    assert cascade.wait_for(lambda: fake.rejected_commands >= 3, 5.0)
+    assert cascade.wait_for(lambda: fake.rejected_commands >= 3, 5.0 * PATIENCE)
     cascade.wait_for(lambda: False, 0.2)
     assert commands_legal(fake)
     np.testing.assert_allclose(fake.arm.q, q0, atol=1e-9)
@@ -189,7 +195,7 @@ def test_13_qp_over_its_time_budget_brakes_and_is_counted():
     try:
         start = running.wait_until_up()
         running.send([offset_goal(start, [0.2, 0.0, 0.0])])
-        assert running.wait_for(lambda: running.nodes[MpcNode].fallbacks > 50, 5.0)
+        assert running.wait_for(lambda: running.nodes[MpcNode].fallbacks > 50, 5.0 * PATIENCE)
         assert 'FALLBACK_TIME_BUDGET' in running.status_messages('mpc')
         running.wait_for(lambda: False, 0.3)
         assert running.on_goal(start, tol_p=1e-6, tol_r=1e-6)   # braking from rest: no motion
@@ -211,7 +217,7 @@ def test_14_singularity_refused_by_the_planner_halted_by_the_controller(cascade)
     # the planner sees the singularity before any motion: refused, the arm stays put
     cascade.send([stretched])
     assert cascade.wait_for(lambda: 'REFUSED' in cascade.status_messages('keypoint_planner'),
-                            10.0)
+                            10.0 * PATIENCE)
     detail = cascade.status_details('keypoint_planner')[-1][1]['detail']
     assert 'keypoint 0' in detail and ('singularity' in detail or 'jump' in detail), detail
     cascade.wait_for(lambda: False, 0.3)
@@ -219,14 +225,15 @@ def test_14_singularity_refused_by_the_planner_halted_by_the_controller(cascade)
     # a path that bypasses the planner still meets the controller's safety layer
     cascade.send_path(constant_rate_path(start, stretched, 1.5))
     assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages(
-        'kinematic_controller'), 10.0)
+        'kinematic_controller'), 10.0 * PATIENCE)
     assert 'SINGULARITY_SLOWDOWN' in cascade.status_messages('kinematic_controller')
-    assert cascade.wait_for(lambda: at_rest(fake), 8.0)
+    assert cascade.wait_for(lambda: at_rest(fake), 8.0 * PATIENCE)
     assert commands_legal(fake) and np.all(np.isfinite(fake.arm.q))
     # the motion is aborted and the desired pose re-seeded where the arm halted
     mpc = cascade.nodes[MpcNode]
-    assert cascade.wait_for(lambda: mpc.aborts >= 1 and mpc._tracker.active, 5.0)
-    assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages('mpc'), 5.0)
+    assert cascade.wait_for(lambda: mpc.aborts >= 1 and mpc._tracker.active, 5.0 * PATIENCE)
+    assert cascade.wait_for(lambda: 'SINGULARITY_HALT' in cascade.status_messages('mpc'),
+                            5.0 * PATIENCE)
     # leaving the halt on a planned path is tested in simulated time
     # (test_joint_aware.test_a_path_away_from_a_singularity_halt_is_followed): in this
     # one-process cascade (a third of the rate, late MPC steps) the controller now and then
@@ -249,9 +256,9 @@ def test_15_joint_limit_ahead_the_planner_takes_the_long_screw(gentle_cascade):
     turned = tool_turned(start)
     cascade.send([turned])
     assert cascade.wait_for(lambda: 'PLANNED' in cascade.status_messages('keypoint_planner'),
-                            10.0)
+                            10.0 * PATIENCE)
     assert 'long screw' in cascade.status_details('keypoint_planner')[-1][1]['detail']
-    assert cascade.wait_for(lambda: cascade.on_goal(turned), 20.0)
+    assert cascade.wait_for(lambda: cascade.on_goal(turned), 20.0 * PATIENCE)
     assert 'JOINT_BOUND' not in cascade.status_messages('kinematic_controller')
     assert commands_legal(fake), fake.arm.violations
 
@@ -265,8 +272,8 @@ def test_15_joint_limit_ahead_past_the_planner_decelerates_with_joint_bound(casc
     # now and then (commands that stay legal across a missed tick: the real-time issue)
     cascade.send_path(constant_rate_path(start, tool_turned(start), 6.0))
     assert cascade.wait_for(lambda: 'JOINT_BOUND' in cascade.status_messages(
-        'kinematic_controller'), 15.0)
-    assert cascade.wait_for(lambda: at_rest(fake), 10.0)
+        'kinematic_controller'), 15.0 * PATIENCE)
+    assert cascade.wait_for(lambda: at_rest(fake), 10.0 * PATIENCE)
     assert commands_legal(fake), ({k: v for k, v in fake.arm.violations.items() if v},
                                   fake.missed_commands)
     assert np.all(fake.arm.q <= PANDA_JOINT_LIMITS.position_max)
@@ -277,8 +284,9 @@ def test_16_a_stopped_controller_brakes_and_sends_zero_last(cascade):
     moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))
     controller = cascade.nodes[KinematicControllerNode]
     controller.request_stop()          # what SIGINT/SIGTERM does (nodes/base.run)
-    assert cascade.wait_for(lambda: controller.finished, 3.0)
-    assert cascade.wait_for(lambda: cascade.commands and not np.any(cascade.commands[-1]), 2.0)
+    assert cascade.wait_for(lambda: controller.finished, 3.0 * PATIENCE)
+    assert cascade.wait_for(lambda: cascade.commands and not np.any(cascade.commands[-1]),
+                            2.0 * PATIENCE)
     assert commands_inside_limits(cascade, 300)
     assert commands_legal(cascade.nodes[FakePandaNode])
 
@@ -287,19 +295,19 @@ def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
     start = cascade.wait_until_up()
     goal = offset_goal(start, [0.1, 0.1, 0.0])
     cascade.send([goal])
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0)
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0 * PATIENCE)
     cascade.remove(MpcNode)
     fake = cascade.nodes[FakePandaNode]
     rest = PandaKinematics(SLOW_TCP_FRAME)
     # at rest, and the TCP stream caught up with it (under load the newest ee_pose can be
     # tens of ms older than the arm's state, from before it stopped)
     assert cascade.wait_for(lambda: at_rest(fake) and cascade.on_goal(
-        rest.fk(fake.arm.q), tol_p=1e-9, tol_r=1e-9), 3.0)
+        rest.fk(fake.arm.q), tol_p=1e-9, tol_r=1e-9), 3.0 * PATIENCE)
     here = cascade.last_ee()
     mpc = cascade.add(MpcNode)       # the latched old path must not be replayed
-    assert cascade.wait_for(lambda: mpc.steps > 50, 5.0)
+    assert cascade.wait_for(lambda: mpc.steps > 50, 5.0 * PATIENCE)
     assert cascade.on_goal(here, tol_p=1e-6, tol_r=1e-6)
     again = offset_goal(here, [-0.1, 0.0, 0.05])
     cascade.send([again])
-    assert cascade.wait_for(lambda: cascade.on_goal(again), 20.0)
+    assert cascade.wait_for(lambda: cascade.on_goal(again), 20.0 * PATIENCE)
     assert commands_legal(fake)

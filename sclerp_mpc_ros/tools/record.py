@@ -6,7 +6,8 @@ a writer thread owns the ``rosbags`` Writer, so the executor thread does no I/O.
 ``sqlite3`` (default) commits and rewrites ``metadata.yaml`` every ``--flush-period``
 seconds, so a recorder killed with SIGKILL leaves a readable bag up to the last flush;
 ``mcap`` is only complete after a clean stop (see docs/tools.md). SIGINT and SIGTERM stop
-the recording and close the bag.
+the recording: what DDS has already delivered is still written (``_drain``), then the bag is
+closed.
 
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """

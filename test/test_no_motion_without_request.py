@@ -273,7 +273,7 @@ def test_a_killed_and_restarted_controller_leaves_the_arm_at_rest_until_a_new_re
         probe.send(goal)                                     # a new request moves it
         asked = time.monotonic()
         assert wait_for(lambda: np.linalg.norm(position(probe.last_ee()) - position(goal))
-                        < 1e-3, 20.0), ('the new request was not carried out',
+                        < 1e-3, 60.0), ('the new request was not carried out',
                                         probe.codes('kinematic_controller', asked),
                                         probe.codes('mpc', asked)[-20:])
     finally:

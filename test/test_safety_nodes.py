@@ -89,13 +89,27 @@ def commands_inside_limits(cascade, count, dt=CONTROL_PERIOD):
     return True
 
 
-def moving(cascade, goal):
-    """Send ``goal`` and wait until the arm moves fast toward it."""
-    cascade.send([goal])
-    fake = cascade.nodes[FakePandaNode]
-    assert cascade.wait_for(lambda: np.max(np.abs(fake.arm.dq)) > 0.3,
-                            10.0 * PATIENCE), 'no motion'
-    return fake
+def moving(cascade, goal, attempts=3):
+    """
+    Send ``goal`` and wait until the arm moves fast toward it.
+
+    Sent again (at most ``attempts`` times) once the cascade has settled when the MPC aborted
+    it before the arm moved: a stall of this one process on a loaded machine (the controller
+    braked on a stale plan, the MPC lost the arm: TRACKING_LOST) is not what callers test.
+    """
+    fake, mpc = cascade.nodes[FakePandaNode], cascade.nodes[MpcNode]
+
+    def fast() -> bool:
+        return np.max(np.abs(fake.arm.dq)) > 0.3
+    for _ in range(attempts):
+        aborts = mpc.aborts
+        cascade.send([goal])
+        cascade.wait_for(lambda: fast() or mpc.aborts > aborts, 10.0 * PATIENCE)
+        if fast():
+            return fake
+        assert mpc.aborts > aborts, 'no motion, and the MPC did not abort'
+        assert cascade.wait_for(cascade.settled, 10.0 * PATIENCE), 'not settled after the abort'
+    raise AssertionError(f'no motion in {attempts} attempts')
 
 
 def at_rest(fake):

@@ -89,17 +89,17 @@ def test_robot_model_diagnostics_and_the_planned_path_are_on_the_graph(cascade):
 def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     start = cascade.wait_until_up()
     goal = offset_goal(start, [0.2, 0.3, -0.1], turn=0.8)
-    # 0.37 m at 0.1 m/s, about 4 s: the stop lands in the motion even when this one-process
-    # cascade answers the service a second late (seen on a loaded machine at 0.5 m/s: the
-    # stop came at the goal)
+    # 0.37 m at 0.05 m/s, about 8 s: the stop lands in the motion even when this one-process
+    # cascade answers the service seconds late (seen on loaded machines: at 0.5 m/s the stop
+    # came at the goal, at 0.1 m/s 1.5 mm before it)
     planner = cascade.nodes[KeypointPlannerNode]
     assert all(result.successful for result in planner.set_parameters(
-        [Parameter('nominal_linear_speed', value=0.1),
-         Parameter('nominal_angular_speed', value=0.2)]))
+        [Parameter('nominal_linear_speed', value=0.05),
+         Parameter('nominal_angular_speed', value=0.1)]))
     client = cascade.probe.create_client(Trigger, topics.STOP)
     assert client.wait_for_service(timeout_sec=5.0)
     cascade.send([goal])
-    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.05, 10.0)
+    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.02, 10.0)
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
     assert cascade.wait_for(future.done, 5.0)
@@ -110,7 +110,7 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     cascade.wait_for(lambda: False, 0.5)
     # holds: only the last of the feedback's convergence (< 0.1 mm)
     assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(held)) < 1e-4
-    # stopped short: the request is sent at 0.05 m/s, early in a 4 s motion; 5 mm is five
+    # stopped short: the request is sent at 0.02 m/s, early in an 8 s motion; 5 mm is five
     # times the on-goal tolerance
     assert np.linalg.norm(dq.translation(held) - dq.translation(goal)) > 0.005
     assert twist_inside_limits(*cascade.twist_log())
@@ -118,7 +118,7 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     assert cascade.nodes[MpcNode].stops == 1
     # the next request starts where it stopped
     cascade.send([goal])
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'the next request failed'
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), 60.0), 'the next request failed'
 
 
 FORWARD_CONTROLLER = [Parameter('command_type', value='float64_multi_array'),

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import metrics
+from sclerp_mpc_ros.core import metrics, signals, tcp_motion
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
 
@@ -44,7 +44,7 @@ def smooth_joints(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def test_tcp_poses_are_the_forward_kinematics(kinematics):
     q, _ = smooth_joints(np.array([0.0, 0.4]))
-    poses = metrics.tcp_poses(kinematics, q)
+    poses = tcp_motion.tcp_poses(kinematics, q)
     for row, x in zip(q, poses):
         pin.forwardKinematics(kinematics.model, kinematics._data, row)
         placement = pin.updateFramePlacement(kinematics.model, kinematics._data,
@@ -57,7 +57,7 @@ def test_tcp_poses_are_the_forward_kinematics(kinematics):
 def test_tcp_twist_is_pinocchio_frame_velocity(kinematics):
     t = np.arange(0.0, 0.5, DT)
     q, _ = smooth_joints(t)
-    mid, twists = metrics.tcp_twists(t, metrics.tcp_poses(kinematics, q))
+    mid, twists = tcp_motion.tcp_twists(t, tcp_motion.tcp_poses(kinematics, q))
     np.testing.assert_allclose(mid, t[:-1] + DT / 2, atol=1e-15)
     model, data = kinematics.model, kinematics.model.createData()
     q_mid, v_mid = smooth_joints(mid)
@@ -85,16 +85,16 @@ def test_tcp_ratios_of_a_constant_joint_acceleration(kinematics):
     t = np.arange(0.0, 0.2 + DT / 2, DT)
     q = np.tile(READY_POSE, (len(t), 1))
     q[:, 0] += 0.5 * alpha * t ** 2
-    poses = metrics.tcp_poses(kinematics, q)
-    angular = np.concatenate((HUGE[:3], metrics.PANDA_JOINT_LIMITS.velocity[:3]))
-    twist, acceleration, jerk = metrics.tcp_derivative_ratios(
+    poses = tcp_motion.tcp_poses(kinematics, q)
+    angular = np.concatenate((HUGE[:3], PANDA_JOINT_LIMITS.velocity[:3]))
+    twist, acceleration, jerk = tcp_motion.tcp_derivative_ratios(
         t, poses, angular, np.concatenate((HUGE[:3], [10.0, 10.0, 10.0])),
         np.concatenate((HUGE[:3], [1.0, 1.0, 1.0])))
     assert twist == pytest.approx(alpha * (t[-1] - DT / 2) / angular[3], rel=1e-7)
     assert acceleration == pytest.approx(alpha / 10.0, rel=1e-6)
     assert jerk < 1e-3  # float rounding of a third difference only
     # the linear part: the TCP point circles the base z axis, v = omega x p
-    _, twists = metrics.tcp_twists(t, poses)
+    _, twists = tcp_motion.tcp_twists(t, poses)
     radius = np.hypot(*dq.translation(poses[0])[:2])
     np.testing.assert_allclose(np.linalg.norm(twists[:, :2], axis=1),
                                radius * twists[:, 5], rtol=1e-6)
@@ -107,7 +107,7 @@ def test_joint_ratios_hold_a_lost_sample_like_libfranka():
     velocities = np.zeros((100, 7))
     velocities[:, 1] = alpha * (ticks + 1) * DT
     limits = PANDA_JOINT_LIMITS
-    complete = metrics.joint_signal_figures(velocities, DT, limits)
+    complete = signals.joint_signal_figures(velocities, DT, limits)
     assert complete.acceleration_ratio == pytest.approx(alpha / limits.acceleration[1])
     # only the start from rest jumps the acceleration: alpha / dt
     assert complete.jerk_ratio == pytest.approx(alpha / DT / limits.jerk[1])
@@ -115,7 +115,7 @@ def test_joint_ratios_hold_a_lost_sample_like_libfranka():
     assert complete.held_ticks == 0
 
     kept = ticks != 50
-    lost = metrics.joint_signal_figures(velocities[kept], DT, limits, ticks[kept])
+    lost = signals.joint_signal_figures(velocities[kept], DT, limits, ticks[kept])
     # tick 50 holds v_49 (a = 0, j = -alpha/dt); tick 51 is checked against it over 1 ms:
     # a = 2 alpha, j = 2 alpha/dt; tick 52: a = alpha, j = -alpha/dt
     assert lost.held_ticks == 1
@@ -125,20 +125,20 @@ def test_joint_ratios_hold_a_lost_sample_like_libfranka():
     assert lost.violations == {'velocity': 0, 'acceleration': 1, 'jerk': 4}
 
     # without the start from rest, the first sample has no predecessor
-    moving = metrics.joint_signal_figures(velocities, DT, limits, from_rest=False)
+    moving = signals.joint_signal_figures(velocities, DT, limits, from_rest=False)
     assert moving.violations == {'velocity': 0, 'acceleration': 0, 'jerk': 0}
     assert moving.jerk_ratio == pytest.approx(0.0, abs=1e-6)
 
 
 def test_held_signal():
-    held = metrics.held_signal(np.array([3, 4, 7]), np.array([[1.0], [2.0], [5.0]]))
+    held = signals.held_signal(np.array([3, 4, 7]), np.array([[1.0], [2.0], [5.0]]))
     np.testing.assert_array_equal(held[:, 0], [1.0, 2.0, 2.0, 2.0, 5.0])
 
 
 def test_tracking_error_of_a_known_offset(kinematics):
     t = np.arange(0.0, 0.3, DT)
     q, _ = smooth_joints(t)
-    poses = metrics.tcp_poses(kinematics, q)
+    poses = tcp_motion.tcp_poses(kinematics, q)
     offset = np.tile([0.001, 0.0, 0.0], (len(t), 1))  # 1 mm along x everywhere ...
     offset[100] = [0.0, 0.003, 0.0]                   # ... 3 mm along y once
     shifted = dq.from_rotation_translation(dq.rotation(poses),

@@ -19,6 +19,8 @@ import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import JointLimits, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.signals import derivative_ratios, joint_signal_figures
+from sclerp_mpc_ros.core.tcp_motion import tcp_derivative_ratios
 
 POSITION_TOLERANCE = 1e-3
 """Goal reached: TCP within this distance of the last keypoint [m] ..."""
@@ -28,8 +30,6 @@ MOTION_THRESHOLD_M = 1e-6
 """The TCP has started to move once it is this far from its first sample [m] ..."""
 MOTION_THRESHOLD_RAD = 1e-6
 """... or rotated this much from it [rad]."""
-JOINT_TOLERANCE = 1.0 + 1e-9
-"""A joint value counts as a violation above this times its limit (as the fake arm)."""
 _CHUNK = 512
 """Samples per block in the closest-point searches (bounds the memory)."""
 
@@ -41,34 +41,6 @@ def percentiles_us(seconds) -> dict[str, float]:
         return {'p50': float('nan'), 'p99': float('nan'), 'max': float('nan')}
     return {'p50': float(np.percentile(values, 50)), 'p99': float(np.percentile(values, 99)),
             'max': float(values.max())}
-
-
-def _max_ratio(values: np.ndarray, limit: np.ndarray) -> float:
-    values = np.asarray(values, dtype=float)
-    return float(np.max(np.abs(values) / limit)) if values.size else 0.0
-
-
-def derivative_ratios(twists: np.ndarray, period: float, twist_limit: np.ndarray,
-                      acceleration_limit: np.ndarray,
-                      jerk_limit: np.ndarray) -> tuple[float, float, float]:
-    r"""
-    Largest ``|value| / limit`` over samples and axes of a uniformly sampled twist.
-
-    Acceleration and jerk are the first and second finite differences,
-    :math:`a_k = (v_k - v_{k-1}) / T` and :math:`j_k = (a_k - a_{k-1}) / T` with the sample
-    period ``T`` [s]. Used for the MPC's commanded twist (``mpc_command``).
-
-    Returns
-    -------
-    tuple of float
-        Twist, acceleration and jerk ratios (dimensionless; 0 without samples).
-
-    """
-    twists = np.asarray(twists, dtype=float).reshape(-1, 6)
-    acceleration = np.diff(twists, axis=0) / period
-    jerk = np.diff(acceleration, axis=0) / period
-    return (_max_ratio(twists, twist_limit), _max_ratio(acceleration, acceleration_limit),
-            _max_ratio(jerk, jerk_limit))
 
 
 def pose_errors(poses: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,190 +65,6 @@ def settle_index(position_error: np.ndarray, orientation_error: np.ndarray,
         return None
     outside = np.flatnonzero(~inside)
     return int(outside[-1] + 1) if outside.size else 0
-
-
-def tcp_poses(kinematics, joint_positions: np.ndarray) -> np.ndarray:
-    """
-    TCP poses by forward kinematics of joint positions.
-
-    Parameters
-    ----------
-    kinematics : PandaKinematics
-        The arm model (its ``fk(q)``, TCP frame in the base frame).
-    joint_positions : np.ndarray, shape (N, 7)
-        Joint positions [rad].
-
-    Returns
-    -------
-    np.ndarray, shape (N, 8)
-        Unit dual quaternions of the TCP in the base frame.
-
-    """
-    q = np.asarray(joint_positions, dtype=float).reshape(-1, 7)
-    return np.array([kinematics.fk(row) for row in q]).reshape(-1, 8)
-
-
-def _rotation_vectors(r: np.ndarray) -> np.ndarray:
-    """Rotation vectors ``theta * axis`` [rad] of unit quaternions ``[w, x, y, z]``."""
-    r = np.where(r[..., :1] < 0.0, -r, r)
-    s = np.linalg.norm(r[..., 1:], axis=-1)
-    angle = 2.0 * np.arctan2(s, r[..., 0])
-    with np.errstate(divide='ignore', invalid='ignore'):
-        factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / r[..., 0])
-    return factor[..., None] * r[..., 1:]
-
-
-def tcp_twists(times: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    r"""
-    Twist of the TCP from consecutive poses, ``(midpoint times, twists)``.
-
-    Between samples ``k-1`` and ``k`` (:math:`\Delta t_k = t_k - t_{k-1}`):
-
-    .. math:: \dot p = \frac{p_k - p_{k-1}}{\Delta t_k},\qquad
-              \omega = \frac{\log(R_k R_{k-1}^T)}{\Delta t_k},
-
-    with ``log`` the rotation vector (base axes) of the relative rotation, computed on the
-    quaternions as ``r_k r_{k-1}^*``. Each twist ``[p_dot, omega]`` [m/s, rad/s] is placed at
-    the middle of its interval, :math:`(t_{k-1} + t_k) / 2`. Samples with
-    :math:`\Delta t \le 0` are dropped.
-    """
-    times = np.asarray(times, dtype=float)
-    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
-    keep = np.concatenate(([True], np.diff(times) > 0.0)) if len(times) else np.zeros(0, bool)
-    times, poses = times[keep], poses[keep]
-    if len(times) < 2:
-        return np.zeros(0), np.zeros((0, 6))
-    step = np.diff(times)
-    p = dq.translation(poses)
-    r = dq.rotation(poses)
-    linear = np.diff(p, axis=0) / step[:, None]
-    relative = dq.quat_mul(r[1:], dq.quat_conj(r[:-1]))
-    angular = _rotation_vectors(relative) / step[:, None]
-    return times[:-1] + step / 2, np.concatenate((linear, angular), axis=1)
-
-
-def time_derivative(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    r"""
-    Finite difference of samples at (possibly uneven) times, at the interval midpoints.
-
-    :math:`\dot y_{k-1/2} = (y_k - y_{k-1}) / (t_k - t_{k-1})` at :math:`(t_{k-1}+t_k)/2`.
-    """
-    times = np.asarray(times, dtype=float)
-    values = np.asarray(values, dtype=float)
-    if len(times) < 2:
-        return np.zeros(0), np.zeros((0,) + values.shape[1:])
-    step = np.diff(times)
-    return times[:-1] + step / 2, np.diff(values, axis=0) / step[:, None]
-
-
-def tcp_derivative_ratios(times: np.ndarray, poses: np.ndarray, twist_limit: np.ndarray,
-                          acceleration_limit: np.ndarray,
-                          jerk_limit: np.ndarray) -> tuple[float, float, float]:
-    """
-    Largest ``|value| / limit`` of the TCP's own twist, acceleration and jerk.
-
-    The twist is :func:`tcp_twists` of the FK poses; its acceleration and jerk are further
-    :func:`time_derivative` s. Each ratio is the largest over the 6 axes and all samples of
-    ``|value| / limit`` against the per-axis Cartesian limits (``mpc.twist_limit``,
-    ``acceleration_limit``, ``jerk_limit``). At 1 kHz this is what the arm's TCP did, whatever
-    the MPC commanded.
-    """
-    t_v, twist = tcp_twists(times, poses)
-    t_a, acceleration = time_derivative(t_v, twist)
-    _, jerk = time_derivative(t_a, acceleration)
-    return (_max_ratio(twist, twist_limit), _max_ratio(acceleration, acceleration_limit),
-            _max_ratio(jerk, jerk_limit))
-
-
-@dataclass(frozen=True)
-class JointFigures:
-    """
-    The joint velocity signal as the arm checks it (see :func:`joint_signal_figures`).
-
-    Ratios are the largest ``|value| / limit`` over joints and ticks; ``violations`` the
-    number of ticks in which each kind exceeded :data:`JOINT_TOLERANCE` times its limit;
-    ``held_ticks`` the ticks without a new sample.
-    """
-
-    velocity_ratio: float
-    acceleration_ratio: float
-    jerk_ratio: float
-    violations: dict[str, int]
-    held_ticks: int
-
-
-def held_signal(ticks: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """
-    Per-tick signal of samples at integer ticks: a tick without a sample holds the last one.
-
-    ``ticks`` must be increasing; the result has ``ticks[-1] - ticks[0] + 1`` rows.
-    """
-    ticks = np.asarray(ticks, dtype=np.int64)
-    values = np.asarray(values, dtype=float)
-    if len(ticks) == 0:
-        return values[:0]
-    index = np.searchsorted(ticks, np.arange(ticks[0], ticks[-1] + 1), side='right') - 1
-    return values[index]
-
-
-def joint_signal_figures(velocities: np.ndarray, period: float,
-                         limits: JointLimits = PANDA_JOINT_LIMITS,
-                         ticks: np.ndarray | None = None,
-                         from_rest: bool = True) -> JointFigures:
-    r"""
-    Joint velocity, acceleration and jerk ratios of a joint velocity signal, libfranka-style.
-
-    The arm checks its joint velocity signal every tick of ``period`` ``dt`` [s] (1 ms):
-
-    .. math:: a_k = \frac{v_k - v_{k-1}}{dt},\qquad j_k = \frac{a_k - a_{k-1}}{dt}
-
-    against its limits (:data:`PANDA_JOINT_LIMITS`, rad/s, rad/s², rad/s³). A tick without
-    a sample (one a recorder lost) holds the last one (``v_k = v_{k-1}``), and the next
-    sample is checked against the held one over one tick: conservative, since the arm
-    bridges a lost command with constant acceleration (:mod:`fake_arm`) and counts its own
-    violations.
-
-    Parameters
-    ----------
-    velocities : np.ndarray, shape (N, 7)
-        Joint velocity samples [rad/s] (the commands, or what the arm applied).
-    period : float
-        Tick ``dt`` [s].
-    limits : JointLimits
-        Velocity, acceleration and jerk bounds per joint.
-    ticks : np.ndarray, shape (N,), optional
-        Integer tick of each sample (increasing); a gap of ``n`` ticks holds the previous
-        sample ``n - 1`` times. Default: one sample per tick.
-    from_rest : bool
-        The signal starts from ``v = a = 0`` before the first sample (a motion's start);
-        otherwise the first sample has no predecessor and only its velocity is checked.
-
-    """
-    velocities = np.asarray(velocities, dtype=float).reshape(-1, len(limits.velocity))
-    if ticks is None:
-        ticks = np.arange(len(velocities))
-    ticks = np.asarray(ticks, dtype=np.int64)
-    signal = held_signal(ticks, velocities)
-    held = len(signal) - len(velocities)
-    if from_rest:
-        signal = np.concatenate((np.zeros((2, signal.shape[1])), signal))
-        acceleration = np.diff(signal, axis=0) / period
-        jerk = np.diff(acceleration, axis=0) / period
-        acceleration = acceleration[1:]
-        signal = signal[2:]
-    else:
-        acceleration = np.diff(signal, axis=0) / period
-        jerk = np.diff(acceleration, axis=0) / period
-    counted = {}
-    for name, values, bound in (('velocity', signal, limits.velocity),
-                                ('acceleration', acceleration, limits.acceleration),
-                                ('jerk', jerk, limits.jerk)):
-        counted[name] = int(np.count_nonzero(np.any(np.abs(values) > JOINT_TOLERANCE * bound,
-                                                    axis=1))) if len(values) else 0
-    return JointFigures(velocity_ratio=_max_ratio(signal, limits.velocity),
-                        acceleration_ratio=_max_ratio(acceleration, limits.acceleration),
-                        jerk_ratio=_max_ratio(jerk, limits.jerk), violations=counted,
-                        held_ticks=int(held))
 
 
 def path_deviation(poses: np.ndarray,
@@ -382,7 +170,7 @@ class RunData:
         Times of the arm samples [s].
     tcp_poses : np.ndarray, shape (N, 8)
         TCP poses at ``times``: forward kinematics of the arm's joint positions
-        (:func:`tcp_poses`).
+        (:func:`~sclerp_mpc_ros.core.tcp_motion.tcp_poses`).
     joint_velocities : np.ndarray, shape (N, 7)
         The arm's joint velocity signal at ``times`` [rad/s].
     joint_ticks : np.ndarray, shape (N,)
@@ -457,10 +245,10 @@ def arm_metrics(data: RunData) -> dict:
     * ``max_keypoint_miss_m``, ``max_keypoint_miss_rad``: :func:`keypoint_misses` of the
       intermediate keypoints (0 without);
     * ``max_twist_ratio``, ``max_acceleration_ratio``, ``max_jerk_ratio``:
-      :func:`tcp_derivative_ratios`;
+      :func:`~sclerp_mpc_ros.core.tcp_motion.tcp_derivative_ratios`;
     * ``max_joint_velocity_ratio``, ``max_joint_acceleration_ratio``,
       ``max_joint_jerk_ratio``, ``joint_violations`` ``{velocity, acceleration, jerk}``,
-      ``held_ticks``: :func:`joint_signal_figures`;
+      ``held_ticks``: :func:`~sclerp_mpc_ros.core.signals.joint_signal_figures`;
     * ``first_motion_s``: time of the first sample the TCP moved
       (:func:`first_motion_index`; 0, the request, if it never moved);
       ``time_to_goal_s``: from then to the last sample outside the goal tolerances
@@ -534,7 +322,8 @@ def run_metrics(data: RunData) -> dict:
     ``joint_limit_violations`` (as counted by the arm), ``mpc_solve_us``,
     ``controller_step_us`` (:func:`percentiles_us`). ``arm``: :func:`arm_metrics`.
     ``mpc_command``: ``max_twist_ratio``, ``max_acceleration_ratio``, ``max_jerk_ratio`` of
-    the MPC's commanded twist (:func:`derivative_ratios`) -- the command, not the arm.
+    the MPC's commanded twist (:func:`~sclerp_mpc_ros.core.signals.derivative_ratios`) --
+    the command, not the arm.
     """
     position_error, orientation_error = pose_errors(data.tcp_poses, data.goal)
     reached = _reached(data, position_error, orientation_error)

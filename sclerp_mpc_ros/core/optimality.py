@@ -96,7 +96,7 @@ def run_optimal_time(result, values: dict, held: float = 0.0) -> float:
     """
     from sclerp_mpc_ros.core import params
     from sclerp_mpc_ros.core.kinematics import PandaKinematics
-    from sclerp_mpc_ros.core.metrics import tcp_poses
+    from sclerp_mpc_ros.core.tcp_motion import tcp_poses
     arm = result.metrics['arm']
     if arm['time_to_goal_s'] is None:
         raise ValueError('the run did not reach its goal: no time to compare')

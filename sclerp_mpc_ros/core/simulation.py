@@ -24,11 +24,12 @@ from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.keypoints import KeypointList
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANCE, RunData
-from sclerp_mpc_ros.core.metrics import run_metrics, tcp_poses
+from sclerp_mpc_ros.core.metrics import run_metrics
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.planning import plan_request
 from sclerp_mpc_ros.core.sclerp import SampledPath
 from sclerp_mpc_ros.core.supervisor import Mode, Supervisor
+from sclerp_mpc_ros.core.tcp_motion import tcp_poses
 from sclerp_mpc_ros.core.tracker import MpcTracker
 
 SETTLE_HOLD = 0.2

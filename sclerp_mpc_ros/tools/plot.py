@@ -199,11 +199,12 @@ def measured_tcp(data, values, start_ns) -> dict[str, tuple[np.ndarray, np.ndarr
 
     ``{'twist'|'acceleration'|'jerk': (times [s from start_ns], values (N, 6))}``: forward
     kinematics of the joint positions (header stamps), then
-    :func:`~sclerp_mpc_ros.core.metrics.tcp_twists` and
-    :func:`~sclerp_mpc_ros.core.metrics.time_derivative` (the figures of ``report``).
+    :func:`~sclerp_mpc_ros.core.tcp_motion.tcp_twists` and
+    :func:`~sclerp_mpc_ros.core.signals.time_derivative` (the figures of ``report``).
     """
     from sclerp_mpc_ros.core.kinematics import PandaKinematics
-    from sclerp_mpc_ros.core.metrics import tcp_poses, tcp_twists, time_derivative
+    from sclerp_mpc_ros.core.signals import time_derivative
+    from sclerp_mpc_ros.core.tcp_motion import tcp_poses, tcp_twists
     from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools import bag
     from sclerp_mpc_ros.tools.report import joint_columns

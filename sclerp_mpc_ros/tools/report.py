@@ -48,7 +48,7 @@ def uniform_twists(stamps_ns: np.ndarray, twists: np.ndarray) -> tuple[np.ndarra
     """
     Put twists on a uniform grid at the median stamp period.
 
-    For the finite differences of :func:`~sclerp_mpc_ros.core.metrics.derivative_ratios`.
+    For the finite differences of :func:`~sclerp_mpc_ros.core.signals.derivative_ratios`.
 
     Samples are kept as they are; a gap of ``k`` periods (best-effort losses) gets ``k - 1``
     linearly interpolated samples, so a lost message does not double a difference. Returns
@@ -128,7 +128,8 @@ def joint_columns(names: list[str]) -> list[int]:
 def bag_run(data, params_files=None) -> BagRun:
     """Extract the :class:`BagRun` of a read bag; ValueError when something is missing."""
     from sclerp_mpc_ros.core.kinematics import PandaKinematics
-    from sclerp_mpc_ros.core.metrics import RunData, tcp_poses
+    from sclerp_mpc_ros.core.metrics import RunData
+    from sclerp_mpc_ros.core.tcp_motion import tcp_poses
     from sclerp_mpc_ros.nodes import topics
     from sclerp_mpc_ros.tools import bag
     values, source = bag.run_parameters(data, params_files)

@@ -18,7 +18,8 @@ import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
-from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics, READY_POSE
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values
 

@@ -11,7 +11,7 @@ Jacobian of ``1 - x* x_d``). The law
 gives ``e_dot = -K e`` on the reachable directions; the second term is the feed-forward of the
 desired motion ``x_d_dot = 1/2 xi_d x_d``. ``J_e^dagger`` is an SVD damped inverse of the six task
 singular values with Nakamura-Hanafusa damping. The command passes through the
-:class:`~sclerp_mpc_ros.core.joint_limits.JointVelocityShaper`, so joint velocity, acceleration
+:class:`~sclerp_mpc_ros.core.joint_shaper.JointVelocityShaper`, so joint velocity, acceleration
 and jerk limits hold at the control rate. Derivation: docs/math.md §5.
 
 Safety (docs/safety.md): approaching a singularity (the smallest task singular value
@@ -29,7 +29,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOutput
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
 from sclerp_mpc_ros.core.dual_quaternion import hamilton_plus
-from sclerp_mpc_ros.core.joint_limits import JointVelocityShaper
+from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
 

@@ -1,0 +1,330 @@
+"""
+The one jerk-limited joint-velocity command shaper (docs/math.md §5.6).
+
+:class:`JointVelocityShaper` produces commands whose finite differences
+``a[k] = (v[k] - v[k-1]) / dt`` and ``j[k] = (a[k] - a[k-1]) / dt`` stay inside ``margin`` times
+the :class:`~sclerp_mpc_ros.core.joint_limits.JointLimits`, and stops each joint before its
+position limit. It is used by the kinematic controller and by every safety stop (the fake
+arm's ramp to rest included).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sclerp_mpc_ros.core.joint_limits import JointLimits, N_JOINTS
+
+
+def braking_acceleration(gap, jerk, dt: float, xp=math):
+    """
+    Largest acceleration ``a >= 0`` after which the velocity can still stop within ``gap``.
+
+    Solves ``a dt + a^2 / (2 j) = gap`` (velocity gained in this step plus the velocity gained
+    while the acceleration is ramped down to zero at jerk ``j``), i.e.
+    ``a = j (sqrt(dt^2 + 2 gap / j) - dt) = 2 gap / (sqrt(dt^2 + 2 gap / j) + dt)`` (the
+    second form keeps its precision for a tiny gap). Units: gap >= 0 [rad/s], jerk [rad/s^3],
+    result [rad/s^2]; ``xp`` = ``math`` (floats, the default) or ``numpy`` (arrays).
+    """
+    return 2.0 * gap / (xp.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
+
+
+def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,
+                      jerk: np.ndarray) -> np.ndarray:
+    r"""
+    Largest speed [rad/s] from which a jerk-limited stop, starting at zero acceleration, fits.
+
+    The stop ramps the deceleration up at jerk ``j`` to at most ``A``, holds it and ramps it
+    down; its velocity profile is point-symmetric, so its length is ``v T / 2``:
+
+    .. math:: d = v^{3/2} / \sqrt{j} \quad (v \le A^2/j), \qquad
+              d = \frac{v^2}{2A} + \frac{v A}{2 j} \quad \text{otherwise},
+
+    inverted here for ``v``. ``distance`` [rad] <= 0 gives 0.
+    """
+    d = np.maximum(distance, 0.0)
+    triangle = np.cbrt(d * d * jerk)
+    ratio = acceleration / (2.0 * jerk)
+    trapezoid = acceleration * (np.sqrt(ratio * ratio + 2.0 * d / acceleration) - ratio)
+    return np.where(d * jerk * jerk < acceleration ** 3, triangle, trapezoid)
+
+
+class JointVelocityShaper:
+    r"""
+    Follows a target joint velocity at period dt within velocity, acceleration and jerk limits.
+
+    The target is scaled by one common factor into the velocity bound. Per joint the new
+    acceleration ``a[k]`` (so ``v[k] = v[k-1] + a[k] dt``) must lie in the box
+    ``|a[k] - a[k-1]| <= j dt``, ``|a[k]| <= A`` and, on the side of the target ``v_t``, below the
+    *braking acceleration*
+
+    .. math:: a^* = \mathrm{sign}(e)\, j (\sqrt{dt^2 + 2|e|/j} - dt),\quad e = v_t - v[k-1],
+
+    the largest one from which the acceleration can still be ramped to zero at jerk ``j`` without
+    passing ``v_t`` (the discrete form of ``|a| <= sqrt(2 j |e|)``). The step is synchronised
+    (direction preserving): ``a[k] = s e / dt`` with the largest common ``s`` in [0, 1] that
+    every joint admits, so the command moves on the straight line from ``v[k-1]`` to ``v_t``.
+    A joint whose interval the line misses (its jerk bound forces it) and a joint held by a
+    position cap take their own admissible value; the box is applied last.
+    So the commanded signal's first and second finite differences never exceed ``margin`` times
+    the acceleration and jerk limits, and the braking certificate ``v + a^2/(2j) <= V``
+    keeps ``|v| <= margin V`` (docs/math.md §5).
+    Before a position limit the target is capped at the speed from which a stop at half the
+    acceleration and jerk ends ``position_margin`` inside the limit (:func:`stopping_velocity`).
+
+    Parameters
+    ----------
+    limits : JointLimits
+        Manufacturer limits; the shaper uses ``margin`` times the rate bounds.
+    dt : float
+        Command period [s].
+    margin : float
+        Safety factor in (0, 1] on velocity, acceleration and jerk.
+    position_margin : float
+        Distance [rad] from each position limit at which the shaper brings the joint to rest.
+
+    """
+
+    # Fraction of the acceleration and jerk bounds that the position-limit stop profile uses;
+    # the rest lets the shaper follow the decreasing cap with little lag.
+    _POSITION_STOP_FRACTION = 0.5
+
+    def __init__(self, limits: JointLimits, dt: float, margin: float = 0.95,
+                 position_margin: float = 0.02) -> None:
+        if not isinstance(limits, JointLimits):
+            raise TypeError(f'limits must be a JointLimits, got {type(limits).__name__}')
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ValueError(f'dt must be finite and > 0, got {dt}')
+        if not (np.isfinite(margin) and 0.0 < margin <= 1.0):
+            raise ValueError(f'margin must be in (0, 1], got {margin}')
+        span = np.min(limits.position_max - limits.position_min)
+        if not (np.isfinite(position_margin) and 0.0 <= position_margin < 0.5 * span):
+            raise ValueError(f'position_margin must be in [0, {0.5 * span}), '
+                             f'got {position_margin}')
+        self._limits = limits
+        self._dt = float(dt)
+        self._margin = float(margin)
+        self._v_max = margin * limits.velocity
+        self._a_max = margin * limits.acceleration
+        self._j_max = margin * limits.jerk
+        self._j_dt = self._j_max * self._dt
+        self._q_hi = limits.position_max - position_margin
+        self._q_lo = limits.position_min + position_margin
+        self._a_stop = self._POSITION_STOP_FRACTION * self._a_max
+        self._j_stop = self._POSITION_STOP_FRACTION * self._j_max
+        # Beyond this distance [rad] from the stop line the cap exceeds the velocity bound.
+        ratio = self._a_stop / (2.0 * self._j_stop)
+        self._cap_free_distance = np.where(
+            self._v_max * self._j_stop < self._a_stop ** 2,
+            self._v_max ** 1.5 / np.sqrt(self._j_stop),
+            self._v_max ** 2 / (2.0 * self._a_stop) + self._v_max * ratio) * (1.0 + 1e-9)
+        # Per-joint constants as floats for the scalar arithmetic of step_unchecked.
+        self._joint_constants = tuple(zip(
+            self._v_max.tolist(), self._a_max.tolist(), self._j_max.tolist(),
+            self._j_dt.tolist()))
+        self._free_bounds = tuple(zip(self._q_hi.tolist(), self._q_lo.tolist(),
+                                      self._cap_free_distance.tolist()))
+        self._velocity = np.zeros(N_JOINTS)
+        self._acceleration = np.zeros(N_JOINTS)
+        self._limited = np.zeros(N_JOINTS, dtype=bool)
+        self._at_bound = np.zeros(N_JOINTS, dtype=bool)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def dt(self) -> float:
+        """Command period [s]."""
+        return self._dt
+
+    @property
+    def limits(self) -> JointLimits:
+        """Return the manufacturer limits the shaper was built with (before ``margin``)."""
+        return self._limits
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Last commanded joint velocity [rad/s] (a copy)."""
+        return self._velocity.copy()
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """Finite difference of the last two commands [rad/s^2] (a copy)."""
+        return self._acceleration.copy()
+
+    @property
+    def limited(self) -> bool:
+        """Whether the last step altered the target on some joint (see ``limited_mask``)."""
+        return bool(self._limited.any())
+
+    @property
+    def limited_mask(self) -> np.ndarray:
+        """
+        Per joint: the last target was clipped (velocity or position cap) or a limit was active.
+
+        A limit is active when the acceleration or jerk box, not the braking law alone, chose
+        the acceleration. The lag of the braking law itself on a smooth target is not counted.
+        """
+        return self._limited.copy()
+
+    @property
+    def limited_bits(self) -> int:
+        """``limited_mask`` as a bitmask: bit i set for joint i + 1."""
+        return int(np.dot(self._limited, 1 << np.arange(N_JOINTS)))
+
+    @property
+    def at_position_bound(self) -> bool:
+        """Whether some joint's target was reduced by the position-limit cap in the last step."""
+        return bool(self._at_bound.any())
+
+    @property
+    def position_bound_mask(self) -> np.ndarray:
+        """Per joint: the position-limit cap reduced the target in the last step."""
+        return self._at_bound.copy()
+
+    def reset(self, velocity=None, acceleration=None) -> None:
+        """
+        Re-seed the state (zeros by default), e.g. from the measured joint velocity [rad/s].
+
+        Raises
+        ------
+        ValueError
+            If a vector is not finite or of shape (7,), or exceeds its (manufacturer) limit.
+            A state between ``margin`` times the limit and the limit is accepted; the next
+            steps bring it back inside the margin at the jerk bound (a positive acceleration
+            of a velocity already at the limit can still carry it over by ``a^2 / (2 j)``).
+
+        """
+        v = self._state_vector('velocity', velocity, self._limits.velocity)
+        a = self._state_vector('acceleration', acceleration, self._limits.acceleration)
+        self._velocity[:] = v
+        self._acceleration[:] = a
+        self._limited[:] = False
+        self._at_bound[:] = False
+
+    @staticmethod
+    def _state_vector(name: str, value, bound: np.ndarray) -> np.ndarray:
+        if value is None:
+            return np.zeros(N_JOINTS)
+        array = np.asarray(value, dtype=float)
+        if array.shape != (N_JOINTS,) or not np.all(np.isfinite(array)):
+            raise ValueError(f'{name} must be a finite ({N_JOINTS},) vector, got {value!r}')
+        if np.any(np.abs(array) > bound * (1.0 + 1e-9)):
+            raise ValueError(f'{name} {array} exceeds the limit {bound}')
+        return array
+
+    # ------------------------------------------------------------------- step
+    def step(self, target_velocity, q) -> np.ndarray:
+        """
+        Next velocity command [rad/s] toward ``target_velocity`` at joint positions ``q`` [rad].
+
+        Raises
+        ------
+        ValueError
+            If an input is not a finite (7,) vector (checked before any state change).
+
+        """
+        target = np.asarray(target_velocity, dtype=float)
+        q = np.asarray(q, dtype=float)
+        if target.shape != (N_JOINTS,) or q.shape != (N_JOINTS,):
+            raise ValueError(f'target_velocity and q must have shape ({N_JOINTS},), got '
+                             f'{target.shape} and {q.shape}')
+        if not (np.isfinite(target).all() and np.isfinite(q).all()):
+            raise ValueError(f'non-finite input: target_velocity {target}, q {q}')
+        return self.step_unchecked(target, q)
+
+    def step_unchecked(self, target: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """
+        :meth:`step` without input validation (inputs are finite float (7,) arrays).
+
+        Seven joints are cheaper in scalar arithmetic than in a few dozen tiny numpy calls.
+        """
+        dt = self._dt
+        constants = self._joint_constants
+        goal = target.tolist()
+        # 1. Velocity bound by one common factor (keeps the direction of the target).
+        peak = max([abs(t) / c[0] for t, c in zip(goal, constants)])
+        scaled = [t / peak for t in goal] if peak > 1.0 else goal
+        # Position caps: the speed from which a joint still stops before its limit. The whole
+        # target is scaled by one factor so that every joint is inside its cap (the direction
+        # is kept: the TCP slows down on its path instead of leaving it); a joint already
+        # faster than its cap brakes on its own (priority over the direction).
+        positions = q.tolist()
+        if all(q_hi - qk > free and qk - q_lo > free
+               for qk, (q_hi, q_lo, free) in zip(positions, self._free_bounds)):
+            clipped = scaled
+            held = None
+            bound = None
+        else:
+            v_max = self._v_max
+            scaled_array = np.array(scaled)
+            upper = np.minimum(v_max, stopping_velocity(self._q_hi - q, self._a_stop,
+                                                        self._j_stop))
+            lower = np.minimum(v_max, stopping_velocity(q - self._q_lo, self._a_stop,
+                                                        self._j_stop))
+            bound_array = (scaled_array > upper) | (scaled_array < -lower)
+            factor = 1.0
+            if bound_array.any():
+                cap = np.where(scaled_array > 0.0, upper, lower)[bound_array]
+                factor = float(np.min(cap / np.abs(scaled_array[bound_array])))
+            clipped = (scaled_array * factor).tolist()
+            velocity = self._velocity
+            held_array = (velocity > upper) | (velocity < -lower)
+            held = held_array.tolist() if held_array.any() else None
+            bound = bound_array | held_array
+        rates, lows, highs, a_stars, boxes = [], [], [], [], []
+        for v, a, c, (_, a_max, j_max, j_dt) in zip(
+                self._velocity.tolist(), self._acceleration.tolist(), clipped, constants):
+            # 2. Braking acceleration toward the clipped target (no overshoot).
+            error = c - v
+            a_star = math.copysign(braking_acceleration(abs(error), j_max, dt), error)
+            # 3. Hard box: jerk and acceleration of the finite differences.
+            low = max(a - j_dt, -a_max)
+            high = min(a + j_dt, a_max)
+            # Admissible interval of the new acceleration: the box, cut on the side of the
+            # target by the braking acceleration unless the box forces more.
+            if error >= 0.0:
+                lows.append(low)
+                highs.append(max(min(high, a_star), low))
+            else:
+                lows.append(min(max(low, a_star), high))
+                highs.append(high)
+            rates.append(error / dt)
+            a_stars.append(a_star)
+            boxes.append((low, high))
+        # 4. Synchronisation: a_new = s (v_t - v) / dt with the largest common s in [0, 1]
+        # admissible on every joint that is not held by a position cap.
+        sync = range(N_JOINTS) if held is None else [k for k in range(N_JOINTS) if not held[k]]
+        s = self._common_scale([rates[k] for k in sync], [lows[k] for k in sync],
+                               [highs[k] for k in sync])
+        a_new = [min(max(s * r, lo), hi) for r, lo, hi in zip(rates, lows, highs)]
+        if held is not None:
+            for k in range(N_JOINTS):
+                if held[k]:
+                    low, high = boxes[k]
+                    a_new[k] = min(max(a_stars[k], low), high)
+        limited = [c != t or abs(an - a_s) > 1e-9 * (abs(a_s) + k[3])
+                   for c, t, an, a_s, k in zip(clipped, goal, a_new, a_stars, constants)]
+        v_new = [v + an * dt for v, an in zip(self._velocity.tolist(), a_new)]
+        self._limited = np.array(limited, dtype=bool)
+        self._at_bound = np.zeros(N_JOINTS, dtype=bool) if bound is None else bound
+        self._velocity = np.array(v_new)
+        self._acceleration = np.array(a_new)
+        return np.array(v_new)
+
+    @staticmethod
+    def _common_scale(rate, lo, hi) -> float:
+        """
+        Largest ``s`` in [0, 1] with ``lo <= s rate <= hi`` on every joint (float sequences).
+
+        If no ``s`` satisfies all joints (a joint's jerk bound forces its acceleration away
+        from the common line), the largest ``s`` that satisfies every joint's upper side
+        (acceleration, jerk and braking bounds toward the target) is returned and the caller
+        clips each joint into its interval.
+        """
+        s_hi = 1.0
+        for r, low, high in zip(rate, lo, hi):
+            if r > 0.0:
+                s_hi = min(s_hi, high / r)
+            elif r < 0.0:
+                s_hi = min(s_hi, low / r)
+        # when the lower sides exceed s_hi the upper sides win; the caller clips forced joints
+        return max(0.0, s_hi)

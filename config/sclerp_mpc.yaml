@@ -63,7 +63,7 @@ kinematic_controller:
     engage_tolerance: [0.01, 0.05]  # [position m, angle rad]: a desired pose farther than this from the TCP is not taken up (DESIRED_POSE_FAR: brake; the mpc re-seeds)
     joint_jump_tolerance: 0.01  # joint-state positions farther than this [rad] from the last state moved by its velocity are refused (POSITION_JUMP)
     command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
-    command_topic: /joint_velocity_command  # topic of the joint velocity commands (e.g. /forward_velocity_controller/commands)
+    command_topic: joint_velocity_command  # topic of the joint velocity commands (relative: in the node namespace; e.g. /forward_velocity_controller/commands)
     ee_pose_period: 0.01  # period of /sclerp/ee_pose [s] (at most one per joint state; the arm metrics use /joint_states)
     null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
@@ -77,5 +77,5 @@ fake_panda:
     initial_positions: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # joint positions at start [rad]
     reflex: false  # stop like the real arm when a limit is violated
     command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
-    command_topic: /joint_velocity_command  # topic of the joint velocity commands (e.g. /forward_velocity_controller/commands)
+    command_topic: joint_velocity_command  # topic of the joint velocity commands (relative: in the node namespace; e.g. /forward_velocity_controller/commands)
     use_sim_time: false  # take the time from /clock (declared by rclpy itself)

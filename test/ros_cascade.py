@@ -56,8 +56,13 @@ check itself is tested in test_supervisor.
 class Cascade:
     """The four nodes and a probe node, spinning in a daemon thread of their own context."""
 
-    def __init__(self, overrides=None, nodes=NODE_CLASSES):
-        """Start ``nodes`` with ``SLOW`` merged with ``overrides`` ({class: [Parameter]})."""
+    def __init__(self, overrides=None, nodes=NODE_CLASSES, namespace=''):
+        """
+        Start ``nodes`` with ``SLOW`` merged with ``overrides`` ({class: [Parameter]}).
+
+        ``namespace`` (e.g. ``'/left'``): the nodes run in it, the probe listens there.
+        """
+        self.namespace = namespace
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(os.environ['ROS_DOMAIN_ID']),
                    signal_handler_options=SignalHandlerOptions.NO)
@@ -71,30 +76,32 @@ class Cascade:
         self.twists, self.twist_stamps, self.ee, self.statuses = [], [], [], []
         self.commands, self.command_stamps = [], []
         self.desired = None
-        self.probe.create_subscription(TwistStamped, topics.TWIST, self._on_twist,
+        ns = self.namespace
+        self.probe.create_subscription(TwistStamped, ns + topics.TWIST, self._on_twist,
                                        topics.CONTROL_QOS)
-        self.probe.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee,
+        self.probe.create_subscription(PoseStamped, ns + topics.EE_POSE, self._on_ee,
                                        topics.CONTROL_QOS)
-        self.probe.create_subscription(PoseStamped, topics.DESIRED_POSE, self._on_desired,
+        self.probe.create_subscription(PoseStamped, ns + topics.DESIRED_POSE, self._on_desired,
                                        topics.CONTROL_QOS)
         # a deep queue, like a recorder's: the probe itself should not drop commands
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.probe.create_subscription(JointState, topics.JOINT_VELOCITY_COMMAND,
+        self.probe.create_subscription(JointState, ns + topics.JOINT_VELOCITY_COMMAND,
                                        self._on_command, deep)
         for topic in (topics.MPC_STATUS, topics.FAKE_PANDA_STATUS, topics.PLANNER_STATUS):
-            self.probe.create_subscription(DiagnosticArray, topic, self._on_status,
+            self.probe.create_subscription(DiagnosticArray, ns + topic, self._on_status,
                                            topics.EVENT_QOS)
-        self.keypoints = self.probe.create_publisher(PoseArray, topics.KEYPOINTS,
+        self.keypoints = self.probe.create_publisher(PoseArray, ns + topics.KEYPOINTS,
                                                      topics.EVENT_QOS)
-        self.path = self.probe.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
+        self.path = self.probe.create_publisher(PoseArray, ns + topics.PATH, topics.LATCHED_QOS)
         self.executor.add_node(self.probe)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
     def add(self, cls):
         """Create a node of ``cls`` (with its overrides) and spin it."""
-        node = cls(context=self.context, parameter_overrides=self.overrides.get(cls, []))
+        node = cls(context=self.context, parameter_overrides=self.overrides.get(cls, []),
+                   namespace=self.namespace or None)
         self.nodes[cls] = node
         self.executor.add_node(node)
         return node

@@ -287,3 +287,28 @@ def test_invalid_parameters_are_refused_at_start_and_at_run_time():
         controller.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_in_a_namespace_the_whole_cascade_runs_there():
+    """Relative names: in /left the cascade moves the arm as at the root, and nothing is at it."""
+    cascade = Cascade(namespace='/left')
+    try:
+        at_root = []
+        cascade.probe.create_subscription(JointState, topics.JOINT_STATES, at_root.append,
+                                          topics.CONTROL_QOS)
+        start = cascade.wait_until_up()
+        goal = offset_goal(start, [0.05, 0.05, 0.0])
+        cascade.send([goal])
+        assert cascade.wait_for(lambda: cascade.on_goal(goal), 60.0), 'no motion in /left'
+        names = {name for name, _ in cascade.probe.get_topic_names_and_types()}
+        assert {'/left/joint_states', '/left/sclerp/path', '/left/joint_velocity_command',
+                '/left/sclerp/mpc_status', '/left/robot_description'} <= names, names
+        assert topics.DIAGNOSTICS in names   # absolute: the aggregator's topic
+        strays = {n for n in names if n.startswith('/sclerp') or n in (
+            topics.JOINT_VELOCITY_COMMAND, topics.ROBOT_DESCRIPTION, topics.FAKE_PANDA_STATUS)}
+        assert not strays and not at_root, (strays, len(at_root))
+        assert cascade.nodes[MpcNode].get_service_names_and_types_by_node(
+            'mpc', '/left') and any(name == '/left/sclerp/stop' for name, _ in
+                                    cascade.probe.get_service_names_and_types())
+    finally:
+        cascade.close()

@@ -139,9 +139,9 @@ _COMMAND_INTERFACE = (
                   'stamped with the joint state it answers) or float64_multi_array '
                   "(std_msgs/Float64MultiArray in joint order, for ros2_control's "
                   'JointGroupVelocityController)', choices=('joint_state', 'float64_multi_array')),
-    ParameterSpec('command_topic', '/joint_velocity_command',
-                  'topic of the joint velocity commands (e.g. '
-                  '/forward_velocity_controller/commands)', pattern=TOPIC_NAME),
+    ParameterSpec('command_topic', 'joint_velocity_command',
+                  'topic of the joint velocity commands (relative: in the node namespace; '
+                  'e.g. /forward_velocity_controller/commands)', pattern=TOPIC_NAME),
 )
 """How the controller commands the arm; the fake arm listens the same way."""
 

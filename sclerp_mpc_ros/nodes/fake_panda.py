@@ -27,6 +27,7 @@ from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
+from sclerp_mpc_ros.nodes.topics import relative
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -59,7 +60,7 @@ class FakePandaNode(CascadeNode):
         self.missed_commands = 0
         self._states = JointStateEncoder(PANDA_JOINT_NAMES, ('position', 'velocity'))
         self._commands = JointStateDecoder(PANDA_JOINT_NAMES)
-        self._publisher = self.create_publisher(JointState, topics.JOINT_STATES,
+        self._publisher = self.create_publisher(JointState, relative(topics.JOINT_STATES),
                                                 topics.STREAM_QOS)
         if self.values['command_type'] == 'joint_state':
             self.create_subscription(JointState, self.values['command_topic'],
@@ -67,7 +68,8 @@ class FakePandaNode(CascadeNode):
         else:
             self.create_subscription(Float64MultiArray, self.values['command_topic'],
                                      self._on_array_command, topics.CONTROL_QOS)
-        self._status_pub = self.create_publisher(DiagnosticArray, topics.FAKE_PANDA_STATUS,
+        self._status_pub = self.create_publisher(DiagnosticArray,
+                                                 relative(topics.FAKE_PANDA_STATUS),
                                                  topics.EVENT_QOS)
         self.create_timer(config.period, self._on_timer)
         self.create_timer(STATUS_PERIOD, self._publish_status)

@@ -43,6 +43,7 @@ from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
+from sclerp_mpc_ros.nodes.topics import relative
 from sclerp_mpc_ros.nodes.visualization import keypoint_markers, path_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -96,17 +97,19 @@ class KeypointPlannerNode(CascadeNode):
                                                controller_config)
         self._desired_pose: PoseStamped | None = None
         self._joint_state: JointState | None = None
-        self._publisher = self.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
-        self._path_view = self.create_publisher(Path, topics.PLANNED_PATH, topics.LATCHED_QOS)
-        self._markers = self.create_publisher(MarkerArray, topics.KEYPOINT_MARKERS,
+        self._publisher = self.create_publisher(PoseArray, relative(topics.PATH),
+                                                topics.LATCHED_QOS)
+        self._path_view = self.create_publisher(Path, relative(topics.PLANNED_PATH),
+                                                topics.LATCHED_QOS)
+        self._markers = self.create_publisher(MarkerArray, relative(topics.KEYPOINT_MARKERS),
                                               topics.LATCHED_QOS)
-        self._status_pub = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
+        self._status_pub = self.create_publisher(DiagnosticArray, relative(topics.PLANNER_STATUS),
                                                  topics.LATCHED_STATUS_QOS)
         self._last_request_ns: int | None = None
         self._last_answer: DiagnosticArray | None = None
-        self.create_subscription(PoseArray, topics.KEYPOINTS, self._on_keypoints,
+        self.create_subscription(PoseArray, relative(topics.KEYPOINTS), self._on_keypoints,
                                  topics.EVENT_QOS)
-        self.create_subscription(MultiDOFJointTrajectory, topics.TIMED_KEYPOINTS,
+        self.create_subscription(MultiDOFJointTrajectory, relative(topics.TIMED_KEYPOINTS),
                                  self._on_keypoints, topics.EVENT_QOS)
         # The 1 kHz joint states and the 111 Hz desired pose are only needed for a request:
         # their subscriptions belong to a node that no executor spins, so that no message
@@ -115,9 +118,9 @@ class KeypointPlannerNode(CascadeNode):
                                          namespace=self.get_namespace(),
                                          start_parameter_services=False)
         self._joint_states = self._inputs.create_subscription(
-            JointState, topics.JOINT_STATES, _unused, topics.CONTROL_QOS)
+            JointState, relative(topics.JOINT_STATES), _unused, topics.CONTROL_QOS)
         self._desired_poses = self._inputs.create_subscription(
-            PoseStamped, topics.DESIRED_POSE, _unused, topics.CONTROL_QOS)
+            PoseStamped, relative(topics.DESIRED_POSE), _unused, topics.CONTROL_QOS)
         self._readiness = self.create_timer(READINESS_PERIOD, self._take_inputs)
         self.requests = 0
         self.rejections = 0

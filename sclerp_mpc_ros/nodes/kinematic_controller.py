@@ -53,6 +53,7 @@ from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns, trajectory_to_plan
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
+from sclerp_mpc_ros.nodes.topics import relative
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -119,17 +120,18 @@ class KinematicControllerNode(CascadeNode):
                                                   topics.STREAM_QOS)
         self._command_message = (self._commands.encode if stamped else
                                  lambda _stamp, command: Float64MultiArray(data=command.tolist()))
-        self._pose_pub = self.create_publisher(PoseStamped, topics.EE_POSE, topics.STREAM_QOS)
-        self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
+        self._pose_pub = self.create_publisher(PoseStamped, relative(topics.EE_POSE),
+                                               topics.STREAM_QOS)
+        self._status_pub = self.create_publisher(DiagnosticArray, relative(topics.MPC_STATUS),
                                                  topics.EVENT_QOS)
         # the model in use, latched, for robot_state_publisher and RViz
-        self._description = self.create_publisher(String, topics.ROBOT_DESCRIPTION,
+        self._description = self.create_publisher(String, relative(topics.ROBOT_DESCRIPTION),
                                                   topics.LATCHED_QOS)
         self._description.publish(String(
             data=self._kinematics.urdf_path.read_text(encoding='utf-8')))
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state,
+        self.create_subscription(JointState, relative(topics.JOINT_STATES), self._on_joint_state,
                                  topics.CONTROL_QOS, raw=True)
-        self.create_subscription(MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY,
+        self.create_subscription(MultiDOFJointTrajectory, relative(topics.DESIRED_TRAJECTORY),
                                  self._on_trajectory, topics.CONTROL_QOS)
         self._ramp_timer = self.create_timer(self.values['period'], self._ramp_tick)
         self._ramp_timer.cancel()
@@ -308,7 +310,7 @@ class KinematicControllerNode(CascadeNode):
 
     def _count_publishers(self) -> None:
         """One arm: a second publisher of /joint_states is a fault (at the status period)."""
-        count = self.count_publishers(topics.JOINT_STATES)
+        count = self.count_publishers(relative(topics.JOINT_STATES))
         t = self.get_clock().now().nanoseconds * 1e-9
         if count > 1:
             self._untrust(Mode.MULTIPLE_PUBLISHERS, f'{count} publishers on {topics.JOINT_STATES}')

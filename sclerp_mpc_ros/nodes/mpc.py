@@ -48,6 +48,7 @@ from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_array_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.conversions import from_time, plan_to_trajectory, to_time
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
+from sclerp_mpc_ros.nodes.topics import relative
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -90,13 +91,14 @@ class MpcNode(CascadeNode):
         self._start_time = self.get_clock().now().nanoseconds * 1e-9
         frame = self.values['base_frame']
         self._trajectory_pub = self.create_publisher(
-            MultiDOFJointTrajectory, topics.DESIRED_TRAJECTORY, topics.STREAM_QOS)
-        self._twist_pub = self.create_publisher(TwistStamped, topics.TWIST, topics.STREAM_QOS)
-        self._reference_pub = self.create_publisher(TwistStamped, topics.REFERENCE_TWIST,
+            MultiDOFJointTrajectory, relative(topics.DESIRED_TRAJECTORY), topics.STREAM_QOS)
+        self._twist_pub = self.create_publisher(TwistStamped, relative(topics.TWIST),
+                                                topics.STREAM_QOS)
+        self._reference_pub = self.create_publisher(TwistStamped, relative(topics.REFERENCE_TWIST),
                                                     topics.STREAM_QOS)
-        self._pose_pub = self.create_publisher(PoseStamped, topics.DESIRED_POSE,
+        self._pose_pub = self.create_publisher(PoseStamped, relative(topics.DESIRED_POSE),
                                                topics.STREAM_QOS)
-        self._status_pub = self.create_publisher(DiagnosticArray, topics.MPC_STATUS,
+        self._status_pub = self.create_publisher(DiagnosticArray, relative(topics.MPC_STATUS),
                                                  topics.EVENT_QOS)
         self._twist_msg = TwistStamped()
         self._reference_msg = TwistStamped()
@@ -106,16 +108,17 @@ class MpcNode(CascadeNode):
         self._controller_status: ControllerStatus | None = None
         self.stops = 0
         self._measured: tuple[float, np.ndarray] | None = None   # newest, not yet taken
-        self.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
+        self.create_subscription(PoseArray, relative(topics.PATH), self._on_path,
+                                 topics.LATCHED_QOS)
         # a group of its own: a late timer (catching up) does not hold the measured pose back
-        self.create_subscription(PoseStamped, topics.EE_POSE, self._on_ee_pose,
+        self.create_subscription(PoseStamped, relative(topics.EE_POSE), self._on_ee_pose,
                                  topics.CONTROL_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_subscription(DiagnosticArray, topics.MPC_STATUS, self._on_status,
+        self.create_subscription(DiagnosticArray, relative(topics.MPC_STATUS), self._on_status,
                                  topics.EVENT_QOS)
         self.create_timer(self._config.period, self._on_timer)
         self.create_timer(GRAPH_PERIOD, self._count_publishers)
-        self.create_service(Trigger, topics.STOP, self._on_stop)
+        self.create_service(Trigger, relative(topics.STOP), self._on_stop)
 
     @property
     def aborts(self) -> int:
@@ -180,7 +183,7 @@ class MpcNode(CascadeNode):
 
     def _count_publishers(self) -> None:
         """Hold the tracking lost while /joint_states has more than one publisher."""
-        count = self.count_publishers(topics.JOINT_STATES)
+        count = self.count_publishers(relative(topics.JOINT_STATES))
         if count > 1 and Loss.MULTIPLE_PUBLISHERS not in self._tracker.suspended:
             self._tracker.suspend(Loss.MULTIPLE_PUBLISHERS)
             self._lost(Loss.MULTIPLE_PUBLISHERS, f'{count} publishers on {topics.JOINT_STATES}')

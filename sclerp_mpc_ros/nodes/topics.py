@@ -29,6 +29,7 @@ KEYPOINT_MARKERS = '/sclerp/keypoint_markers'
 STOP = '/sclerp/stop'
 """std_srvs/Trigger service of the mpc: brake to rest inside the limits and hold."""
 
+
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -94,3 +95,16 @@ TOPIC_TYPES = {
 def offered_qos(requested: QoSProfile) -> QoSProfile:
     """Return the QoS a publisher offers for a topic whose subscribers ask ``requested``."""
     return STREAM_QOS if requested == CONTROL_QOS else requested
+
+
+def relative(name: str) -> str:
+    """
+    Return the name a node creates its endpoint with: ``name`` without its leading slash.
+
+    The constants above are the names in the root namespace, as the tools, the bags and the
+    tests see them; the nodes use them relative, so a namespace (``--ros-args -r
+    __ns:=/left``, launch's ``PushRosNamespace``) moves the whole cascade to ``/left/...``
+    and two arms can run side by side. /diagnostics stays absolute, as diagnostic
+    aggregators expect.
+    """
+    return name if name == DIAGNOSTICS else name.lstrip('/')

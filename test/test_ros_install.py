@@ -27,6 +27,8 @@ def test_the_launch_file_starts_the_four_nodes_with_the_yaml():
     text = LAUNCH.read_text(encoding='utf-8')
     assert "'config', 'sclerp_mpc.yaml'" in text and 'parameters=[params_file]' in text
     assert "'ROS_AUTOMATIC_DISCOVERY_RANGE', default_value='LOCALHOST'" in text
+    assert "DeclareLaunchArgument('namespace', default_value=''" in text
+    assert "namespace=LaunchConfiguration('namespace')" in text
     setup = (ROOT / 'setup.py').read_text(encoding='utf-8')
     assert "glob('launch/*.launch.py')" in setup and "glob('rviz/*.rviz')" in setup
     share = params.default_config_path().parent.parent      # installed, else the source tree

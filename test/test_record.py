@@ -152,30 +152,46 @@ def test_sigkill_keeps_all_but_the_last_second(tmp_path, ros_popen, publisher):
     assert bag.read_bag(path).topic(topics.PATH) is not None
 
 
-def test_a_lagging_recorder_writes_what_was_delivered_before_the_stop(
-        tmp_path, ros_popen, publisher):
-    """
-    A recorder behind its publishers still records what DDS delivered before SIGINT.
+class _Backlog:
+    """An executor whose ``spin_once`` hands over one queued message per call, then none."""
 
-    SIGSTOP stands for a starved process; the recorder drains the executor before it closes.
+    def __init__(self, queued: int, taken: list[int], live: bool = False) -> None:
+        self.queued, self.taken, self.live, self.calls = queued, taken, live, 0
+
+    def spin_once(self, timeout_sec: float) -> None:
+        self.calls += 1
+        if self.queued > 0 or self.live:
+            self.queued -= 1
+            self.taken[0] += 1
+        else:
+            time.sleep(timeout_sec)
+
+
+class _Alive:
+    @staticmethod
+    def is_alive() -> bool:
+        return True
+
+
+def test_a_stopped_recorder_takes_what_is_queued_then_closes():
     """
-    path = tmp_path / 'bag'
-    process, lines, seen, _ = _start_recording(ros_popen, publisher, path)
-    process.send_signal(signal.SIGSTOP)
-    try:
-        during = publisher.sequence() + 1
-        time.sleep(0.6)
-        last = publisher.sequence()
-        process.send_signal(signal.SIGINT)  # pending until it runs again
-    finally:
-        process.send_signal(signal.SIGCONT)
-    assert process.wait(timeout=15) == 0
-    recorded = set(_sequences(path).tolist())
-    sent = range(during, last + 1)
-    assert len(sent) > 0.5 * RATE_HZ * 0.6
-    kept = sum(seq in recorded for seq in sent)
-    assert kept > 0.8 * len(sent), f'recorded {kept} of the {len(sent)} sent while it lagged'
-    _drain(lines, seen)
+    The drain after SIGINT: it takes a backlog to the end, then stops once nothing comes.
+
+    (A recorder held with SIGSTOP as the backlog's source passed here and failed in CI:
+    DDS dropped what was sent to the stopped process, so the case did not show the drain.)
+    """
+    taken = [0]
+    backlog = _Backlog(300, taken)
+    began = time.monotonic()
+    record._drain(backlog, taken, _Alive())
+    quiet = time.monotonic() - began
+    assert taken[0] == 300 and backlog.queued == 0
+    assert record.DRAIN_QUIET <= quiet < record.DRAIN_TIMEOUT
+    # a live stream keeps coming: the drain ends at its deadline
+    live = _Backlog(0, [0], live=True)
+    began = time.monotonic()
+    record._drain(live, live.taken, _Alive())
+    assert record.DRAIN_TIMEOUT <= time.monotonic() - began < record.DRAIN_TIMEOUT + 0.5
 
 
 def test_bad_arguments_exit_2(tmp_path, capsys):

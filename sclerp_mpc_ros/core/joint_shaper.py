@@ -16,7 +16,7 @@ import numpy as np
 from sclerp_mpc_ros.core.joint_limits import JointLimits, N_JOINTS
 
 
-def braking_acceleration(gap, jerk, dt: float, xp=math):
+def braking_acceleration(gap: float, jerk: float, dt: float) -> float:
     """
     Largest acceleration ``a >= 0`` after which the velocity can still stop within ``gap``.
 
@@ -24,9 +24,9 @@ def braking_acceleration(gap, jerk, dt: float, xp=math):
     while the acceleration is ramped down to zero at jerk ``j``), i.e.
     ``a = j (sqrt(dt^2 + 2 gap / j) - dt) = 2 gap / (sqrt(dt^2 + 2 gap / j) + dt)`` (the
     second form keeps its precision for a tiny gap). Units: gap >= 0 [rad/s], jerk [rad/s^3],
-    result [rad/s^2]; ``xp`` = ``math`` (floats, the default) or ``numpy`` (arrays).
+    result [rad/s^2]; floats (one joint of the shaper's scalar step).
     """
-    return 2.0 * gap / (xp.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
+    return 2.0 * gap / (math.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
 
 
 def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,

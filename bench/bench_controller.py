@@ -16,6 +16,7 @@ import time
 from geometry_msgs.msg import Pose
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
@@ -55,13 +56,13 @@ def _tracking(kinematics: PandaKinematics, feedforward: bool, steps: int):
     rotation_error = []
     clock = time.perf_counter
     for i in range(steps):
-        x_d = dq.mul(dq.exp(0.5 * i * dt * xi), x0)
+        x_d = dq.mul(sm.exp(0.5 * i * dt * xi), x0)
         twist = dq.dq_to_twist(xi, dq.translation(x_d))
         start = clock()
         out = controller.step(q, x_d, twist)
         samples.append(clock() - start)
         q = q + out.velocity_command * dt
-        x_next = dq.mul(dq.exp(0.5 * (i + 1) * dt * xi), x0)
+        x_next = dq.mul(sm.exp(0.5 * (i + 1) * dt * xi), x0)
         x = kinematics.fk(q)
         position_error.append(np.linalg.norm(dq.translation(x) - dq.translation(x_next)))
         rotation_error.append(float(dq.rotation_angle(dq.mul(dq.conj(x_next), x))))
@@ -99,13 +100,13 @@ def _callback(kinematics: PandaKinematics, steps: int):
         callback()
         samples.append(clock() - start)
     x_d, twist_d, _ = segment.sample(0.005)
-    h = dq.log(dq.mul(dq.conj(x0), x_d))
+    h = sm.log(dq.mul(dq.conj(x0), x_d))
     rows = [
         ('MotionSegment.sample', _time(lambda: segment.sample(0.005), steps)),
         ('fill_pose', _time(lambda: fill_pose(pose, x_d), steps)),
-        ('dq.exp', _time(lambda: dq.exp(h), steps)),
-        ('dq.log', _time(lambda: dq.log(x_d), steps)),
-        ('dq.integrate', _time(lambda: dq.integrate(x0, twist_d, 0.005), steps)),
+        ('screw_maps.exp', _time(lambda: sm.exp(h), steps)),
+        ('screw_maps.log', _time(lambda: sm.log(x_d), steps)),
+        ('screw_maps.integrate', _time(lambda: sm.integrate(x0, twist_d, 0.005), steps)),
     ]
     return rows, _stats(samples)
 

@@ -14,8 +14,9 @@ import json
 from pathlib import Path
 import sys
 
-from sclerp_mpc_ros.tools.soak import BURST_LENGTH, BURST_SIZE, measure, RATE_WINDOW
-from sclerp_mpc_ros.tools.soak import REQUEST_PERIOD, RSS_PERIOD
+from sclerp_mpc_ros.tools.soak import BURST_LENGTH, BURST_SIZE, measure, REQUEST_PERIOD
+from sclerp_mpc_ros.tools.soak import RSS_PERIOD
+from sclerp_mpc_ros.tools.soak_client import RATE_WINDOW
 
 RSS_TARGET_MB = 5.0
 """Largest RSS growth [MB] of any process from the end of the warm-up to the end of the run."""

@@ -13,6 +13,7 @@ from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError, joint_path
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
 from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.parameter_schema import ParameterError
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.screw_path import build_path, PathSettings
 
@@ -194,7 +195,7 @@ def test_keypoints_and_paths_into_a_keep_out_box_are_refused(kinematics):
 def test_bad_keep_out_boxes_are_refused(tmp_path, boxes, message):
     path = tmp_path / 'boxes.yaml'
     path.write_text(f'keypoint_planner:\n  ros__parameters:\n    keep_out_boxes: {boxes}\n')
-    with pytest.raises(params.ParameterError, match=f'keypoint_planner.{message}'):
+    with pytest.raises(ParameterError, match=f'keypoint_planner.{message}'):
         params.load_parameters([path])
 
 

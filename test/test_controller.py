@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.controller import (ControllerConfig, ControllerStatus, damping_factor,
                                             error_jacobian, KinematicController, TASK_RANK)
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
@@ -31,7 +32,7 @@ def error_of(kinematics, q, x_d):
 
 
 def offset_goal(kinematics, q, twist, duration):
-    return dq.integrate(kinematics.fk(q), np.asarray(twist, dtype=float), duration)
+    return sm.integrate(kinematics.fk(q), np.asarray(twist, dtype=float), duration)
 
 
 # ------------------------------------------------------------------------ Jacobian
@@ -174,7 +175,7 @@ def track_screw(kinematics, feedforward, seconds=3.0, arm=None):
     xi = dq.twist_to_dq(TWIST, dq.translation(x0))
     errors = []
     for i in range(int(round(seconds / DT))):
-        x_d = dq.mul(dq.exp(0.5 * i * DT * xi), x0)
+        x_d = dq.mul(sm.exp(0.5 * i * DT * xi), x0)
         out = controller.step(q, x_d, dq.dq_to_twist(xi, dq.translation(x_d)))
         assert np.isfinite(out.velocity_command).all()
         if arm is None:
@@ -182,7 +183,7 @@ def track_screw(kinematics, feedforward, seconds=3.0, arm=None):
         else:
             arm.step(out.velocity_command)
             q = arm.q
-        x_next = dq.mul(dq.exp(0.5 * (i + 1) * DT * xi), x0)
+        x_next = dq.mul(sm.exp(0.5 * (i + 1) * DT * xi), x0)
         errors.append(pose_errors(kinematics.fk(q), x_next))
     return np.array(errors)
 
@@ -207,7 +208,7 @@ def test_static_goal_5cm_converges_within_joint_limits(kinematics):
     controller = KinematicController(kinematics, ControllerConfig())
     q = arm.q
     direction = np.array([1.0, 1.0, -0.6])
-    x_d = dq.integrate(kinematics.fk(q), np.concatenate(
+    x_d = sm.integrate(kinematics.fk(q), np.concatenate(
         (0.05 * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
     assert pose_errors(kinematics.fk(q), x_d)[0] == pytest.approx(0.05, rel=0.01)
     limited = []
@@ -236,7 +237,7 @@ def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):
     controller = KinematicController(kinematics, ControllerConfig())
     q = arm.q
     direction = np.array([1.0, 1.0, -0.6])
-    x_d = dq.integrate(kinematics.fk(q), np.concatenate(
+    x_d = sm.integrate(kinematics.fk(q), np.concatenate(
         (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
     applied, late = np.zeros(7), None
     for k in range(ticks):
@@ -331,7 +332,7 @@ def run_line(kinematics, controller, q, start, velocity, steps, pull_steps):
     commands, sigmas, statuses = [], [], []
     for i in range(steps):
         moving = i < pull_steps
-        x_d = dq.mul(dq.exp(0.5 * min(i, pull_steps) * DT * xi), start)
+        x_d = dq.mul(sm.exp(0.5 * min(i, pull_steps) * DT * xi), start)
         twist = np.r_[velocity, 0.0, 0.0, 0.0] if moving else np.zeros(6)
         out = controller.step(q, x_d, twist)
         assert np.isfinite(out.velocity_command).all()
@@ -425,7 +426,7 @@ def test_a_tcp_that_cannot_keep_up_reports_tracking_error():
                                                                       feedforward=False))
         q, statuses = q0.copy(), []
         for i in range(400):     # the target moves 0.1 m/s; without feed-forward only K e
-            x_d = dq.mul(dq.exp(0.5 * i * 0.001 * xi), x0)
+            x_d = dq.mul(sm.exp(0.5 * i * 0.001 * xi), x0)
             out = controller.step(q, x_d, twist)
             q = q + out.velocity_command * 0.001
             statuses.append(out.status)

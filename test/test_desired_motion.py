@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.desired_motion import displacement_reference, MotionSegment
 from sclerp_mpc_ros.core.keypoints import parse_keypoints
 from sclerp_mpc_ros.core.mpc import TwistMpc
@@ -24,7 +25,7 @@ def turned(angle):
 
 def z_angle(pose):
     """Angle about the base z axis of a pose turned from TOOL_DOWN about z (in (-pi, pi])."""
-    return dq.displacement(TOOL_DOWN, pose)[..., 5]
+    return sm.displacement(TOOL_DOWN, pose)[..., 5]
 
 
 def test_displacement_reference_is_continuous_beyond_half_a_turn():
@@ -40,7 +41,7 @@ def test_displacement_reference_is_continuous_beyond_half_a_turn():
     # inside half a turn it is the plain displacement
     near = poses[:10]
     np.testing.assert_allclose(displacement_reference(TOOL_DOWN, near)[:, 5],
-                               dq.displacement(TOOL_DOWN, near)[:, 5], atol=1e-12)
+                               sm.displacement(TOOL_DOWN, near)[:, 5], atol=1e-12)
 
 
 def test_a_window_over_half_a_turn_turns_the_desired_pose_the_right_way():
@@ -56,8 +57,8 @@ def test_a_window_over_half_a_turn_turns_the_desired_pose_the_right_way():
     config = dataclasses.replace(params.mpc_config(values['mpc']), twist_weight=np.ones(6))
     first, second = (kp.pose for kp in keypoints.keypoints)
     tau = np.arange(1, 7) / 6.0        # ceil(0.05 / 0.009) = 6 steps a segment
-    path = path_from_poses(np.concatenate([TOOL_DOWN[None], dq.sclerp(TOOL_DOWN, first, tau),
-                                           dq.sclerp(first, second, tau)]), config.period)
+    path = path_from_poses(np.concatenate([TOOL_DOWN[None], sm.sclerp(TOOL_DOWN, first, tau),
+                                           sm.sclerp(first, second, tau)]), config.period)
     assert z_angle(path.poses[len(path.poses) // 2]) > 0.0     # the path turns +z
     tracker = MpcTracker(TwistMpc(config))
     tracker.seed(TOOL_DOWN)
@@ -65,7 +66,7 @@ def test_a_window_over_half_a_turn_turns_the_desired_pose_the_right_way():
     turned_by, history = 0.0, []
     for tick in range(int(4.0 / config.period)):
         segment, _ = tracker.step(tick * config.period)
-        turned_by += dq.displacement(segment.pose, tracker.pose)[5]
+        turned_by += sm.displacement(segment.pose, tracker.pose)[5]
         history.append((turned_by, segment.twist[5]))
     history = np.array(history)
     # +240 deg the whole way (the old reference turned -120 deg at once): never backwards
@@ -74,7 +75,7 @@ def test_a_window_over_half_a_turn_turns_the_desired_pose_the_right_way():
     assert on_the_way[:100].all() and np.all(history[on_the_way, 1] >= -1e-9)
     assert history[:, 0].max() < 4.0 * np.pi / 3.0 + 1e-2
     assert turned_by == pytest.approx(4.0 * np.pi / 3.0, abs=1e-6)
-    assert abs(dq.displacement(path.goal, tracker.pose)[5]) < 1e-6
+    assert abs(sm.displacement(path.goal, tracker.pose)[5]) < 1e-6
 
 
 def random_segment(rng, config):
@@ -96,7 +97,7 @@ def test_the_desired_point_moves_with_the_mpc_twist(seed):
         velocity = (dq.translation(segment.pose_at(tau + h))
                     - dq.translation(segment.pose_at(tau - h))) / (2.0 * h)
         np.testing.assert_allclose(velocity, twist[:3], rtol=0.0, atol=1e-7)
-        omega = dq.displacement(segment.pose_at(tau - h), segment.pose_at(tau + h))[3:] / (2 * h)
+        omega = sm.displacement(segment.pose_at(tau - h), segment.pose_at(tau + h))[3:] / (2 * h)
         # the mean angular velocity: exact up to the change of the axis inside the step
         np.testing.assert_allclose(omega, twist[3:], rtol=0.0, atol=2e-3)
     # at the tick the pose is the MPC's model, d = ∫ v exactly
@@ -114,7 +115,7 @@ def test_a_constant_axis_turn_has_the_exact_angular_velocity():
                             np.concatenate(([-900.0, 0, 0], -2000.0 * axis)))
     h = 1e-6
     for tau in np.linspace(h, config.period - h, 5):
-        omega = dq.displacement(segment.pose_at(tau - h), segment.pose_at(tau + h))[3:] / (2 * h)
+        omega = sm.displacement(segment.pose_at(tau - h), segment.pose_at(tau + h))[3:] / (2 * h)
         np.testing.assert_allclose(omega, segment.sample(tau)[1][3:], rtol=0.0, atol=1e-7)
 
 
@@ -123,7 +124,7 @@ def test_the_path_s_turns_give_the_same_reference_as_the_window_s_own():
     rng = np.random.default_rng(4)
     poses = [turned(0.0)]
     for _ in range(160):                       # 3.4 rad about a tilted axis, and a line
-        step = dq.exp(dq.pure(0.5 * 0.02 * np.array([0.3, 0.2, 1.0]),
+        step = sm.exp(dq.pure(0.5 * 0.02 * np.array([0.3, 0.2, 1.0]),
                               0.5 * 0.002 * np.array([1.0, 0.0, 0.3])))
         poses.append(dq.normalize(dq.mul(step, poses[-1])))
     path = path_from_poses(np.array(poses), 0.009)

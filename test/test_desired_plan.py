@@ -4,6 +4,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.desired_motion import MotionSegment, plan_segments, plan_step
 from sclerp_mpc_ros.core.mpc import MpcStatus, segment_at, TwistMpc
 from sclerp_mpc_ros.core.sclerp import path_from_poses
@@ -19,7 +20,7 @@ def tracker_on_a_line():
     config = params.mpc_config(params.load_parameters()['mpc'])
     turned = np.array([1.0, 0.3, 0.0, 0.0]) / np.linalg.norm([1.0, 0.3, 0.0, 0.0])
     goal = dq.from_position_quaternion_xyzw([0.5, -0.2, 0.55], turned)
-    poses = dq.sclerp(START, goal, np.linspace(0.0, 1.0, 60))
+    poses = sm.sclerp(START, goal, np.linspace(0.0, 1.0, 60))
     tracker = MpcTracker(TwistMpc(config))
     tracker.seed(START)
     tracker.set_path(path_from_poses(poses, config.period))

@@ -4,6 +4,7 @@ import pinocchio as pin
 import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 
 RNG_SEED = 20261213
 
@@ -29,11 +30,11 @@ def se3_close(a, b, tol=1e-9):
 def test_log_matches_pinocchio_log6(transform):
     x = dq.from_se3(transform)
     nu = pin.log6(transform)
-    got = dq.vec6(2.0 * dq.log(x))
+    got = dq.vec6(2.0 * sm.log(x))
     expected = np.concatenate([nu.angular, nu.linear])
     if np.pi - np.linalg.norm(nu.angular) < 1e-5:
         # at theta = pi both axis signs are logarithms: compare what they generate
-        assert se3_close(dq.to_se3(dq.exp(dq.log(x))), transform)
+        assert se3_close(dq.to_se3(sm.exp(sm.log(x))), transform)
         assert abs(np.linalg.norm(got[:3]) - np.linalg.norm(expected[:3])) < 1e-9
     else:
         np.testing.assert_allclose(got, expected, atol=1e-9)
@@ -44,21 +45,21 @@ def test_log_matches_pinocchio_log6(transform):
 def test_exp_matches_pinocchio_exp6(transform):
     nu = pin.log6(transform)
     h = dq.pure(0.5 * nu.angular, 0.5 * nu.linear)
-    assert se3_close(dq.to_se3(dq.exp(h)), pin.exp6(nu))
+    assert se3_close(dq.to_se3(sm.exp(h)), pin.exp6(nu))
 
 
 def test_log_of_x_and_minus_x_agree_and_identity_is_zero():
     for transform in random_transforms(50, seed=3):
         x = dq.from_se3(transform)
         if np.pi - dq.rotation_angle(x) > 1e-6:
-            np.testing.assert_allclose(dq.log(-x), dq.log(x), atol=1e-12)
-    np.testing.assert_array_equal(dq.log(dq.IDENTITY), np.zeros(8))
+            np.testing.assert_allclose(sm.log(-x), sm.log(x), atol=1e-12)
+    np.testing.assert_array_equal(sm.log(dq.IDENTITY), np.zeros(8))
 
 
 def test_pure_translation_log_is_half_position():
     p = np.array([0.3, -1.2, 0.7])
     x = dq.from_rotation_translation(np.array([1.0, 0, 0, 0]), p)
-    np.testing.assert_allclose(dq.log(x), dq.pure(np.zeros(3), 0.5 * p), atol=1e-15)
+    np.testing.assert_allclose(sm.log(x), dq.pure(np.zeros(3), 0.5 * p), atol=1e-15)
 
 
 def test_product_and_conjugate_match_se3():
@@ -80,10 +81,10 @@ def test_hamilton_operators():
 
 def test_batched_calls_equal_single_calls():
     xs = np.array([dq.from_se3(t) for t in random_transforms(12, seed=9)])
-    logs = dq.log(xs)
+    logs = sm.log(xs)
     for k, x in enumerate(xs):
-        np.testing.assert_allclose(logs[k], dq.log(x), atol=1e-15)
-    np.testing.assert_allclose(dq.exp(logs), np.array([dq.exp(h) for h in logs]), atol=1e-15)
+        np.testing.assert_allclose(logs[k], sm.log(x), atol=1e-15)
+    np.testing.assert_allclose(sm.exp(logs), np.array([sm.exp(h) for h in logs]), atol=1e-15)
 
 
 def test_integration_twist_round_trip_and_adjoint():
@@ -103,18 +104,18 @@ def test_integrate_moves_the_point_with_its_velocity():
     x = dq.from_se3(random_transforms(1, seed=8)[0])
     twist = np.array([0.2, -0.1, 0.3, 0.5, -0.4, 0.2])
     dt = 1e-6
-    x1 = dq.integrate(x, twist, dt)
+    x1 = sm.integrate(x, twist, dt)
     np.testing.assert_allclose((dq.translation(x1) - dq.translation(x)) / dt, twist[:3],
                                atol=1e-5)
-    np.testing.assert_allclose(dq.displacement(x, x1)[3:] / dt, twist[3:], atol=1e-5)
+    np.testing.assert_allclose(sm.displacement(x, x1)[3:] / dt, twist[3:], atol=1e-5)
 
 
 def test_reference_twist_is_exact_for_a_constant_twist_step():
     x = dq.from_se3(random_transforms(1, seed=12)[0])
     xi = dq.pure(np.array([0.3, 0.1, -0.6]), np.array([0.2, 0.5, -0.1]))
     dt = 0.009
-    x1 = dq.mul(dq.exp(0.5 * dt * xi), x)
-    np.testing.assert_allclose(dq.reference_twist(x, x1, dt), xi, atol=1e-12)
+    x1 = dq.mul(sm.exp(0.5 * dt * xi), x)
+    np.testing.assert_allclose(sm.reference_twist(x, x1, dt), xi, atol=1e-12)
 
 
 def test_normalize_rejects_zero_and_fixes_drift():

@@ -7,17 +7,19 @@ import pinocchio as pin
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, load_keypoints
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.core.optimality import run_optimal_time
+from sclerp_mpc_ros.core.parameter_schema import READY_POSE
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
 from sclerp_mpc_ros.core.screw_path import build_path, PathSettings
 
 MOTIONS = Path(params.default_config_path()).parent / 'motions'
-READY = np.array(params.READY_POSE)
+READY = np.array(READY_POSE)
 
 
 @pytest.fixture(scope='module')
@@ -46,13 +48,13 @@ def test_long_screw_log_is_the_other_way_round():
     for _ in range(20):
         transform = pin.SE3.Random()
         x = dq.from_se3(transform)
-        short, long = dq.screw_log(x), dq.screw_log(x, long_way=True)
+        short, long = sm.screw_log(x), sm.screw_log(x, long_way=True)
         theta = np.linalg.norm(pin.log6(transform).angular)
         assert np.linalg.norm(2 * long[1:4]) == pytest.approx(2 * math.pi - theta, abs=1e-9)
         # the same axis, opposite sense; both reach the same pose
         np.testing.assert_allclose(np.cross(short[1:4], long[1:4]), 0.0, atol=1e-9)
         assert short[1:4] @ long[1:4] <= 0.0
-        np.testing.assert_allclose(dq.shortest(dq.exp(long)), dq.shortest(x), atol=1e-12)
+        np.testing.assert_allclose(dq.shortest(sm.exp(long)), dq.shortest(x), atol=1e-12)
 
 
 def test_null_space_motion_leaves_the_tcp_still_and_leaves_the_limit(controller):
@@ -68,7 +70,7 @@ def test_null_space_motion_leaves_the_tcp_still_and_leaves_the_limit(controller)
     # finite differences: the TCP does not move along the null-space velocity
     step = 1e-6
     moved = kinematics.fk(q + step * velocity)
-    assert np.linalg.norm(dq.vec6(dq.log(dq.mul(dq.conj(x), moved)))) / step < 1e-4
+    assert np.linalg.norm(dq.vec6(sm.log(dq.mul(dq.conj(x), moved)))) / step < 1e-4
     assert np.allclose(term.velocity(q, null_vector, task_speed=0.0), 0.0)
 
 
@@ -237,7 +239,7 @@ def test_a_path_away_from_a_singularity_halt_is_followed(values, controller):
     steps = int(np.ceil(1.5 / period))
     tracker.seed(start)
     tracker.set_path(path_from_poses(np.concatenate(
-        [start[None], dq.sclerp(start, stretched, np.arange(1, steps + 1) / steps)]), period))
+        [start[None], sm.sclerp(start, stretched, np.arange(1, steps + 1) / steps)]), period))
     controller.reset(arm.q)
 
     def follow(ticks):

@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import (PANDA_JOINT_NAMES, panda_urdf_path,
                                             PandaKinematics, READY_POSE)
@@ -144,7 +145,7 @@ def test_twist_jacobian_is_point_velocity_and_omega(kinematics):
     p_dot = (dq.translation(x_plus) - dq.translation(x_minus)) / (2 * h)
     np.testing.assert_allclose(j6[:3] @ q_dot, p_dot, atol=1e-7)
     # omega from the rotation change in base axes: r_plus r_minus* = exp(omega 2h / 2)
-    rotvec = dq.displacement(x_minus, x_plus)[3:]
+    rotvec = sm.displacement(x_minus, x_plus)[3:]
     np.testing.assert_allclose(j6[3:] @ q_dot, rotvec / (2 * h), atol=1e-7)
 
 

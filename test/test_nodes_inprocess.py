@@ -15,6 +15,7 @@ from rclpy.signals import SignalHandlerOptions
 from ros_cascade import Cascade, commands_legal, offset_goal
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.parameter_schema import ParameterError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.conversions import fill_pose, pose_to_dq
 from sclerp_mpc_ros.nodes.executors import MultiThreadedExecutor
@@ -267,13 +268,13 @@ def test_invalid_parameters_are_refused_at_start_and_at_run_time():
     rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']),
                signal_handler_options=SignalHandlerOptions.NO)
     try:
-        with pytest.raises((params.ParameterError, ValueError)):
+        with pytest.raises((ParameterError, ValueError)):
             MpcNode(context=context,
                     parameter_overrides=[Parameter('solver', value='quadprog')])
-        with pytest.raises((params.ParameterError, ValueError)):
+        with pytest.raises((ParameterError, ValueError)):
             MpcNode(context=context, parameter_overrides=[
                 Parameter('twist_limit', value=[1.0, 1.0, 1.0, 1.0, 1.0, -1.0])])
-        with pytest.raises((params.ParameterError, ValueError)):
+        with pytest.raises((ParameterError, ValueError)):
             KinematicControllerNode(context=context,
                                     parameter_overrides=[Parameter('gain', value='high')])
         controller = KinematicControllerNode(context=context)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.tools import bag
+from sclerp_mpc_ros.tools import bag, bag_metadata
 from sclerp_mpc_ros.tools.demo import run_demo
 
 KEYPOINTS = params.default_config_path().parent / 'keypoints_default.yaml'
@@ -46,7 +46,7 @@ def test_demo_reaches_the_goal_and_writes_everything(demo_run):
 def test_bag_holds_every_topic_and_no_stream_twice(demo_run):
     _, out = demo_run
     data = bag.read_bag(out / 'bag')
-    assert bag.read_metadata(out / 'bag')['version'] == 9
+    assert bag_metadata.read_metadata(out / 'bag')['version'] == 9
     for name in set(topics.TOPIC_TYPES) - {topics.TIMED_KEYPOINTS}:   # the demo sends none
         assert data.topic(name) is not None, f'nothing recorded on {name}'
 

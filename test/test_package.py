@@ -71,9 +71,9 @@ def test_core_imports_nothing_from_nodes_tools_or_ros():
 
 
 def test_the_core_api_and_its_one_base_error():
-    from sclerp_mpc_ros.core import errors, params
+    from sclerp_mpc_ros.core import errors, parameter_schema
     from sclerp_mpc_ros.nodes.joint_state_cdr import CdrError
-    from sclerp_mpc_ros.tools.bag import BagError
+    from sclerp_mpc_ros.tools.bag_metadata import BagError
     from sclerp_mpc_ros.tools.common import BadInput
     assert core.__all__ == sorted(core.__all__) and len(core.__all__) > 30
     exported = {name: getattr(core, name) for name in core.__all__}
@@ -84,7 +84,7 @@ def test_the_core_api_and_its_one_base_error():
                                              'TimingError'}
     for error in (*errors_, CdrError, BagError, BadInput):
         assert issubclass(error, SclerpMpcError) and issubclass(error, ValueError)
-    assert errors.SclerpMpcError is core.SclerpMpcError and params.ParameterError
+    assert errors.SclerpMpcError is core.SclerpMpcError and parameter_schema.ParameterError
     with pytest.raises(AttributeError, match='no attribute'):
         core.NotAClass
 

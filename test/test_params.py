@@ -5,13 +5,14 @@ import math
 import numpy as np
 import pytest
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core.parameter_schema import ParameterError, SCHEMA
 import yaml
 
 
 def test_installed_file_equals_the_schema_defaults():
     data = params.read_parameter_file(params.default_config_path())
-    assert set(data) == set(params.SCHEMA)
-    for node, specs in params.SCHEMA.items():
+    assert set(data) == set(SCHEMA)
+    for node, specs in SCHEMA.items():
         assert data[node] == {spec.name: spec.default for spec in specs}, node
 
 
@@ -80,15 +81,15 @@ def test_override_merges_over_the_installed_file(tmp_path):
 ])
 def test_invalid_values_are_refused(tmp_path, node, body, message):
     path = write(tmp_path, {node: {'ros__parameters': body}})
-    with pytest.raises(params.ParameterError, match=message):
+    with pytest.raises(ParameterError, match=message):
         params.load_parameters([path])
 
 
 def test_malformed_files_are_refused(tmp_path):
     path = write(tmp_path, {'mpc': {'period': 0.009}})
-    with pytest.raises(params.ParameterError, match='ros__parameters'):
+    with pytest.raises(ParameterError, match='ros__parameters'):
         params.load_parameters([path])
-    with pytest.raises(params.ParameterError, match='cannot read'):
+    with pytest.raises(ParameterError, match='cannot read'):
         params.load_parameters([tmp_path / 'nope.yaml'])
 
 
@@ -102,11 +103,11 @@ def test_ros_section_keys_wildcards_and_use_sim_time(tmp_path):
     framed = ('keypoint_planner', 'mpc', 'kinematic_controller')
     assert {values[n]['base_frame'] for n in framed} == {'world'}
     assert 'base_frame' not in values['fake_panda']
-    assert all(values[n]['use_sim_time'] for n in params.SCHEMA)
+    assert all(values[n]['use_sim_time'] for n in SCHEMA)
     assert values['mpc']['solver'] == 'osqp' and values['kinematic_controller']['gain'] == 40.0
 
 
 def test_a_wildcard_parameter_that_no_node_has_is_refused(tmp_path):
     path = write(tmp_path, {'/**': {'ros__parameters': {'gian': 40.0}}})
-    with pytest.raises(params.ParameterError, match="'gian', which no node has"):
+    with pytest.raises(ParameterError, match="'gian', which no node has"):
         params.load_parameters([path])

@@ -26,7 +26,7 @@ from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics, READY_POSE
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.tools import bag, plot, report
+from sclerp_mpc_ros.tools import bag, bag_metadata, plot, report
 
 T0 = 1_700_000_000 * 10**9
 MS = 10**6
@@ -181,7 +181,7 @@ def write_run(path, path_delay_ns: int = 0) -> None:
             kind, qos = kinds[topic]
             connections[topic] = writer.add_connection(
                 topic, kind, typestore=build.store, serialization_format='cdr',
-                offered_qos_profiles=[bag.rosbags_qos(qos)])
+                offered_qos_profiles=[bag_metadata.rosbags_qos(qos)])
     writer.set_custom_data(bag.PARAMETERS_KEY, bag.parameter_document_text(values))
     for receive, topic, message in messages:
         writer.write(connections[topic], receive,

@@ -17,7 +17,7 @@ from conftest import ContextNode, python_module, read_lines, wait_for_line
 import numpy as np
 import pytest
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.tools import bag, record
+from sclerp_mpc_ros.tools import bag, bag_metadata, record
 import yaml
 
 RATE_HZ = 500.0
@@ -215,6 +215,6 @@ def test_subscriber_qos_matches_the_publishers():
     # the bag holds what the publishers offer: reliable control streams
     assert topics.offered_qos(topics.CONTROL_QOS).reliability == ReliabilityPolicy.RELIABLE
     assert topics.offered_qos(topics.LATCHED_QOS) == topics.LATCHED_QOS
-    qos = bag.rosbags_qos(topics.LATCHED_QOS)
+    qos = bag_metadata.rosbags_qos(topics.LATCHED_QOS)
     assert (qos.reliability.name, qos.durability.name, qos.depth) == (
         'RELIABLE', 'TRANSIENT_LOCAL', 1)

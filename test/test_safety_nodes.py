@@ -12,6 +12,7 @@ from rclpy.parameter import Parameter
 from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal, SLOW
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.nodes import topics
@@ -221,7 +222,7 @@ def test_13_qp_over_its_time_budget_brakes_and_is_counted():
 def constant_rate_path(start, goal, duration, period=0.009):
     """Return ScLERP samples from ``start`` to ``goal`` at a constant rate (no planner)."""
     steps = int(np.ceil(duration / period))
-    return np.concatenate([start[None], dq.sclerp(start, goal, np.arange(1, steps + 1) / steps)])
+    return np.concatenate([start[None], sm.sclerp(start, goal, np.arange(1, steps + 1) / steps)])
 
 
 def test_14_singularity_refused_by_the_planner_halted_by_the_controller(cascade):

@@ -4,6 +4,7 @@ import pinocchio as pin
 import pytest
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.keypoints import Keypoint
 from sclerp_mpc_ros.core.sclerp import path_from_poses, PlannerConfig
 from sclerp_mpc_ros.core.screw_path import build_path, nominal_length, PathSettings
@@ -54,7 +55,7 @@ def test_reference_twist_is_constant_per_segment_and_reproduces_the_path():
                                np.repeat(sampled.reference_twists[-1:], second - first, axis=0),
                                atol=1e-9)
     # exp(dt xi_r / 2) x[i-1] = x[i]   (eq:xi_r inverts eq:error)
-    rebuilt = dq.mul(dq.exp(0.5 * DT * sampled.reference_twists[1:]), sampled.poses[:-1])
+    rebuilt = dq.mul(sm.exp(0.5 * DT * sampled.reference_twists[1:]), sampled.poses[:-1])
     for got, expected in zip(rebuilt, sampled.poses[1:]):
         assert same_pose(got, expected)
     np.testing.assert_array_equal(sampled.twists[0], np.zeros(6))

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.keypoints import parse_keypoints
 from sclerp_mpc_ros.core.mpc import MpcStatus, TwistMpc
 from sclerp_mpc_ros.core.sclerp import path_from_poses
@@ -60,7 +61,7 @@ def test_abort_holds_the_pose_and_seed_restarts_the_path():
     config = params.mpc_config(params.load_parameters()['mpc'])
     start = dq.from_position_quaternion_xyzw([0.3, 0.0, 0.5], [1.0, 0.0, 0.0, 0.0])
     goal = dq.from_position_quaternion_xyzw([0.4, 0.0, 0.5], [1.0, 0.0, 0.0, 0.0])
-    poses = dq.sclerp(start, goal, np.linspace(0.0, 1.0, 30))
+    poses = sm.sclerp(start, goal, np.linspace(0.0, 1.0, 30))
     tracker = MpcTracker(TwistMpc(config))
     with pytest.raises(RuntimeError):
         tracker.step(0.0)
@@ -91,7 +92,7 @@ def moving_tracker(config):
     assert tracker.measure(0.0, start) == Loss.NONE and tracker.active    # the seed
     assert tracker.settling                               # until the arm is seen at rest
     assert tracker.measure(0.01, start) == Loss.NONE and not tracker.settling
-    tracker.set_path(path_from_poses(dq.sclerp(start, goal, np.linspace(0.0, 1.0, 30)),
+    tracker.set_path(path_from_poses(sm.sclerp(start, goal, np.linspace(0.0, 1.0, 30)),
                                      config.period))
     for tick in range(10):
         segment, _ = tracker.step(tick * config.period)

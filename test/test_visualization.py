@@ -2,6 +2,7 @@
 from geometry_msgs.msg import Pose
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.nodes.conversions import fill_pose, pose_to_dq
 from sclerp_mpc_ros.nodes.visualization import keypoint_markers, path_message
 from visualization_msgs.msg import Marker
@@ -12,7 +13,7 @@ STAMP = 1_797_000_000_123_456_789
 def test_path_message_stamps_each_pose_at_its_planned_time():
     start = dq.from_position_quaternion_xyzw([0.3, 0.0, 0.5], [1.0, 0.0, 0.0, 0.0])
     goal = dq.from_position_quaternion_xyzw([0.4, 0.1, 0.4], [0.0, 1.0, 0.0, 0.0])
-    poses = dq.sclerp(start, goal, np.linspace(0.0, 1.0, 5))
+    poses = sm.sclerp(start, goal, np.linspace(0.0, 1.0, 5))
     times = np.arange(5) * 0.009
     message = path_message(poses, times, 'panda_link0', STAMP)
     assert message.header.frame_id == 'panda_link0' and len(message.poses) == 5

@@ -11,7 +11,7 @@ import importlib
 
 _HOMES = {
     'errors': ('SclerpMpcError',),
-    'params': ('ParameterError', 'ParameterSpec'),
+    'parameter_schema': ('ParameterError', 'ParameterSpec'),
     'keypoints': ('Keypoint', 'KeypointError', 'KeypointList'),
     'feasibility': ('InfeasiblePathError', 'JointPath'),
     'workspace': ('UnreachableError',),

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.sclerp import rotation_turns
 from sclerp_mpc_ros.core.segment import segment_at, segment_mean_twist
 
@@ -71,7 +72,7 @@ class MotionSegment:
     def pose_at(self, tau: float) -> np.ndarray:
         """Desired pose ``tau`` seconds after ``start_time`` (point: the twist's integral)."""
         mean = segment_mean_twist(self.twist, self.acceleration, self.jerk, tau)
-        turn = dq.exp(dq.pure(0.5 * tau * mean[3:], _ZERO3))[:4]
+        turn = sm.exp(dq.pure(0.5 * tau * mean[3:], _ZERO3))[:4]
         rotation = dq.quat_mul(turn, dq.rotation(self.pose))
         return dq.from_rotation_translation(rotation, dq.translation(self.pose) + tau * mean[:3])
 
@@ -152,7 +153,7 @@ def displacement_reference(pose: np.ndarray, window_poses: np.ndarray,
         positions = dq.translation(window_poses)
     if turns is None:
         turns = rotation_turns(window_poses)
-    first = dq.displacement(pose, window_poses[0])[3:]
+    first = sm.displacement(pose, window_poses[0])[3:]
     if expected is not None:
         first = _nearest_turn(first, np.asarray(expected, dtype=float))
     reference = np.empty((len(window_poses), 6))

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import JointLimits, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.signals import derivative_ratios, joint_signal_figures
 from sclerp_mpc_ros.core.tcp_motion import tcp_derivative_ratios
@@ -110,7 +111,7 @@ def path_deviation(poses: np.ndarray,
         distance[first:first + _CHUNK] = gap[rows, best]
         segment[first:first + _CHUNK] = best
         parameter[first:first + _CHUNK] = s[rows, best]
-    closest = dq.sclerp(path_poses[segment], path_poses[segment + 1], parameter)
+    closest = sm.sclerp(path_poses[segment], path_poses[segment + 1], parameter)
     angle = dq.rotation_angle(dq.mul(dq.conj(closest), poses))
     return distance, angle
 

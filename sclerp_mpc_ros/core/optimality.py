@@ -22,6 +22,7 @@ import logging
 
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 import toppra
 import toppra.algorithm
 import toppra.constraint
@@ -68,7 +69,7 @@ def optimal_time(joint_positions: np.ndarray, tcp_poses: np.ndarray,
         raise ValueError('the arm did not move: no path to time')
     s = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))))
     rotation = np.vstack([np.zeros((1, 3)), np.cumsum(
-        dq.displacement(poses[:-1], poses[1:])[:, 3:], axis=0)])
+        sm.displacement(poses[:-1], poses[1:])[:, 3:], axis=0)])
     coordinates = np.hstack([q, dq.translation(poses), rotation])
     grid = np.linspace(0.0, s[-1], GRID_POINTS)
     resampled = np.column_stack([np.interp(grid, s, column) for column in coordinates.T])

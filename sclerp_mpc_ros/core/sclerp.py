@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 
 TIMINGS = ('nominal', 'fastest')
 DURATION_CHOICES = ('stretch', 'refuse')
@@ -216,7 +217,7 @@ def rotation_turns(poses: np.ndarray) -> np.ndarray:
     poses = np.asarray(poses, dtype=float).reshape(-1, 8)
     turns = np.zeros((len(poses), 3))
     if len(poses) > 1:
-        turns[1:] = np.cumsum(dq.displacement(poses[:-1], poses[1:])[:, 3:], axis=0)
+        turns[1:] = np.cumsum(sm.displacement(poses[:-1], poses[1:])[:, 3:], axis=0)
     return turns
 
 
@@ -230,7 +231,7 @@ def path_from_poses(poses: np.ndarray, sample_period: float,
     poses = np.asarray(poses, dtype=float)
     reference = np.zeros((len(poses), 8))
     if len(poses) > 1:
-        reference[1:] = dq.reference_twist(poses[:-1], poses[1:], sample_period)
+        reference[1:] = sm.reference_twist(poses[:-1], poses[1:], sample_period)
     twists = dq.dq_to_twist(reference, dq.translation(poses))
     times = np.arange(len(poses)) * sample_period
     return SampledPath(times=times, poses=poses, reference_twists=reference, twists=twists,

@@ -4,7 +4,7 @@ The geometric ScLERP path through the keypoints, before any timing.
 Between consecutive keypoints ``x_a`` and ``x_b`` the path is one screw motion
 (eq:sclerp_equation) ``x(\tau) = x_a \exp(\tau \log(x_a^* x_b))``; ``\log`` takes the short
 screw (``r_w >= 0``) or, where the feasibility check asks for it, the long one (the same axis,
-the rotation the other way round: :func:`~sclerp_mpc_ros.core.dual_quaternion.screw_log`).
+the rotation the other way round: :func:`~sclerp_mpc_ros.core.screw_maps.screw_log`).
 
 The path parameter ``s`` is the *nominal time* [s]: segment ``k`` spans ``ℓ_k`` in ``s``, its
 duration at the nominal speeds, ``ℓ_k = max(|Δp| / v_nom, θ / ω_nom)``, and ``τ = (s - s_k) /
@@ -34,6 +34,7 @@ import math
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.keypoints import Keypoint
 
 ZERO_LENGTH_POSITION = 1e-9
@@ -106,7 +107,7 @@ class ScrewSegment:
         """Poses (n, 8) at path parameters ``s`` (n,) inside the segment."""
         tau = (np.asarray(s, dtype=float) - self.s0) / self.length
         return dq.mul(np.broadcast_to(self.start, tau.shape + (8,)),
-                      dq.exp(tau[..., None] * self.log))
+                      sm.exp(tau[..., None] * self.log))
 
     def spatial_twist(self) -> np.ndarray:
         """Screw twist per unit ``s`` in the base frame, ``Ad(x_a) 2h / ℓ`` (constant)."""
@@ -132,12 +133,12 @@ class Blend:
 
 def _de_casteljau(a: np.ndarray, k: np.ndarray, c: np.ndarray, u) -> np.ndarray:
     u = np.asarray(u, dtype=float)
-    first = dq.sclerp(a, k, u)
-    second = dq.sclerp(k, c, u)
+    first = sm.sclerp(a, k, u)
+    second = sm.sclerp(k, c, u)
     if first.ndim == 1:
-        return dq.sclerp(first, second, u)
+        return sm.sclerp(first, second, u)
     relative = dq.mul(dq.conj(first), second)
-    return dq.mul(first, dq.exp(u[..., None] * dq.log(relative)))
+    return dq.mul(first, sm.exp(u[..., None] * sm.log(relative)))
 
 
 @dataclass(frozen=True)
@@ -260,7 +261,7 @@ def _segments(start: np.ndarray, keypoints: Sequence[Keypoint], settings: PathSe
         else:
             ceiling = math.inf if settings.fastest else 1.0
         relative = dq.mul(dq.conj(current), target)
-        segments.append(ScrewSegment(start=current, log=dq.screw_log(relative, flip), s0=s,
+        segments.append(ScrewSegment(start=current, log=sm.screw_log(relative, flip), s0=s,
                                      length=length, ceiling=ceiling, keypoint=index,
                                      long_way=flip, timed=keypoint.duration is not None))
         s += length

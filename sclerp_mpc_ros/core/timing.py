@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.errors import SclerpMpcError
 from sclerp_mpc_ros.core.feasibility import JointPath
 from sclerp_mpc_ros.core.joint_limits import JointLimits
@@ -107,7 +108,7 @@ def cartesian_coordinates(poses: np.ndarray) -> np.ndarray:
     order otherwise).
     """
     p = dq.translation(poses)
-    steps = dq.displacement(poses[:-1], poses[1:])[:, 3:]
+    steps = sm.displacement(poses[:-1], poses[1:])[:, 3:]
     theta = np.vstack([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
     return np.hstack([p, theta])
 

@@ -1,8 +1,8 @@
 """
 What the four nodes share: declared parameters from the schema, and the spin loop.
 
-Parameters are declared from :data:`sclerp_mpc_ros.core.params.SCHEMA` with descriptors
-(description, range, read-only), validated with the same checks as the YAML tools, at
+Parameters are declared from :data:`sclerp_mpc_ros.core.parameter_schema.SCHEMA` with
+descriptors (description, range, read-only), validated with the same checks as the YAML tools, at
 start-up and on every runtime change. Every node reports its latest status on the standard
 ``/diagnostics`` (DiagnosticArray, 1 Hz, one status named ``sclerp_mpc_ros: <node>``, as
 diagnostic_aggregator and rqt_robot_monitor expect) besides its own status topic. ``run``
@@ -29,7 +29,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from sclerp_mpc_ros.core.params import ParameterError, SCHEMA, validate_node
+from sclerp_mpc_ros.core.parameter_schema import ParameterError, SCHEMA
+from sclerp_mpc_ros.core.params import validate_node
 from sclerp_mpc_ros.nodes import topics
 
 EXIT_BAD_PARAMETERS = 2

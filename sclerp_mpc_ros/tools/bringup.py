@@ -89,9 +89,10 @@ def cpu_plan(nodes: Sequence[str], available: Sequence[int] | None = None
 def command_bringup(args) -> int:
     """Validate the parameters, write the effective file, supervise the nodes."""
     from sclerp_mpc_ros.core import params
+    from sclerp_mpc_ros.core.parameter_schema import ParameterError
     try:
         values = params.load_parameters(args.params or [])
-    except (params.ParameterError, FileNotFoundError) as error:
+    except (ParameterError, FileNotFoundError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
     with tempfile.TemporaryDirectory(prefix='sclerp_mpc_bringup_') as folder:

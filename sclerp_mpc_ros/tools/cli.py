@@ -17,6 +17,7 @@ import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params as parameters
 from sclerp_mpc_ros.core.keypoints import KeypointError, load_keypoints, make_keypoint
+from sclerp_mpc_ros.core.parameter_schema import ParameterError
 from sclerp_mpc_ros.tools import bringup, common, demo, outputs, plot, record, report
 from sclerp_mpc_ros.tools import send_keypoints
 from sclerp_mpc_ros.tools.common import BadInput, EXIT_NOT_REACHED, EXIT_OK
@@ -29,7 +30,7 @@ def _load(args) -> tuple[dict, object]:
         values = parameters.load_parameters(args.params or [])
         keypoints = load_keypoints(args.keypoints,
                                    values['keypoint_planner']['base_frame'])
-    except (parameters.ParameterError, KeypointError, FileNotFoundError) as error:
+    except (ParameterError, KeypointError, FileNotFoundError) as error:
         raise BadInput(str(error)) from None
     for warning in keypoints.warnings:
         print(f'warning: {warning}', file=sys.stderr)

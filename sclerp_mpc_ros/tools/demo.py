@@ -17,6 +17,7 @@ import sys
 import time
 
 from sclerp_mpc_ros.core import params as parameters
+from sclerp_mpc_ros.core.parameter_schema import ParameterError
 from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
 from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from sclerp_mpc_ros.tools.outputs import write_yaml
@@ -127,7 +128,7 @@ def command_demo(args) -> int:
         return EXIT_BAD_INPUT
     try:
         return run_demo(args.keypoints, Path(args.out), args.params or [], args.timeout)
-    except parameters.ParameterError as error:
+    except ParameterError as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -234,7 +234,7 @@ def plot_bag(path, out, params_files=None) -> tuple[list[Path], dict]:
     and the number of spans beyond a limit.
     """
     from sclerp_mpc_ros.nodes import topics
-    from sclerp_mpc_ros.tools import bag
+    from sclerp_mpc_ros.tools import bag, bag_metadata
     data = bag.read_bag(path, decode=[topics.EE_POSE, topics.DESIRED_POSE, topics.PATH,
                                       topics.TWIST, topics.REFERENCE_TWIST,
                                       topics.JOINT_STATES])
@@ -276,7 +276,7 @@ def plot_bag(path, out, params_files=None) -> tuple[list[Path], dict]:
                                reference.fields['twist'], '--'))
             files.append(_limited_figure(name, series, limit, out))
     if not files:
-        raise bag.BagError(f'{path}: no pose or twist message to plot')
+        raise bag_metadata.BagError(f'{path}: no pose or twist message to plot')
     return files, summary
 
 
@@ -284,11 +284,11 @@ def command_plot(args) -> int:
     """Write the PNG figures of a bag."""
     import matplotlib
     matplotlib.use('Agg')
-    from sclerp_mpc_ros.core.params import ParameterError
-    from sclerp_mpc_ros.tools import bag
+    from sclerp_mpc_ros.core.parameter_schema import ParameterError
+    from sclerp_mpc_ros.tools.bag_metadata import BagError
     try:
         files, summary = plot_bag(args.bag, args.out, args.params)
-    except (bag.BagError, ParameterError, FileNotFoundError) as error:
+    except (BagError, ParameterError, FileNotFoundError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f'limits: {summary["parameters"]}')

@@ -94,13 +94,13 @@ class BagWriterThread(threading.Thread):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         from sclerp_mpc_ros.nodes import topics
-        from sclerp_mpc_ros.tools import bag
+        from sclerp_mpc_ros.tools import bag, bag_metadata
         plugin = StoragePlugin.MCAP if self.storage_name == 'mcap' else StoragePlugin.SQLITE3
-        writer = Writer(self.path, version=bag.BAG_VERSION, storage_plugin=plugin)
+        writer = Writer(self.path, version=bag_metadata.BAG_VERSION, storage_plugin=plugin)
         writer.open()
         connections = [writer.add_connection(
             topic, msgtype, typestore=bag.typestore(), serialization_format='cdr',
-            offered_qos_profiles=[bag.rosbags_qos(topics.offered_qos(qos))])
+            offered_qos_profiles=[bag_metadata.rosbags_qos(topics.offered_qos(qos))])
             for topic, msgtype, qos in self.topics]
         for key, value in self.custom_data.items():
             writer.set_custom_data(key, value)
@@ -110,10 +110,10 @@ class BagWriterThread(threading.Thread):
         return writer, connections
 
     def _flush(self, writer) -> None:
-        from sclerp_mpc_ros.tools import bag
+        from sclerp_mpc_ros.tools import bag_metadata
         if self.storage_name == 'sqlite3':
             writer.storage.conn.commit()
-            bag.write_metadata(self.path, bag.metadata_document(writer))
+            bag_metadata.write_metadata(self.path, bag_metadata.metadata_document(writer))
         elif writer.storage.chunk.bio.tell():
             writer.storage.close_chunk()
             writer.storage.bio.flush()

@@ -97,7 +97,7 @@ def interpolate_poses(sample_times: np.ndarray, sample_poses: np.ndarray,
     step the MPC's own motion (constant jerk) differs from the screw interpolation by a
     second-order term, under 0.1 mm at the default limits.
     """
-    from sclerp_mpc_ros.core import dual_quaternion as dq
+    from sclerp_mpc_ros.core import screw_maps as sm
     sample_times = np.asarray(sample_times, dtype=float)
     times = np.asarray(times, dtype=float)
     out = np.full((len(times), 8), np.nan)
@@ -112,7 +112,7 @@ def interpolate_poses(sample_times: np.ndarray, sample_poses: np.ndarray,
     span = sample_times[after] - sample_times[after - 1]
     tau = np.where(span > 0, (times[inside] - sample_times[after - 1]) / np.where(
         span > 0, span, 1.0), 1.0)
-    out[inside] = dq.sclerp(sample_poses[after - 1], sample_poses[after], tau)
+    out[inside] = sm.sclerp(sample_poses[after - 1], sample_poses[after], tau)
     return out
 
 
@@ -284,11 +284,12 @@ def rate_lines(rates: dict) -> list[str]:
 
 def command_report(args) -> int:
     """Print (and with --json write) the metrics of a bag."""
-    from sclerp_mpc_ros.core.params import ParameterError
-    from sclerp_mpc_ros.tools import bag, outputs
+    from sclerp_mpc_ros.core.parameter_schema import ParameterError
+    from sclerp_mpc_ros.tools import outputs
+    from sclerp_mpc_ros.tools.bag_metadata import BagError
     try:
         metrics, run = bag_report(args.bag, args.params)
-    except (bag.BagError, ParameterError, FileNotFoundError, ValueError) as error:
+    except (BagError, ParameterError, FileNotFoundError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f'bag {args.bag}: run of {run.data.times[-1]:.3f} s after the last path; '

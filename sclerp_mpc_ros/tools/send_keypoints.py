@@ -123,11 +123,12 @@ class GoalMonitor:
 
 def _load(args):
     from sclerp_mpc_ros.core import params
+    from sclerp_mpc_ros.core.parameter_schema import ParameterError
     from sclerp_mpc_ros.core.keypoints import KeypointError, load_keypoints
     try:
         values = params.load_parameters(args.params or [])
         keypoints = load_keypoints(args.keypoints, values['keypoint_planner']['base_frame'])
-    except (params.ParameterError, KeypointError, FileNotFoundError) as error:
+    except (ParameterError, KeypointError, FileNotFoundError) as error:
         raise ValueError(str(error)) from None
     if not keypoints.keypoints:
         raise ValueError(f'{args.keypoints} has no keypoints')

@@ -2,15 +2,16 @@
 Soak and storms: the whole stack over DDS for minutes, a request every 2 s, bursts of 50 in 1 s.
 
 ``sclerp-mpc bringup`` runs the four nodes as processes (CPUs as ``--affinity auto`` plans
-them); the client runs in this process, off the controller's CPU like the demo's recorder.
-Every :data:`REQUEST_PERIOD` it sends a new random request, one keypoint near the ready pose
-(:func:`random_goal`); ``bursts`` times, evenly spread, it sends :data:`BURST_SIZE` distinct
-requests within :data:`BURST_LENGTH` and then sends nothing until the planner has answered the
-last one: the latched /sclerp/path must then be that request's (stamped after it, ending on its
-goal) and the TCP must hold its goal (``send_keypoints.GoalMonitor``: 1 mm, 5 mrad, 0.2 s).
-Every :data:`RSS_PERIOD` the VmRSS of the bringup and of its node processes is read from /proc
-(a process gone before the stop is a crash); /joint_states and /sclerp/twist (the MPC) are
-counted in :data:`RATE_WINDOW` windows; the last /fake_panda/status gives the arm's violation
+them); the client (``soak_client.SoakClient``) runs in this process, off the controller's
+CPU like the demo's recorder. Every :data:`REQUEST_PERIOD` it sends a new random request,
+one keypoint near the ready pose (:func:`random_goal`); ``bursts`` times, evenly spread, it
+sends :data:`BURST_SIZE` distinct requests within :data:`BURST_LENGTH` and then sends
+nothing until the planner has answered the last one: the latched /sclerp/path must then be
+that request's (stamped after it, ending on its goal) and the TCP must hold its goal
+(``send_keypoints.GoalMonitor``: 1 mm, 5 mrad, 0.2 s). Every :data:`RSS_PERIOD` the VmRSS of
+the bringup and of its node processes is read from /proc (a process gone before the stop is
+a crash); /joint_states and /sclerp/twist (the MPC) are counted in
+``soak_client.RATE_WINDOW`` windows; the last /fake_panda/status gives the arm's violation
 counters. bench/bench_soak.py (``make soak``) reports the figures and checks the targets.
 """
 from __future__ import annotations
@@ -21,29 +22,26 @@ from pathlib import Path
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import metrics
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.core.planning import PlannerStatus
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
 from sclerp_mpc_ros.tools.processes import child_environment, stop_process
+from sclerp_mpc_ros.tools.soak_client import answer_name, RATE_WINDOW, SoakClient
 
 REQUEST_PERIOD = 2.0
 """Seconds between two regular requests."""
 BURST_SIZE, BURST_LENGTH = 50, 1.0
 """Requests in a burst and the time [s] they are sent in."""
-RSS_PERIOD, RATE_WINDOW = 2.0, 5.0
-"""Seconds between two RSS samples; length [s] of the windows the topic rates are counted in."""
-RATE_TOPICS = (topics.JOINT_STATES, topics.TWIST)
-"""Topics whose rates are counted: the arm's joint states and the MPC's twist."""
+RSS_PERIOD = 2.0
+"""Seconds between two RSS samples."""
 GOAL_OFFSET = np.array([0.15, 0.20, 0.15])
 """Half-widths [m] of the box of goal positions about the ready TCP position."""
 GOAL_YAW, GOAL_TILT = np.pi / 3.0, 0.25
@@ -54,11 +52,6 @@ READY_TIMEOUT, ANSWER_TIMEOUT, SETTLE_TIMEOUT = 60.0, 30.0, 15.0
 """Longest waits [s]: stack ready, answer to a burst's last request, settling after its path."""
 STOP_TIMEOUT = 20.0
 """Seconds the bringup may take to stop after SIGINT before it is killed."""
-
-
-def _answer_name(code: PlannerStatus | None) -> str:
-    """Return the planner's answer as reported: its name, or UNANSWERED."""
-    return 'UNANSWERED' if code is None else code.name
 
 
 def random_goal(rng: np.random.Generator, ready: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -109,130 +102,10 @@ def node_processes(parent: int) -> dict[str, int]:
     return found
 
 
-class _Client:
-    """The soak's ROS node: requests, answers, path, TCP goal monitor, arm status, counts."""
-
-    def __init__(self, node, base_frame: str) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
-        from rclpy.experimental import EventsExecutor
-        from rclpy.qos import HistoryPolicy, QoSProfile
-        from sensor_msgs.msg import JointState
-        self.node, self.base_frame = node, base_frame
-        self.publisher = node.create_publisher(PoseArray, topics.KEYPOINTS, topics.EVENT_QOS)
-        self.ready = False
-        self.goals: dict[int, np.ndarray] = {}          # request stamp [ns] -> goal
-        self.answers: dict[int, tuple[str, float]] = {}  # stamp -> (code, duration [s])
-        self.path: tuple[int, np.ndarray] | None = None  # stamp [ns], last pose of the path
-        self.arm: tuple[str, dict[str, str]] = ('', {})
-        self.counts = {name: Counter() for name in RATE_TOPICS}
-        self.watched: int | None = None   # the request whose goal the monitor follows
-        self.monitor = None
-        self._reached_by = None           # the monitor that saw its goal reached
-        self._last_stamp = 0
-        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                          reliability=topics.STREAM_QOS.reliability)  # like the recorder's
-        for name, message_type in ((topics.JOINT_STATES, JointState),
-                                   (topics.TWIST, TwistStamped)):
-            node.create_subscription(message_type, name, self._counter(name), deep, raw=True)
-        node.create_subscription(DiagnosticArray, topics.PLANNER_STATUS, self._on_planner,
-                                 topics.LATCHED_STATUS_QOS)
-        node.create_subscription(DiagnosticArray, topics.FAKE_PANDA_STATUS, self._on_arm,
-                                 topics.EVENT_QOS)
-        node.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
-        node.create_subscription(PoseStamped, topics.EE_POSE, self._on_pose, topics.CONTROL_QOS)
-        self.executor = EventsExecutor(context=node.context)
-        self.executor.add_node(node)
-        self._spinning = True
-        self._thread = threading.Thread(target=self._spin, name='soak-client', daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self._spinning:
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        """Stop spinning."""
-        self._spinning = False
-        self._thread.join(timeout=5.0)
-        self.executor.shutdown()
-
-    def _counter(self, name: str):
-        counts = self.counts[name]
-
-        def count(_message: bytes) -> None:
-            counts[int(time.monotonic() // RATE_WINDOW)] += 1
-        return count
-
-    def _on_planner(self, array) -> None:
-        from sclerp_mpc_ros.nodes.diagnostics import first_status
-        _, name, values = first_status(array)
-        code = PlannerStatus.parse(name)
-        self.ready = self.ready or values.get(topics.PLANNER_READY) == 'True'
-        request = values.get(topics.PLANNER_REQUEST)
-        if request is None or int(request) not in self.goals or int(request) in self.answers:
-            return
-        duration = float(values.get('duration', 'nan'))
-        self.answers[int(request)] = (code, duration)
-        if int(request) == self.watched and code is PlannerStatus.PLANNED and \
-                self.monitor is not None:
-            self.monitor.active_from = time.monotonic() + duration
-
-    def _on_arm(self, array) -> None:
-        from sclerp_mpc_ros.nodes.diagnostics import first_status
-        _, message, values = first_status(array)
-        self.arm = (message, values)
-
-    def _on_path(self, message) -> None:
-        from sclerp_mpc_ros.nodes.conversions import pose_to_dq, stamp_ns
-        if message.poses:
-            self.path = (stamp_ns(message.header.stamp), pose_to_dq(message.poses[-1]))
-
-    def _on_pose(self, message) -> None:
-        monitor = self.monitor
-        p, q = message.pose.position, message.pose.orientation
-        if monitor is not None and monitor.update((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
-                                                  time.monotonic()):
-            self._reached_by = monitor
-
-    @property
-    def reached(self) -> bool:
-        """Whether the TCP has held the watched request's goal (GoalMonitor)."""
-        return self.monitor is not None and self._reached_by is self.monitor
-
-    def send(self, goal: np.ndarray, watch: bool) -> int:
-        """Publish a one-keypoint request for ``goal``; with ``watch`` follow the TCP to it."""
-        from geometry_msgs.msg import Pose, PoseArray
-
-        from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns
-        from sclerp_mpc_ros.tools.send_keypoints import GoalMonitor
-        stamp = max(self.node.get_clock().now().nanoseconds, self._last_stamp + 1)
-        self._last_stamp = stamp
-        message = PoseArray(poses=[fill_pose(Pose(), goal)])
-        message.header.frame_id, message.header.stamp = self.base_frame, time_from_ns(stamp)
-        self.goals[stamp] = goal
-        if watch:
-            self.monitor, self.watched = GoalMonitor(goal), stamp
-        self.publisher.publish(message)
-        return stamp
-
-    def tally(self, stamps: list[int]) -> dict[str, int]:
-        """Count the requests ``stamps`` planned, refused and not answered (yet)."""
-        codes = [_answer_name(self.answers.get(s, (None,))[0]) for s in stamps]
-        return {key.lower(): codes.count(key) for key in ('PLANNED', 'REFUSED', 'UNANSWERED')}
-
-    def path_is(self, stamp: int) -> bool:
-        """Whether the latest path was planned after request ``stamp`` and ends on its goal."""
-        if self.path is None:
-            return False
-        position, angle = metrics.pose_errors(self.path[1], self.goals[stamp])
-        return bool(self.path[0] > stamp and position < 1e-6 and angle < 1e-6)
-
-
 class _Soak:
     """One soak run: schedule, RSS samples, crash watch, figures."""
 
-    def __init__(self, client: _Client, bringup: subprocess.Popen, nodes: dict[str, int],
+    def __init__(self, client: SoakClient, bringup: subprocess.Popen, nodes: dict[str, int],
                  ready_pose: np.ndarray, seed: int) -> None:
         self.client, self.bringup = client, bringup
         self.pids = {'bringup': bringup.pid, **nodes}
@@ -284,7 +157,7 @@ class _Soak:
             lambda: client.path_is(stamps[-1]), 5.0)
         reached = path and self.wait(lambda: client.reached, duration + SETTLE_TIMEOUT)
         position, angle = client.monitor.last_error
-        result.update({'last': _answer_name(code), 'path': path and client.path_is(stamps[-1]),
+        result.update({'last': answer_name(code), 'path': path and client.path_is(stamps[-1]),
                        'reached': reached, 'error_mm': position * 1e3, 'error_mrad': angle * 1e3,
                        **client.tally(stamps)})
         result['won'] = result['path'] and reached
@@ -342,7 +215,7 @@ def memory(samples: dict[str, list], warm_up: float) -> dict[str, dict]:
 
 
 def rates(counts: dict[str, Counter], begin: float, end: float) -> dict[str, dict]:
-    """Mean and lowest rate [Hz] of the whole :data:`RATE_WINDOW` windows in [begin, end]."""
+    """Mean and lowest rate [Hz] of the whole ``RATE_WINDOW`` windows in [begin, end]."""
     first, last = int(np.ceil(begin / RATE_WINDOW)), int(end // RATE_WINDOW)
     out = {}
     for name, counter in counts.items():
@@ -390,7 +263,7 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
                 os.sched_setaffinity(0, others)
             try:
                 with tool_node('sclerp_soak') as node:
-                    client = _Client(node, planner['base_frame'])
+                    client = SoakClient(node, planner['base_frame'])
                     try:
                         figures = _run(client, bringup, ready_pose, duration, bursts, warm_up,
                                        seed)
@@ -406,7 +279,7 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
     return {**figures, 'bringup_exit': stopped, 'warm_up_s': warm_up}
 
 
-def _run(client: _Client, bringup: subprocess.Popen, ready_pose: np.ndarray, duration: float,
+def _run(client: SoakClient, bringup: subprocess.Popen, ready_pose: np.ndarray, duration: float,
          bursts: int, warm_up: float, seed: int) -> dict:
     """Wait for the stack, run the schedule, collect the figures."""
     deadline = time.monotonic() + READY_TIMEOUT

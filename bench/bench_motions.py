@@ -35,12 +35,6 @@ def motion_files() -> list[Path]:
     return [CONFIG / 'keypoints_default.yaml'] + sorted((CONFIG / 'motions').glob('*.yaml'))
 
 
-def held_time(keypoints) -> float:
-    """Seconds of dwell in a request (repeated keypoints with a duration)."""
-    return sum(k.duration for previous, k in zip(keypoints, keypoints[1:])
-               if k.duration is not None and np.allclose(k.pose, previous.pose))
-
-
 def _values(timing: str) -> dict:
     values = params.load_parameters()
     values['keypoint_planner']['timing'] = timing
@@ -82,8 +76,10 @@ def _row(name: str, timing: str) -> tuple[str, dict]:
     planning = time.perf_counter() - began
     run = simulate(keypoints, values, TIME_LIMIT)
     arm = run.metrics['arm']
-    optimal = run_optimal_time(run, values, held_time(keypoints.keypoints))
-    figures = dict(arm, reached=run.metrics['reached'], optimal=optimal, planning=planning,
+    optimal = run_optimal_time(run, values, keypoints.keypoints)
+    at_limits = run_optimal_time(run, values, keypoints.keypoints, requested_speeds=False)
+    figures = dict(arm, reached=run.metrics['reached'], optimal=optimal, at_limits=at_limits,
+                   planning=planning,
                    ruckig=_ruckig_line(values, keypoints.keypoints),
                    violations=run.metrics['joint_limit_violations'],
                    solve_p99=run.metrics['mpc_solve_us']['p99'])
@@ -102,11 +98,14 @@ def run(report: list[str]) -> None:
         'joint '
         'limit at the fake arm; time = first motion to the last instant outside 1 mm / '
         '0.005 rad; optimal = TOPP-RA on the joint path the arm took under the shaped joint '
-        'limits (0.95) and the Cartesian limits, dwells added.', '',
+        'limits (0.95), the Cartesian limits and, with `timing: nominal`, the nominal speeds '
+        'on the segments without a duration (what the user asked for there: |v| <= 0.5 m/s, '
+        '|w| <= 1 rad/s), dwells added; at the limits alone = the same without the nominal '
+        'speeds.', '',
         '| motion | timing | tracking [mm / mrad] | deviation [mm] | miss [mm] '
         '| TCP v / a / j | joints v / a / j | violations | time [s] | optimal [s] | ratio '
-        '| planning [s] |',
-        '|---|---|---|---|---|---|---|---|---|---|---|---|']
+        '| at the limits alone [s] | ratio | planning [s] |',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     refusals, peers = [], []
     for path in motion_files():
         name = str(path.relative_to(CONFIG))
@@ -122,6 +121,7 @@ def run(report: list[str]) -> None:
                              f'{f["time_to_goal_s"]:.3f} s')
             time_to_goal = f['time_to_goal_s']
             ratio = time_to_goal / f['optimal'] if time_to_goal else float('nan')
+            limits_ratio = time_to_goal / f['at_limits'] if time_to_goal else float('nan')
             report.append(
                 f'| `{name}` | {timing} | {1e3 * f["max_tracking_error_m"]:.3f} / '
                 f'{1e3 * f["max_tracking_error_rad"]:.2f} | '
@@ -130,12 +130,14 @@ def run(report: list[str]) -> None:
                 f'{f["max_jerk_ratio"]:.3f} | {f["max_joint_velocity_ratio"]:.3f} / '
                 f'{f["max_joint_acceleration_ratio"]:.3f} / {f["max_joint_jerk_ratio"]:.3f} | '
                 f'{f["violations"]} | {time_to_goal:.3f} | {f["optimal"]:.3f} | {ratio:.3f} | '
-                f'{f["planning"]:.2f} |')
+                f'{f["at_limits"]:.3f} | {limits_ratio:.3f} | {f["planning"]:.2f} |')
             print(report[-1], flush=True)
     report += ['', 'With `timing: nominal` the segments without a duration keep the nominal '
-               'speeds (0.5 m/s, 1 rad/s) where the limits allow more: their ratio is the '
-               'choice of the user, not of the planner. With `timing: fastest` the target is a '
-               'ratio of at most 1.10.', '', 'Refused before motion:'] + refusals
+               'speeds (0.5 m/s, 1 rad/s) where the limits allow more, so the time-optimal '
+               'traversal they are compared with keeps them too; the ratio at the limits alone '
+               'shows what the nominal speeds cost. The target is a ratio of at most 1.10 '
+               '(asserted per class in test_joint_aware).', '',
+               'Refused before motion:'] + refusals
     report += ['', 'Peers for time:'] + peers
 
 

@@ -15,7 +15,7 @@ keypoint_planner:
     infeasible_durations: stretch  # a duration the joint/Cartesian limits cannot meet: stretch (warning) or refuse
     screw_choice: feasible  # short screw infeasible, long one feasible: feasible takes the long one (warning), short refuses
     velocity_margin: 0.95  # fraction of the shaped joint and Cartesian velocity limits the timing uses
-    acceleration_margin: 0.85  # fraction of the shaped joint and Cartesian acceleration limits the timing uses
+    acceleration_margin: 0.88  # fraction of the shaped joint and Cartesian acceleration limits the timing uses
     joint_margin: 0.03  # distance the planned joint path keeps from every joint limit [rad]
     max_keypoints: 1000  # largest number of keypoints in one request (more are refused)
     workspace_box: [-0.95, -0.95, 0.05, 0.95, 0.95, 1.3]  # box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] that every path sample of the TCP must stay inside (z_min: above the table)

@@ -188,27 +188,29 @@ def check_arm(values, run):
     assert arm['max_keypoint_miss_m'] <= planner['blend_position'] + 1e-3
 
 
-def held_time(keypoints):
-    """Seconds of dwell in a request (repeated keypoints with a duration)."""
-    return sum(k.duration for previous, k in zip(keypoints, keypoints[1:])
-               if k.duration is not None and np.allclose(k.pose, previous.pose))
+def check_time(values, run, keypoints):
+    """Time to the goal within 1.10 of the time-optimal traversal of the arm's path."""
+    optimal = run_optimal_time(run, values, keypoints.keypoints)
+    assert 0.95 * optimal <= run.metrics['arm']['time_to_goal_s'] <= 1.10 * optimal
 
 
-@pytest.mark.parametrize('name', ARM_CLASSES)
-def test_the_arm_follows_each_motion_class_inside_the_limits(values, name):
+@pytest.mark.parametrize('name', ARM_CLASSES + ('../keypoints_default.yaml',))
+def test_the_arm_follows_each_motion_class_inside_the_limits_in_good_time(values, name):
     from sclerp_mpc_ros.core.simulation import simulate
-    check_arm(values, simulate(load_keypoints(MOTIONS / name, 'panda_link0'), values, 15.0))
+    keypoints = load_keypoints(MOTIONS / name, 'panda_link0')
+    run = simulate(keypoints, values, 15.0)
+    check_arm(values, run)
+    check_time(values, run, keypoints)
 
 
-@pytest.mark.parametrize('name', ARM_CLASSES)
+@pytest.mark.parametrize('name', ARM_CLASSES + ('../keypoints_default.yaml',))
 def test_the_fastest_timing_is_within_ten_percent_of_time_optimal(values, name):
     from sclerp_mpc_ros.core.simulation import simulate
     fastest = with_planner(values, timing='fastest')
     keypoints = load_keypoints(MOTIONS / name, 'panda_link0')
     run = simulate(keypoints, fastest, 15.0)
     check_arm(fastest, run)
-    optimal = run_optimal_time(run, fastest, held_time(keypoints.keypoints))
-    assert 0.95 * optimal <= run.metrics['arm']['time_to_goal_s'] <= 1.10 * optimal
+    check_time(fastest, run, keypoints)
 
 
 @pytest.mark.parametrize('name, keypoint, pattern', [

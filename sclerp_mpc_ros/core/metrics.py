@@ -116,6 +116,15 @@ def path_deviation(poses: np.ndarray,
     return distance, angle
 
 
+def _closeness(poses: np.ndarray, keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, m) distances [m] of the poses to the keypoints, and their tolerance-scaled score."""
+    p = dq.translation(poses)
+    distance = np.linalg.norm(p[:, None, :] - dq.translation(keypoints)[None, :, :], axis=-1)
+    dot = np.clip(np.abs(poses[:, :4] @ keypoints[:, :4].T), 0.0, 1.0)
+    angle = 2.0 * np.arccos(dot)
+    return distance, (distance / POSITION_TOLERANCE) ** 2 + (angle / ORIENTATION_TOLERANCE) ** 2
+
+
 def keypoint_misses(poses: np.ndarray,
                     keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     r"""
@@ -131,15 +140,17 @@ def keypoint_misses(poses: np.ndarray,
     keypoints = np.asarray(keypoints, dtype=float).reshape(-1, 8)
     if len(keypoints) == 0 or len(poses) == 0:
         return np.zeros(0), np.zeros(0)
-    p = dq.translation(poses)
-    distance = np.linalg.norm(p[:, None, :] - dq.translation(keypoints)[None, :, :], axis=-1)
-    dot = np.clip(np.abs(poses[:, :4] @ keypoints[:, :4].T), 0.0, 1.0)
-    angle = 2.0 * np.arccos(dot)
-    closest = np.argmin((distance / POSITION_TOLERANCE) ** 2
-                        + (angle / ORIENTATION_TOLERANCE) ** 2, axis=0)
+    distance, score = _closeness(poses, keypoints)
+    closest = np.argmin(score, axis=0)
     columns = np.arange(len(keypoints))
     exact = dq.rotation_angle(dq.mul(dq.conj(keypoints), poses[closest]))   # no acos near 1
     return distance[closest, columns], exact
+
+
+def closest_sample(poses: np.ndarray, keypoint: np.ndarray) -> int:
+    """Index of the pose of ``poses`` (n, 8) closest to ``keypoint`` (as in keypoint_misses)."""
+    poses = np.asarray(poses, dtype=float).reshape(-1, 8)
+    return int(np.argmin(_closeness(poses, np.asarray(keypoint, dtype=float).reshape(1, 8))[1]))
 
 
 def first_motion_index(poses: np.ndarray) -> int | None:

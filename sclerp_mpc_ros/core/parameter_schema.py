@@ -180,7 +180,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('velocity_margin', 0.95,
                       'fraction of the shaped joint and Cartesian velocity limits the timing '
                       'uses', 0.0, 1.0, exclusive_minimum=True),
-        ParameterSpec('acceleration_margin', 0.85,
+        ParameterSpec('acceleration_margin', 0.88,
                       'fraction of the shaped joint and Cartesian acceleration limits the '
                       'timing uses', 0.0, 1.0, exclusive_minimum=True),
         ParameterSpec('joint_margin', 0.03,

@@ -78,7 +78,7 @@ class PlannerConfig:
     infeasible_durations: str = 'stretch'
     screw_choice: str = 'feasible'
     velocity_margin: float = 0.95
-    acceleration_margin: float = 0.85
+    acceleration_margin: float = 0.88
     joint_margin: float = 0.03
     max_keypoints: int = 1000
     workspace_box: tuple = (-0.95, -0.95, 0.05, 0.95, 0.95, 1.3)

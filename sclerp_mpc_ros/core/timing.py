@@ -68,7 +68,7 @@ class TimingLimits:
     twist: np.ndarray
     acceleration: np.ndarray
     velocity_margin: float = 0.95
-    acceleration_margin: float = 0.85
+    acceleration_margin: float = 0.88
 
     @classmethod
     def of(cls, joint_limits: JointLimits, shaper_margin: float, twist: np.ndarray,

@@ -67,8 +67,8 @@ class TimingLimits:
     joint_acceleration: np.ndarray
     twist: np.ndarray
     acceleration: np.ndarray
-    velocity_margin: float = 0.95
-    acceleration_margin: float = 0.88
+    velocity_margin: float
+    acceleration_margin: float
 
     @classmethod
     def of(cls, joint_limits: JointLimits, shaper_margin: float, twist: np.ndarray,

@@ -2,8 +2,8 @@
 ``sclerp-mpc record``: a recorder subprocess against an in-process publisher.
 
 The publisher (its own rclpy Context) sends JointState at about 500 Hz with a sequence
-number in ``position[0]`` and a latched PoseArray; the recorder is stopped by SIGINT,
-SIGTERM or SIGKILL and the bag is read back with rosbags.
+number in ``position[0]`` and a latched PoseArray (and can be held silent); the recorder is
+stopped by SIGINT, SIGTERM or SIGKILL and the bag is read back with rosbags.
 """
 from __future__ import annotations
 
@@ -42,11 +42,15 @@ class Publisher(ContextNode):
         self._message = JointState()
         self._message.name = ['joint']
         self.sent: list[tuple[int, int]] = []  # (sequence number, wall time ns)
+        self.silent_until = 0.0   # monotonic time [s] until which nothing is sent
         self.start(self._run)
 
     def _run(self) -> None:
         period, began, sequence = 1.0 / RATE_HZ, time.monotonic(), 0
         while not self._stop.is_set():
+            if time.monotonic() < self.silent_until:
+                time.sleep(self.silent_until - time.monotonic())
+                began = time.monotonic() - sequence * period   # no catching up
             now = time.time_ns()
             self._message.header.stamp.sec, self._message.header.stamp.nanosec = divmod(
                 now, 10**9)
@@ -127,6 +131,27 @@ def test_stop_by_signal_closes_a_complete_bag(tmp_path, ros_popen, publisher, st
     assert np.all(np.diff(sequences) > 0), 'bag order is receive order'
     _drain(lines, seen)
     assert f'  {topics.JOINT_STATES}: {len(sequences)}' in seen, 'counts printed on exit'
+
+
+def test_a_silent_stream_is_reported_as_a_hole_in_its_stamps(tmp_path, ros_popen, publisher):
+    path = tmp_path / 'bag'
+    process, lines, seen, _ = _start_recording(ros_popen, publisher, path)
+    time.sleep(0.5)
+    publisher.silent_until = time.monotonic() + 0.3
+    time.sleep(1.0)
+    process.send_signal(signal.SIGINT)
+    assert process.wait(timeout=15) == 0
+    _drain(lines, seen)
+    holes = [float(m.group(1)) for line in seen if (m := re.fullmatch(
+        rf'hole of ([0-9.]+) ms in the header stamps of {topics.JOINT_STATES}', line))]
+    assert len(holes) == 1 and 290.0 <= holes[0] <= 600.0, seen
+    summary = next(line for line in seen if line.startswith(f'  {topics.JOINT_STATES}: lost'))
+    match = re.fullmatch(rf'  {topics.JOINT_STATES}: lost (\d+), (\d+) stamp holes > 5 periods '
+                         r'\(period ([0-9.]+) ms\), longest stamp step ([0-9.]+) ms', summary)
+    assert match, summary
+    assert int(match.group(2)) >= 1 and float(match.group(4)) == pytest.approx(holes[0], abs=0.1)
+    assert float(match.group(3)) == pytest.approx(1e3 / RATE_HZ, rel=0.5)
+    assert f'  {topics.PATH}: lost 0' in seen, 'an event topic has no stamp holes'
 
 
 def test_sigkill_keeps_all_but_the_last_second(tmp_path, ros_popen, publisher):

@@ -7,7 +7,9 @@ a writer thread owns the ``rosbags`` Writer, so the executor thread does no I/O.
 seconds, so a recorder killed with SIGKILL leaves a readable bag up to the last flush;
 ``mcap`` is only complete after a clean stop (see docs/tools.md). SIGINT and SIGTERM stop
 the recording: what DDS has already delivered is still written (``_drain``), then the bag is
-closed.
+closed. Gaps are reported (``tools/stream_gaps.py``): samples DDS lost to a subscription, and
+holes in the header stamps of the streams, each of 50 ms or more as it is written, and a
+summary per topic at the end.
 
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """
@@ -24,6 +26,7 @@ import time
 
 from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, positive_float
 from sclerp_mpc_ros.tools.common import tool_main
+from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
 
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
@@ -68,15 +71,18 @@ class BagWriterThread(threading.Thread):
 
     Takes ``(connection index, receive ns, bytes)`` from :attr:`inbox`; ``None`` ends it.
     Every ``flush_period`` it commits (sqlite3) or closes the pending chunk (mcap) and, for
-    sqlite3, rewrites ``metadata.yaml``.
+    sqlite3, rewrites ``metadata.yaml``. :attr:`gaps` watches the header stamps of what it
+    writes, one :class:`StreamGaps` per topic (``streams``: which topics are periodic).
     """
 
     def __init__(self, path: Path, storage: str, topics: list[tuple[str, str, object]],
-                 custom_data: dict[str, str], flush_period: float) -> None:
+                 custom_data: dict[str, str], flush_period: float,
+                 streams: list[bool]) -> None:
         super().__init__(name='bag-writer', daemon=True)
         self.path, self.storage_name = path, storage
         self.topics, self.custom_data = topics, custom_data
         self.flush_period = flush_period
+        self.gaps = [StreamGaps(stream) for stream in streams]
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.opened = threading.Event()
         self.error: BaseException | None = None
@@ -140,6 +146,10 @@ class BagWriterThread(threading.Thread):
                             print(f'first message on {connection.topic} after '
                                   f'{time.monotonic() - began:.2f} s', flush=True)
                         writer.write(connection, stamp, data)
+                        hole = self.gaps[index].stamp(header_stamp_ns(data))
+                        if hole is not None and hole >= REPORTED_HOLE:
+                            print(f'hole of {1e3 * hole:.1f} ms in the header stamps of '
+                                  f'{connection.topic}', flush=True)
                     if time.monotonic() >= next_flush:
                         break  # a busy queue does not postpone the flush
                     try:
@@ -185,9 +195,11 @@ def command_record(args) -> int:
               bag.PARAMETER_FILES_KEY: ', '.join(
                   [str(params.default_config_path()), *map(str, args.params or [])])}
 
+    from sclerp_mpc_ros.nodes import topics
     stop = _Stop()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    thread = BagWriterThread(path, args.storage, selected, custom, args.flush_period)
+    thread = BagWriterThread(path, args.storage, selected, custom, args.flush_period,
+                             [qos == topics.CONTROL_QOS for _, _, qos in selected])
     thread.start()
     thread.opened.wait()
     if thread.error is not None:
@@ -211,11 +223,16 @@ def command_record(args) -> int:
     print(f'recording {reason}: {total} messages in {path}', flush=True)
     for topic, count in thread.counts.items():
         print(f'  {topic}: {count}', flush=True)
+    print('gaps (lost: reported by DDS; holes: in the header stamps of a stream):', flush=True)
+    for (topic, _, _), gaps in zip(selected, thread.gaps):
+        print(f'  {topic}: {gaps.summary()}', flush=True)
     return EXIT_FAILED if failed else EXIT_OK
 
 
 def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
     """Subscribe and spin until stopped; True if ROS failed."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
     from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
         with tool_node('sclerp_recorder') as node:
@@ -226,8 +243,11 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
                 def callback(data, index=index, now=clock.now, put=put, taken=taken):
                     put((index, now().nanoseconds, data))
                     taken[0] += 1
+                events = SubscriptionEventCallbacks(
+                    message_lost=lambda info, gaps=thread.gaps[index]: gaps.message_lost(
+                        info.total_count))
                 node.create_subscription(message_class(msgtype), topic, callback,
-                                         subscriber_qos(qos), raw=True)
+                                         subscriber_qos(qos), raw=True, event_callbacks=events)
             executor = _executor(node.context)
             executor.add_node(node)
             print(f'recording {len(selected)} topics to {args.dir} '

@@ -11,10 +11,11 @@ packet ("FCI assumes a constant acceleration model", libfranka ``rate_limiting.h
 command signal is continued with its last acceleration, ``v = u + n a_u dt`` for the ``n``
 periods since the newest command ``u`` was due (``a_u``: its finite difference to the command
 before, clipped to the acceleration limit; a joint whose continuation would reverse stops at
-zero), for at most :data:`BRIDGED_PERIODS`; after that the velocity is held. A command that
-comes ``n`` periods late is advanced the same way to the period it is applied in. A loss while
-the signal's jerk is ``j`` thus costs a jerk step of about ``3 j``, not the ``a / dt`` of a
-held velocity (docs/math.md §5.7).
+zero; :func:`~sclerp_mpc_ros.core.joint_limits.bridged_velocity`), for at most
+:data:`~sclerp_mpc_ros.core.joint_limits.BRIDGED_PERIODS`; after that the velocity is held. A
+command that comes ``n`` periods late is advanced the same way to the period it is applied in.
+A loss while the signal's jerk is ``j`` thus costs a jerk step of about ``3 j``, not the
+``a / dt`` of a held velocity (docs/math.md §5.7).
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ import enum
 
 import numpy as np
 
-from sclerp_mpc_ros.core.joint_limits import JointLimits, N_JOINTS, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, bridged_velocity, JointLimits
+from sclerp_mpc_ros.core.joint_limits import N_JOINTS, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import READY_POSE
 
 
@@ -37,9 +39,6 @@ class ReflexReason(enum.Enum):
     JERK = 'jerk'
     POSITION = 'position'
 
-
-BRIDGED_PERIODS = 3
-"""Periods a missing command is bridged by the constant-acceleration model; then held."""
 
 # Priority when several kinds are violated in one period.
 _CHECK_ORDER = (ReflexReason.NON_FINITE_COMMAND, ReflexReason.VELOCITY,
@@ -279,11 +278,8 @@ class FakePanda:
         periods = self._steps - due
         if periods > BRIDGED_PERIODS:
             return self._command
-        limits = self._config.limits
-        bridged = command + periods * self._config.period * np.clip(
-            acceleration, -limits.acceleration, limits.acceleration)
-        bridged[bridged * command < 0.0] = 0.0
-        return np.clip(bridged, -limits.velocity, limits.velocity)
+        return bridged_velocity(command, acceleration, periods, self._config.limits,
+                                self._config.period)
 
     def _apply(self, command: np.ndarray, on_time: bool) -> None:
         """Check and integrate ``command``; count its violations as missed unless on time."""

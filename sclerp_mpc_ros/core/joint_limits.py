@@ -6,6 +6,12 @@ differences ``a[k] = (v[k] - v[k-1]) / dt`` and ``j[k] = (a[k] - a[k-1]) / dt`` 
 limits below (docs/conventions.md, manufacturer's control-parameters page) and stops with a
 reflex when one is exceeded; a motion must start at ``v = a = 0``. Commands that keep them are
 shaped by :class:`~sclerp_mpc_ros.core.joint_shaper.JointVelocityShaper`.
+
+A period without a command is bridged as the Franka Control Interface bridges a lost packet
+("FCI assumes a constant acceleration model", libfranka ``rate_limiting.h``):
+:func:`bridged_velocity`, for at most :data:`BRIDGED_PERIODS`, then the velocity is held. The
+fake arm applies this model and the controller, after a joint state it did not answer,
+continues its shaper by it (docs/math.md §5.7).
 """
 from __future__ import annotations
 
@@ -14,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 N_JOINTS = 7
+BRIDGED_PERIODS = 3
+"""Periods a missing command is bridged by the constant-acceleration model; then held."""
 
 
 def _limit_vector(name: str, value, positive: bool) -> np.ndarray:
@@ -78,6 +86,22 @@ class JointLimits:
             raise ValueError(f'factor must be finite and > 0, got {factor}')
         return JointLimits(self.position_min, self.position_max, factor * self.velocity,
                            factor * self.acceleration, factor * self.jerk)
+
+
+def bridged_velocity(command: np.ndarray, acceleration: np.ndarray, periods: int,
+                     limits: JointLimits, dt: float) -> np.ndarray:
+    """
+    Return the velocity [rad/s] the arm applies ``periods`` periods after ``command`` was due.
+
+    ``v = command + periods clip(acceleration) dt`` (the command signal continued at its own
+    acceleration [rad/s²], clipped to the limit), zero for a joint whose velocity would change
+    sign, clipped to the velocity limit. ``periods`` <= :data:`BRIDGED_PERIODS` (the caller
+    holds the velocity after that).
+    """
+    bridged = command + periods * dt * np.clip(acceleration, -limits.acceleration,
+                                               limits.acceleration)
+    bridged[bridged * command < 0.0] = 0.0
+    return np.clip(bridged, -limits.velocity, limits.velocity)
 
 
 PANDA_JOINT_LIMITS = JointLimits(

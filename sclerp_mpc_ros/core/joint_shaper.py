@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 
-from sclerp_mpc_ros.core.joint_limits import JointLimits, N_JOINTS
+from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, bridged_velocity, JointLimits
+from sclerp_mpc_ros.core.joint_limits import N_JOINTS
 
 
 def braking_acceleration(gap: float, jerk: float, dt: float) -> float:
@@ -199,6 +200,31 @@ class JointVelocityShaper:
         self._acceleration[:] = a
         self._limited[:] = False
         self._at_bound[:] = False
+
+    def bridge(self, periods: int) -> None:
+        """
+        Continue the state over ``periods`` periods in which the arm got no command.
+
+        The arm bridges them (:func:`~sclerp_mpc_ros.core.joint_limits.bridged_velocity`: the
+        last command continued at its acceleration, for at most
+        :data:`~sclerp_mpc_ros.core.joint_limits.BRIDGED_PERIODS`, then held) and checks the
+        next command against the velocity it applied; the state becomes that velocity and the
+        acceleration of its last period (zero once held), so the next step's bounds hold
+        against what the arm did, not against the last command.
+        """
+        if periods <= 0:
+            return
+        limits, dt = self._limits, self._dt
+        bridged = min(periods, BRIDGED_PERIODS)
+        velocity = bridged_velocity(self._velocity, self._acceleration, bridged, limits, dt)
+        if periods > BRIDGED_PERIODS:
+            acceleration = np.zeros(N_JOINTS)
+        else:
+            before = bridged_velocity(self._velocity, self._acceleration, bridged - 1, limits,
+                                      dt)
+            acceleration = (velocity - before) / dt
+        self._velocity[:] = velocity
+        self._acceleration[:] = acceleration
 
     @staticmethod
     def _state_vector(name: str, value, bound: np.ndarray) -> np.ndarray:

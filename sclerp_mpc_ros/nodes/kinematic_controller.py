@@ -15,6 +15,9 @@ the steps it planned after it) evaluated at the joint state's stamp, in the step
 it: the desired and the measured pose of the same instant, whatever the state's delivery
 and this node's scheduling delayed (the current time only for a stamp more than
 ``STAMP_TRUST`` away from it: another clock).
+A joint state that follows some this node did not answer (skipped or stalled callbacks, seen in
+the stamps) first continues the shaper over those periods as the arm bridged them, so the
+command is shaped against the velocity the arm applied.
 
 Safety (docs/safety.md): without a plan, or with one whose last step started more than
 ``TRAJECTORY_TIMEOUT`` ago (MPC silent), the joints are brought to rest by the jerk-limited
@@ -102,6 +105,7 @@ class KinematicControllerNode(CascadeNode):
                                       self._supervisor.state_timeout)
         self._start_time = self.get_clock().now().nanoseconds * 1e-9
         self._last_command = np.zeros(len(PANDA_JOINT_NAMES))
+        self._answered_ns: int | None = None   # stamp of the last joint state answered
         self._zero = np.zeros(len(PANDA_JOINT_NAMES))
         self._status: tuple[Mode, ControllerStatus | None] = (Mode.WAITING, None)
         self._sigma = float('nan')
@@ -185,6 +189,8 @@ class KinematicControllerNode(CascadeNode):
             t, None if plan is None else plan[-1].start_time)
         if reseed:
             self._reseed(q, velocity)
+        else:
+            self._controller.shaper.bridge(self._unanswered_periods(stamp))
         if self._supervisor.engage_pending:
             mode = self._engage(q, segment, t)
         self._q = q
@@ -201,6 +207,7 @@ class KinematicControllerNode(CascadeNode):
         else:
             command, pose, status = self._brake(q), None, (mode, None)
         self._publish(command, stamp)
+        self._answered_ns = stamp
         if t >= self._pose_due:
             self._pose_due = t + self.values['ee_pose_period'] - 0.5 * self.values['period']
             self._pose.header.stamp = time_from_ns(stamp)   # when the arm measured q
@@ -210,6 +217,19 @@ class KinematicControllerNode(CascadeNode):
         self._set_status(status)
         if self._supervisor.stop_complete(command):
             self._finish()
+
+    def _unanswered_periods(self, stamp_ns: int) -> int:
+        """
+        Return the arm's periods since the last answered joint state, less this one.
+
+        The arm got no command in those periods and bridged them; the shaper continues as
+        the arm did (``JointVelocityShaper.bridge``), so the next command is shaped against
+        the velocity the arm applied (docs/math.md §5.7). Counted from the header stamps, in
+        units of ``period`` (the arm's).
+        """
+        if self._answered_ns is None:
+            return 0
+        return max(0, round((stamp_ns - self._answered_ns) * 1e-9 / self.values['period']) - 1)
 
     def _reseed(self, q: np.ndarray, velocity: np.ndarray | None) -> None:
         """Start (or restart after a gap) from the measured state: no jump in the command."""

@@ -58,6 +58,8 @@ def measure(executor: str) -> dict:
                'solve_us': bag.diagnostic_values(data, 'solve_us'),
                'violations': _largest(data, 'joint_limit_violations'),
                'missed_violations': _largest(data, 'violations_at_missed_commands'),
+               'late_violations': _largest(data, 'violations_after_late_ticks'),
+               'late_ticks': _largest(data, 'late_ticks'),
                'held': _largest(data, 'missed_commands'),
                'answered': _answered(data)}
         for name, nominal in NOMINAL.items():
@@ -100,7 +102,8 @@ def run(report: list[str]) -> None:
         loop.append(f'| {executor} | {100.0 * figures["answered"]["share"]:.2f} % | '
                     f'{figures[topics.JOINT_VELOCITY_COMMAND]["p99"]:.2f} | '
                     f'{figures["answered"]["gaps"]} | {figures["held"]} | '
-                    f'{figures["violations"]} | {figures["missed_violations"]} |')
+                    f'{figures["violations"]} | {figures["missed_violations"]} | '
+                    f'{figures["late_ticks"]} | {figures["late_violations"]} |')
         in_process.append(
             f'| {executor} | {np.nanpercentile(step, 50):.0f} | {np.nanmax(step):.0f} | '
             f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
@@ -117,10 +120,13 @@ def run(report: list[str]) -> None:
                'receive period p99 and the gaps over 5 ms (at the recorder), the ticks the arm '
                'held for want of a new command (its own count), and the ticks over a joint '
                'limit as the strict arm counts them (every tick, against the velocity applied '
-               'before), of which at a missed or late command or in the two ticks after one.',
+               'before), of which at a missed or late command or in the two ticks after one; '
+               "the ticks the arm's own timer came late for (the fake arm's scheduling: it "
+               'bridges them as lost commands) and the violations in them and the 3 ticks after.',
                '', '| executor | answered | command p99 [ms] | gaps > 5 ms | held by the arm | '
-               'arm violations | of which at missed or late commands |',
-               '|---|---|---|---|---|---|---|', *loop, '']
+               'arm violations | of which at missed or late commands | late ticks of the arm | '
+               'violations after them |',
+               '|---|---|---|---|---|---|---|---|---|', *loop, '']
 
 
 if __name__ == '__main__':

@@ -140,7 +140,8 @@ def test_simulate_command_writes_the_files(tmp_path, capsys):
     assert set(metrics) == {
         'reached', 'settle_time_s', 'final_position_error_m', 'final_orientation_error_rad',
         'arm', 'mpc_command', 'joint_limit_violations',
-        'joint_limit_violations_at_missed_commands', 'mpc_solve_us', 'controller_step_us'}
+        'joint_limit_violations_at_missed_commands',
+        'joint_limit_violations_after_arm_late_ticks', 'mpc_solve_us', 'controller_step_us'}
     assert set(metrics['mpc_command']) == {'max_twist_ratio', 'max_acceleration_ratio',
                                            'max_jerk_ratio'}
     assert {'max_tracking_error_m', 'max_path_deviation_m', 'max_keypoint_miss_m',

@@ -210,6 +210,10 @@ class RunData:
     missed_command_violations : int
         The part of them due to the command stream's timing: a missed or late command, or
         the period after one (``FakePanda.missed_command_violations``).
+    late_tick_violations : int
+        The part of those in the ticks the arm's own clock came late for (bridged) and the
+        :data:`~sclerp_mpc_ros.core.joint_limits.BRIDGED_PERIODS` after them: the fake arm's
+        scheduling, which a real arm does not have (the fake_panda node's count).
     mpc_solve_times, controller_step_times : np.ndarray
         Durations [s].
     joint_limits : JointLimits
@@ -240,6 +244,7 @@ class RunData:
     joint_limits: JointLimits = PANDA_JOINT_LIMITS
     joints_from_rest: bool = True
     missed_command_violations: int = 0
+    late_tick_violations: int = 0
 
 
 def arm_metrics(data: RunData) -> dict:
@@ -352,6 +357,7 @@ def run_metrics(data: RunData) -> dict:
                         'max_jerk_ratio': command[2]},
         'joint_limit_violations': int(data.joint_limit_violations),
         'joint_limit_violations_at_missed_commands': int(data.missed_command_violations),
+        'joint_limit_violations_after_arm_late_ticks': int(data.late_tick_violations),
         'mpc_solve_us': percentiles_us(data.mpc_solve_times),
         'controller_step_us': percentiles_us(data.controller_step_times),
     }

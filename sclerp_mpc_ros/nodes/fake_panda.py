@@ -19,7 +19,7 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from sclerp_mpc_ros.core.fake_arm import FakePanda
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.params import fake_arm_config
@@ -58,6 +58,9 @@ class FakePandaNode(CascadeNode):
         self._tick = 0
         self.rejected_commands = 0
         self.missed_commands = 0
+        self.late_ticks = 0   # ticks this node's own timer came too late for (bridged)
+        self.violations_after_late_ticks = 0
+        self._late_until = -1   # violations up to this tick follow the node's own lateness
         self._states = JointStateEncoder(PANDA_JOINT_NAMES, ('position', 'velocity'))
         self._commands = JointStateDecoder(PANDA_JOINT_NAMES)
         self._publisher = self.create_publisher(JointState, relative(topics.JOINT_STATES),
@@ -145,6 +148,8 @@ class FakePandaNode(CascadeNode):
         values = {'joint_limit_violations': violations, 'missed_commands': self.missed_commands,
                   'violations_at_missed_commands': self.arm.missed_command_violations,
                   'rejected_commands': self.rejected_commands,
+                  'late_ticks': self.late_ticks,
+                  'violations_after_late_ticks': self.violations_after_late_ticks,
                   **{f'violations_{kind}': count
                      for kind, count in self.arm.violations.items()}}
         array = status_array('fake_panda', level, message, values,
@@ -158,11 +163,17 @@ class FakePandaNode(CascadeNode):
             self._t0 = now_ns   # [ns]: the tick grid is exact integer nanoseconds
         tick = max(self._tick + 1, round((now_ns - self._t0) / self._period_ns))
         skipped = tick - self._tick - 1    # ticks this timer was late for: bridged
+        before = self.arm.total_violations
         for _ in range(skipped):
             self.missed_commands += 1
             self.arm.hold()
+        if skipped:
+            self.late_ticks += skipped
+            self._late_until = tick + BRIDGED_PERIODS
         self._tick = tick
         self._apply(now)
+        if tick <= self._late_until:
+            self.violations_after_late_ticks += self.arm.total_violations - before
         self._state_stamp = self._t0 + tick * self._period_ns
         self._publisher.publish(self._states.encode(self._state_stamp, self.arm.q, self.arm.dq))
 

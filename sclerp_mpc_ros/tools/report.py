@@ -189,6 +189,7 @@ def bag_run(data, params_files=None) -> BagRun:
     mpc = values['mpc']
     violations = bag.diagnostic_values(data, 'joint_limit_violations', start)
     missed = bag.diagnostic_values(data, 'violations_at_missed_commands', start)
+    late = bag.diagnostic_values(data, 'violations_after_late_ticks', start)
     run = RunData(
         times=times, tcp_poses=tcp_poses(kinematics, q), joint_velocities=velocities,
         joint_ticks=ticks, control_period=period, desired_poses=desired_poses,
@@ -200,6 +201,7 @@ def bag_run(data, params_files=None) -> BagRun:
         command_twists=twists, command_period=twist_period,
         joint_limit_violations=int(violations.max()) if violations.size else 0,
         missed_command_violations=int(missed.max()) if missed.size else 0,
+        late_tick_violations=int(late.max()) if late.size else 0,
         mpc_solve_times=bag.diagnostic_values(data, 'solve_us', start) * 1e-6,
         controller_step_times=bag.diagnostic_values(data, 'step_us', start) * 1e-6,
         joints_from_rest=False)
@@ -256,7 +258,9 @@ def summary(metrics: dict) -> str:
         f"jerk {arm['max_joint_jerk_ratio']:.3f}; violations {violations['velocity']}/"
         f"{violations['acceleration']}/{violations['jerk']} (v/a/j ticks), "
         f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']} "
-        f"({metrics['joint_limit_violations_at_missed_commands']} at missed or late commands)",
+        f"({metrics['joint_limit_violations_at_missed_commands']} at missed or late commands, "
+        f"{metrics['joint_limit_violations_after_arm_late_ticks']} of them after the arm's own "
+        "late ticks)",
         f"MPC command max |value|/limit: twist {command['max_twist_ratio']:.3f}, "
         f"acceleration {command['max_acceleration_ratio']:.3f}, "
         f"jerk {command['max_jerk_ratio']:.3f}",

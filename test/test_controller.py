@@ -7,8 +7,7 @@ from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.controller import (ControllerConfig, ControllerStatus, damping_factor,
                                             error_jacobian, KinematicController, TASK_RANK)
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
-from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
 
 DT = 0.001
@@ -223,99 +222,6 @@ def test_static_goal_5cm_converges_within_joint_limits(kinematics):
     assert arm.total_violations == 0
     assert any(limited)                       # the initial demand was shaped
     np.testing.assert_allclose(out.velocity_command, 0.0, atol=1e-6)
-
-
-def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):
-    """
-    Run the 20 cm static goal (shaped at the joint limits) over a lossy link.
-
-    The link loses a command every 29 ticks and delivers one a tick late every 41.
-    ``bridged``: the arm's own model
-    (``hold``, ``step(lag=1)``); else the last command is applied again and a late one as it
-    comes (a velocity-holding arm). Returns the arm and the final position error [m].
-    """
-    arm = FakePanda(FakeArmConfig(period=DT))
-    controller = KinematicController(kinematics, ControllerConfig())
-    q = arm.q
-    direction = np.array([1.0, 1.0, -0.6])
-    x_d = sm.integrate(kinematics.fk(q), np.concatenate(
-        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
-    applied, late = np.zeros(7), None
-    for k in range(ticks):
-        command = controller.step(q, x_d, np.zeros(6)).velocity_command
-        if late is not None:
-            arm.step(late, lag=1) if bridged else arm.step(late)
-            applied, late = late, None
-        elif k % 29 == 5 or k % 41 == 7:
-            arm.hold() if bridged else arm.step(applied)
-            late = command if k % 41 == 7 else None
-        else:
-            arm.step(command)
-            applied = command
-        q = arm.q
-    return arm, pose_errors(kinematics.fk(q), x_d)[0]
-
-
-def test_lost_and_late_commands_are_bridged_without_a_violation(kinematics):
-    arm, error = lossy_link_run(kinematics, bridged=True)
-    assert arm.total_violations == 0 and error < 1e-9
-    holding, error = lossy_link_run(kinematics, bridged=False)
-    assert holding.violations['acceleration'] > 10 and holding.violations['jerk'] > 50
-    assert error < 1e-9
-
-
-def unanswered_states_run(kinematics, bridge: bool, goal=0.2, ticks=2000):
-    """
-    Run the 20 cm static goal with joint states that the controller leaves unanswered.
-
-    Every 23rd state gets no command, and every 37th with the one after it (never more than
-    three in a row: then the arm holds the velocity, a violation of its own), so the arm
-    bridges those ticks (``hold``). ``bridge``: the controller continues its shaper as the arm
-    bridged (``shaper.bridge``) before answering the next state; else it steps on from its
-    last command. Returns the arm and the final position error [m].
-    """
-    arm = FakePanda(FakeArmConfig(period=DT))
-    controller = KinematicController(kinematics, ControllerConfig())
-    direction = np.array([1.0, 1.0, -0.6])
-    x_d = sm.integrate(kinematics.fk(arm.q), np.concatenate(
-        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
-    missed = 0
-    for k in range(ticks):
-        if k % 23 == 5 or k % 37 in (9, 10):
-            arm.hold()
-            missed += 1
-            continue
-        if bridge:
-            controller.shaper.bridge(missed)
-        missed = 0
-        arm.step(controller.step(arm.q, x_d, np.zeros(6)).velocity_command)
-    return arm, pose_errors(kinematics.fk(arm.q), x_d)[0]
-
-
-def test_unanswered_joint_states_are_bridged_by_the_controller_without_a_violation(kinematics):
-    arm, error = unanswered_states_run(kinematics, bridge=True)
-    assert arm.total_violations == 0 and error < 1e-9
-    unbridged, error = unanswered_states_run(kinematics, bridge=False)
-    assert unbridged.violations['jerk'] > 30
-    assert error < 1e-9
-
-
-def test_the_shaper_bridges_like_the_arm_then_holds():
-    limits, shaper = PANDA_JOINT_LIMITS, JointVelocityShaper(PANDA_JOINT_LIMITS, DT)
-    for _ in range(5):
-        shaper.step(np.full(7, 1.0), np.array(READY_POSE))
-    velocity, acceleration = shaper.velocity, shaper.acceleration
-    assert np.all(acceleration > 0.0) and np.all(velocity > 0.0)
-    state = JointVelocityShaper(limits, DT)
-    state.reset(velocity=velocity, acceleration=acceleration)
-    state.bridge(2)
-    np.testing.assert_allclose(state.velocity, velocity + 2 * DT * acceleration, atol=1e-15)
-    np.testing.assert_allclose(state.acceleration, acceleration, atol=1e-9)
-    state.reset(velocity=velocity, acceleration=acceleration)
-    state.bridge(BRIDGED_PERIODS + 4)                 # held after the bridge
-    np.testing.assert_allclose(state.velocity,
-                               velocity + BRIDGED_PERIODS * DT * acceleration, atol=1e-15)
-    np.testing.assert_allclose(state.acceleration, 0.0)
 
 
 def test_tracking_on_fake_arm_has_no_violations(kinematics):

@@ -31,6 +31,7 @@ import logging
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import screw_maps as sm
+from sclerp_mpc_ros.core.metrics import closest_sample
 import toppra
 import toppra.algorithm
 import toppra.constraint
@@ -49,6 +50,8 @@ STILL = 1e-7
 """Joint-space step [rad] below which consecutive samples count as standing still."""
 UNBOUNDED = 1e9
 """Bound that stands for none on the two speed coordinates [m/s, rad/s and their rates]."""
+HELIX_SAMPLES = 65
+"""Points on which the TCP's arc length along a keypoint segment's screw is summed."""
 
 
 def optimal_time(joint_positions: np.ndarray, tcp_poses: np.ndarray,
@@ -136,10 +139,6 @@ def dwell_time(keypoints) -> float:
                if k.duration is not None and np.allclose(k.pose, previous.pose))
 
 
-HELIX_SAMPLES = 65
-"""Points on which the TCP's arc length along a keypoint segment's screw is summed."""
-
-
 def requested_speed_caps(poses: np.ndarray, keypoints, linear: float,
                          angular: float) -> np.ndarray | None:
     r"""
@@ -156,7 +155,6 @@ def requested_speed_caps(poses: np.ndarray, keypoints, linear: float,
     screw the TCP point (a helix, arc length ``A``) and the angle progress uniformly, so the
     bound is the dominant one of ``|ṗ| <= A / ℓ`` and ``|ω| <= θ / ℓ``.
     """
-    from sclerp_mpc_ros.core.metrics import closest_sample
     if all(k.duration is not None for k in keypoints):
         return None
     turned = np.concatenate(([0.0], np.cumsum(np.linalg.norm(

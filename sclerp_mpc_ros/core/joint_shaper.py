@@ -222,7 +222,10 @@ class JointVelocityShaper:
         else:
             before = bridged_velocity(self._velocity, self._acceleration, bridged - 1, limits,
                                       dt)
-            acceleration = (velocity - before) / dt
+            # a joint stopped at zero by the bridge had its own, larger step: the shaper's
+            # state stays inside the limits (the arm has counted that step already)
+            acceleration = np.clip((velocity - before) / dt, -limits.acceleration,
+                                   limits.acceleration)
         self._velocity[:] = velocity
         self._acceleration[:] = acceleration
 

@@ -21,7 +21,7 @@ from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, ArmKinematics, READY_POSE
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values
 
 STEPS = 6000
@@ -43,7 +43,7 @@ def _time(function, steps: int) -> tuple[float, float, float]:
     return _stats(samples)
 
 
-def _tracking(kinematics: PandaKinematics, feedforward: bool, steps: int):
+def _tracking(kinematics: ArmKinematics, feedforward: bool, steps: int):
     """Run the closed loop (q += dq dt) on x_d(t) = exp(t xi / 2) x0; return timings, errors."""
     config = ControllerConfig(feedforward=feedforward)
     controller = KinematicController(kinematics, config)
@@ -70,7 +70,7 @@ def _tracking(kinematics: PandaKinematics, feedforward: bool, steps: int):
     return (_stats(samples), max(position_error[tail:]), max(rotation_error[tail:]))
 
 
-def _callback(kinematics: PandaKinematics, steps: int):
+def _callback(kinematics: ArmKinematics, steps: int):
     """
     Time the node-callback equivalent and its pieces on a moving MPC segment.
 
@@ -113,7 +113,7 @@ def _callback(kinematics: PandaKinematics, steps: int):
 
 def run(report: list[str]) -> None:
     """Append the controller timings and tracking errors to ``report`` (markdown lines)."""
-    kinematics = PandaKinematics()
+    kinematics = ArmKinematics()
     q = READY_POSE + 0.05
     shaper = JointVelocityShaper(PANDA_JOINT_LIMITS, 0.001)
     target = 0.3 * np.sin(np.arange(7.0))

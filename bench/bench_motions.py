@@ -21,7 +21,7 @@ import time
 import numpy as np
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.keypoints import KeypointError, load_keypoints
-from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.optimality import run_optimal_time
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.simulation import simulate
@@ -47,7 +47,7 @@ def _ruckig_line(values, keypoints) -> float | None:
     if len(keypoints) != 1:
         return None
     q0 = np.array(values['fake_panda']['initial_positions'])
-    start = PandaKinematics().fk(q0)
+    start = ArmKinematics().fk(q0)
     from sclerp_mpc_ros.core import dual_quaternion as dq
     if dq.rotation_angle(dq.mul(dq.conj(start), keypoints[0].pose)) > 1e-9:
         return None

@@ -21,10 +21,12 @@ keypoint_planner:
     workspace_box: [-0.95, -0.95, 0.05, 0.95, 0.95, 1.3]  # box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] that every path sample of the TCP must stay inside (z_min: above the table)
     keep_out_boxes: []  # boxes [x_min, y_min, z_min, x_max, y_max, z_max, ...] in the base frame [m], 6 numbers a box, that no keypoint, path sample of the TCP or link may enter (empty: none)
     table_height: 0.0  # top of the table, z in the base frame [m] (0: the plane the arm stands on): no link but panda_link0 and panda_link1 may reach below it
-    # copies of the mpc's bounds and of the controller's redundancy parameters: must be equal
+    # copies of the mpc's bounds and of the controller's robot model and redundancy parameters: must be equal
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]
     jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]
+    robot_description_file: ''
+    joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
     tcp_frame: panda_hand_tcp
     null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
@@ -57,6 +59,8 @@ kinematic_controller:
     base_frame: panda_link0  # frame of poses
     period: 0.001  # control period [s]
     gain: 50.0  # K of eq:inner_control_law [1/s]
+    robot_description_file: ''  # path of the arm's URDF (empty: the Panda of example-robot-data); published on /robot_description by the kinematic_controller
+    joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]  # the seven arm joints of the URDF, base to tip, in the order of q and of the joint vectors (other joints, e.g. fingers, are locked)
     tcp_frame: panda_hand_tcp  # controlled frame of the URDF
     feedforward: true  # add the desired twist as feed-forward
     tracking_tolerance: 0.0025  # |vec8(e)| above which, for 20 periods, the status is TRACKING_ERROR (about half the position error [m] plus half the angle [rad])
@@ -76,6 +80,7 @@ fake_panda:
     period: 0.001  # integration period [s]
     initial_positions: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # joint positions at start [rad]
     reflex: false  # stop like the real arm when a limit is violated
+    joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]  # names of the joints in /joint_states and in the commands: kinematic_controller.joint_names
     command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
     command_topic: joint_velocity_command  # topic of the joint velocity commands (relative: in the node namespace; e.g. /forward_velocity_controller/commands)
     use_sim_time: false  # take the time from /clock (declared by rclpy itself)

@@ -8,11 +8,11 @@ import pinocchio as pin
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.core.collision import panda_srdf_path, PandaCollision, TABLE
+from sclerp_mpc_ros.core.collision import srdf_path, ArmCollision, TABLE
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError, joint_path
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
-from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
 from sclerp_mpc_ros.core.parameter_schema import ParameterError
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.screw_path import build_path, PathSettings
@@ -27,12 +27,12 @@ a search over random configurations near the base)."""
 
 @pytest.fixture(scope='module')
 def model():
-    return PandaCollision()
+    return ArmCollision()
 
 
 @pytest.fixture(scope='module')
 def kinematics():
-    return PandaKinematics()
+    return ArmKinematics()
 
 
 def _goal(position, quaternion_xyzw):
@@ -62,7 +62,7 @@ def test_the_ready_pose_is_free_and_a_folded_arm_collides_with_its_upper_arm(mod
 def test_the_srdf_pairs_are_not_checked_and_the_others_are(model):
     """Every pair of links on different joints is checked unless the SRDF disables it."""
     disabled = {frozenset((item.get('link1'), item.get('link2'))) for item in
-                ElementTree.parse(panda_srdf_path()).getroot().iter('disable_collisions')}
+                ElementTree.parse(srdf_path()).getroot().iter('disable_collisions')}
     assert len(disabled) == 35
     body = {'panda_link0': 0, **{f'panda_link{i}': i for i in range(1, 8)},
             'panda_hand': 7, 'panda_leftfinger': 7, 'panda_rightfinger': 7}
@@ -96,7 +96,7 @@ def test_collisions_agree_with_the_distances(model, kinematics):
 @pytest.mark.parametrize('height', [0.0, 0.2])
 def test_the_table_distance_is_the_height_of_the_lowest_vertex(kinematics, height):
     """Oracle: a link's convex hull above the table is min_v z(v) - table_height away."""
-    model = PandaCollision(table_height=height)
+    model = ArmCollision(table_height=height)
     geometry = model.geometry
     data, geometry_data = model.model.createData(), pin.GeometryData(geometry)
     rng = np.random.default_rng(3)
@@ -122,7 +122,7 @@ def test_the_table_distance_is_the_height_of_the_lowest_vertex(kinematics, heigh
 
 def test_a_keep_out_box_collides_with_the_links_inside_it():
     """Box 0 around the fingers at the ready pose (TCP [0.307, 0, 0.487]), box 1 on the base."""
-    model = PandaCollision(keep_out_boxes=[(0.25, -0.05, 0.45, 0.35, 0.05, 0.55),
+    model = ArmCollision(keep_out_boxes=[(0.25, -0.05, 0.45, 0.35, 0.05, 0.55),
                                            (-0.1, -0.1, 0.0, 0.1, 0.1, 0.05)])
     pairs = model.colliding_pairs(READY_POSE)
     assert {second for _, second in pairs} == {'keep-out box 0', 'keep-out box 1'}
@@ -134,14 +134,14 @@ def test_a_keep_out_box_collides_with_the_links_inside_it():
 def test_a_path_that_folds_the_hand_into_the_base_is_refused_naming_the_pair(model):
     values = params.load_parameters()
     values['keypoint_planner']['screw_choice'] = 'short'
-    goal = Keypoint(PandaKinematics().fk(BEHIND_THE_BASE))
+    goal = Keypoint(ArmKinematics().fk(BEHIND_THE_BASE))
     with pytest.raises(InfeasiblePathError, match=r'keypoint 0 \(short screw, path sample \d+ '
                        r'of \d+, s = .*\): panda_link1 and panda_hand would collide '
                        r'\(self-collision\)') as caught:
         plan_for_cascade(values, [goal], READY_POSE)
     assert caught.value.pair == ('panda_link1', 'panda_hand')
     # oracle: the same joint path; its first sample with a negative distance is the one named
-    controller = KinematicController(PandaKinematics(), params.controller_config(
+    controller = KinematicController(ArmKinematics(), params.controller_config(
         values['kinematic_controller']))
     start = controller.kinematics.fk(READY_POSE)
     joints = joint_path(build_path(start, [goal], PathSettings()), READY_POSE, controller)
@@ -242,7 +242,7 @@ def test_the_planner_node_refuses_a_self_colliding_goal_and_nothing_moves():
     cascade = Cascade()
     try:
         start = cascade.wait_until_up()
-        cascade.send([PandaKinematics().fk(BEHIND_THE_BASE)])
+        cascade.send([ArmKinematics().fk(BEHIND_THE_BASE)])
         assert cascade.wait_for(
             lambda: 'REFUSED' in cascade.status_messages('keypoint_planner'), 20.0)
         detail = cascade.status_details('keypoint_planner')[-1][1]['detail']
@@ -255,6 +255,6 @@ def test_the_planner_node_refuses_a_self_colliding_goal_and_nothing_moves():
 
 
 def test_the_srdf_is_found_beside_the_urdf(tmp_path):
-    assert panda_srdf_path().name == 'panda.srdf'
+    assert srdf_path().name == 'panda.srdf'
     with pytest.raises(FileNotFoundError, match='SRDF'):
-        panda_srdf_path(Path(tmp_path) / 'a' / 'urdf' / 'panda.urdf')
+        srdf_path(Path(tmp_path) / 'a' / 'urdf' / 'panda.urdf')

@@ -8,7 +8,7 @@ from sclerp_mpc_ros.core.controller import (ControllerConfig, ControllerStatus, 
                                             error_jacobian, KinematicController, TASK_RANK)
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
 
 DT = 0.001
 TWIST = np.array([0.03, -0.02, 0.01, 0.05, -0.03, 0.1])   # [m/s, rad/s]
@@ -16,7 +16,7 @@ TWIST = np.array([0.03, -0.02, 0.01, 0.05, -0.03, 0.1])   # [m/s, rad/s]
 
 @pytest.fixture(scope='module')
 def kinematics():
-    return PandaKinematics()
+    return ArmKinematics()
 
 
 def pose_errors(x, x_d):
@@ -377,7 +377,7 @@ def test_joint_driven_into_its_limit_reports_joint_bound(kinematics):
 def test_a_tcp_that_cannot_keep_up_reports_tracking_error():
     """A gain far too small: the TCP lags its moving target; the status says so."""
     from sclerp_mpc_ros.core.controller import TRACKING_ERROR_PERIODS
-    kinematics = PandaKinematics()
+    kinematics = ArmKinematics()
     q0 = READY_POSE.copy()
     x0 = kinematics.fk(q0)
     twist = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])

@@ -7,7 +7,7 @@ from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
 from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
 from sclerp_mpc_ros.core.metrics import pose_errors
 
 DT = 0.001
@@ -15,7 +15,7 @@ DT = 0.001
 
 @pytest.fixture(scope='module')
 def kinematics():
-    return PandaKinematics()
+    return ArmKinematics()
 
 
 def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):

@@ -11,7 +11,7 @@ from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, load_keypoints
-from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.optimality import run_optimal_time
 from sclerp_mpc_ros.core.parameter_schema import READY_POSE
 from sclerp_mpc_ros.core.planning import plan_for_cascade
@@ -29,7 +29,7 @@ def values():
 
 @pytest.fixture(scope='module')
 def controller(values):
-    return KinematicController(PandaKinematics(),
+    return KinematicController(ArmKinematics(),
                                params.controller_config(values['kinematic_controller']))
 
 
@@ -104,7 +104,7 @@ def test_an_unreachable_goal_is_refused_before_motion(values):
 
 def test_corners_are_blended_within_the_tolerance():
     keypoints = motion('corners_square.yaml')
-    start = PandaKinematics().fk(READY)
+    start = ArmKinematics().fk(READY)
     settings = PathSettings(blend_position=0.005, blend_angle=0.02)
     path = build_path(start, keypoints, settings)
     assert [s for s, _ in path.stops] == [0.0, path.length]   # no stop at the corners
@@ -146,7 +146,7 @@ def test_timing_keeps_the_joint_and_cartesian_limits(values):
 @pytest.mark.parametrize('durations', [(1.5,), (0.8, 1.2), (2.5, 0.9)])
 def test_a_feasible_duration_is_met(values, durations):
     """The ceiling ``length / duration`` is raised so the starts and stops fit in the time."""
-    start = PandaKinematics().fk(READY)
+    start = ArmKinematics().fk(READY)
     goals = [dq.mul(dq.from_position_quaternion_xyzw(offset, [0.0, 0.0, 0.0, 1.0]), start)
              for offset in ([0.05, -0.04, 0.03], [0.12, 0.02, -0.04])[:len(durations)]]
     keypoints = [Keypoint(goal, duration) for goal, duration in zip(goals, durations)]

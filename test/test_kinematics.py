@@ -12,14 +12,14 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.kinematics import (PANDA_JOINT_NAMES, panda_urdf_path,
-                                            PandaKinematics, READY_POSE)
+                                            ArmKinematics, READY_POSE)
 
 RNG_SEED = 20240611
 
 
 @pytest.fixture(scope='module')
 def kinematics():
-    return PandaKinematics()
+    return ArmKinematics()
 
 
 def random_configurations(count, seed=RNG_SEED):
@@ -64,12 +64,29 @@ def test_urdf_is_found_in_a_ros_prefix(tmp_path, monkeypatch):
 
 def test_unknown_frame_lists_valid_frames():
     with pytest.raises(ValueError, match='panda_hand_tcp'):
-        PandaKinematics('no_such_frame')
+        ArmKinematics('no_such_frame')
 
 
 def test_missing_urdf_raises():
-    with pytest.raises(FileNotFoundError):
-        PandaKinematics(urdf_path='/nonexistent/panda.urdf')
+    with pytest.raises(ValueError, match='does not exist') as error:
+        ArmKinematics(urdf_path='/nonexistent/panda.urdf')
+    assert error.value.argument == 'urdf_path'
+
+
+@pytest.mark.parametrize('names, message', [
+    (PANDA_JOINT_NAMES[:6], '7 distinct names'),
+    (PANDA_JOINT_NAMES[:6] + ('panda_joint1',), '7 distinct names'),
+    (PANDA_JOINT_NAMES[:6] + ('fr3_joint7',), r"lacks the joints \['fr3_joint7'\]"),
+    (PANDA_JOINT_NAMES[::-1], 'order of the chain'),
+])
+def test_bad_joint_names_are_refused(names, message):
+    with pytest.raises(ValueError, match=message) as error:
+        ArmKinematics(joint_names=names)
+    assert error.value.argument == 'joint_names'
+
+
+def test_joint_names_are_the_model_order(kinematics):
+    assert kinematics.joint_names == PANDA_JOINT_NAMES
 
 
 def test_fk_matches_pinocchio_se3(kinematics):
@@ -86,7 +103,7 @@ def test_fk_matches_pinocchio_se3(kinematics):
 
 
 def test_other_frame(kinematics):
-    flange = PandaKinematics('panda_link8')
+    flange = ArmKinematics('panda_link8')
     q = READY_POSE
     p_tcp = dq.translation(kinematics.fk(q))
     p_flange = dq.translation(flange.fk(q))

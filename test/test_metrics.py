@@ -11,7 +11,7 @@ import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import metrics, signals, tcp_motion
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
 
 DT = 1e-3
 TOOL_DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # [w, x, y, z]: 180 deg about x
@@ -20,7 +20,7 @@ HUGE = np.full(6, 1e12)
 
 @pytest.fixture(scope='module')
 def kinematics():
-    return PandaKinematics()
+    return ArmKinematics()
 
 
 def pose(position, r=TOOL_DOWN) -> np.ndarray:

@@ -24,7 +24,7 @@ import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, ArmKinematics, READY_POSE
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools import bag, bag_metadata, plot, report
 
@@ -109,7 +109,7 @@ def joint_velocities(k: int) -> np.ndarray:
     return v
 
 
-KINEMATICS = PandaKinematics()
+KINEMATICS = ArmKinematics()
 TCP = np.array([KINEMATICS.fk(joint_positions(k)) for k in TICKS])
 RADIUS = float(np.hypot(*dq.translation(TCP[0])[:2]))  # of the TCP's circle about base z
 

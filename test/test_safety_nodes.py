@@ -14,7 +14,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
+from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, ArmKinematics
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
@@ -314,7 +314,7 @@ def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
     assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0 * PATIENCE)
     cascade.remove(MpcNode)
     fake = cascade.nodes[FakePandaNode]
-    rest = PandaKinematics(SLOW_TCP_FRAME)
+    rest = ArmKinematics(SLOW_TCP_FRAME)
     # at rest, and the TCP stream caught up with it (under load the newest ee_pose can be
     # tens of ms older than the arm's state, from before it stopped)
     assert cascade.wait_for(lambda: at_rest(fake) and cascade.on_goal(

@@ -61,9 +61,9 @@ def test_default_motion_reaches_the_goal_inside_the_limits(default_run):
 
 
 def test_arm_figures_are_those_of_the_logged_joint_positions(default_run):
-    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    from sclerp_mpc_ros.core.kinematics import ArmKinematics
     rows = default_run.control_rows
-    kinematics = PandaKinematics()
+    kinematics = ArmKinematics()
     columns = {name: k for k, name in enumerate(CONTROL_COLUMNS)}
     # the desired pose columns are the MPC's desired pose: it ends on the goal
     end = rows[-1, columns['des_x']:columns['des_qw'] + 1]

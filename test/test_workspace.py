@@ -7,7 +7,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
 from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
-from sclerp_mpc_ros.core.kinematics import PandaKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
 from sclerp_mpc_ros.core.screw_path import build_path
 from sclerp_mpc_ros.core.simulation import simulate
 from sclerp_mpc_ros.core.workspace import (check_reachable, link_offset_bound,
@@ -20,7 +20,7 @@ CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
 @pytest.fixture(scope='module')
 def kinematics():
-    return PandaKinematics()
+    return ArmKinematics()
 
 
 def test_far_keypoint_is_rejected_with_its_index_and_position(kinematics):
@@ -102,7 +102,7 @@ def test_the_workspace_box_refuses_the_origin_and_a_goal_under_the_table():
     from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
     from sclerp_mpc_ros.core.planning import plan_for_cascade
     values = params.load_parameters()
-    start = PandaKinematics().fk(READY_POSE)
+    start = ArmKinematics().fk(READY_POSE)
     for position, bound in (([0.0, 0.0, 0.0], 'z_min = 0.050'),
                             ([0.5, 0.0, 0.02], 'z_min = 0.050')):
         goal = dq.from_position_quaternion_xyzw(position, dq.to_position_quaternion_xyzw(
@@ -121,7 +121,7 @@ def test_more_keypoints_than_max_keypoints_are_refused_before_planning():
     from sclerp_mpc_ros.core.planning import plan_for_cascade
     values = params.load_parameters()
     values['keypoint_planner']['max_keypoints'] = 3
-    start = PandaKinematics().fk(READY_POSE)
+    start = ArmKinematics().fk(READY_POSE)
     with pytest.raises(KeypointError, match='4 keypoints in one request, more than '
                                             'max_keypoints = 3'):
         plan_for_cascade(values, [Keypoint(start)] * 4, READY_POSE)

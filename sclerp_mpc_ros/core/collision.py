@@ -1,18 +1,20 @@
 """
-Collisions of the Panda along a joint path, before any motion: itself, the table, keep-out boxes.
+Collisions of the arm along a joint path, before any motion: itself, the table, keep-out boxes.
 
-Geometry: the collision geometry of example-robot-data's ``panda.urdf`` (the same file and
-the same locked, closed fingers as :class:`~sclerp_mpc_ros.core.kinematics.PandaKinematics`):
-one convex mesh per link ``panda_link0..7`` and ``panda_hand`` (used as their convex hulls,
-which they are), four boxes per finger. In the base frame ``panda_link0`` two obstacles:
+Geometry: the collision geometry of the arm's URDF, default example-robot-data's
+``panda.urdf`` (the same file, joints and locked, closed fingers as
+:class:`~sclerp_mpc_ros.core.kinematics.ArmKinematics`): for the Panda one convex mesh per
+link ``panda_link0..7`` and ``panda_hand`` (used as their convex hulls, which they are), four
+boxes per finger. In the base frame (the root link, ``panda_link0``) two obstacles:
 
 * the table, the solid ``z <= table_height`` (a 20 m x 20 m x 1 m box with its top face at
-  ``z = table_height``), paired with every link but ``panda_link0`` and ``panda_link1``, which
-  stand on it;
+  ``z = table_height``), paired with every link but the base link and the link of the first
+  joint (``panda_link0`` and ``panda_link1``), which stand on it;
 * each keep-out box ``(x_min, y_min, z_min, x_max, y_max, z_max)``, paired with every link.
 
-Self-collision pairs: every pair of geometries on different joints, less the pairs the Panda's
-SRDF (example-robot-data's ``panda.srdf``, MoveIt's setup) disables as adjacent or never in
+Self-collision pairs: every pair of geometries on different joints, less the pairs the arm's
+SRDF (``../srdf/<name>.srdf`` beside ``<name>.urdf``: example-robot-data's ``panda.srdf``,
+MoveIt's setup) disables as adjacent or never in
 contact. A configuration collides when the shapes of an active pair intersect (coal's GJK on
 the convex shapes: distance <= 0); ``pin.computeCollisions`` tests every pair.
 """
@@ -34,17 +36,21 @@ TABLE = 'table'
 """Name of the table's geometry."""
 TABLE_SIZE = (20.0, 20.0, 1.0)
 """Size [m] of the table box (x, y, thickness): the half-space under the table, for the arm."""
-ON_THE_TABLE = frozenset({'panda_link0', 'panda_link1'})
-"""Links mounted on the table: never paired with it."""
 
 
-def panda_srdf_path(urdf_path: Path | None = None) -> Path:
-    """Return the SRDF beside a ``panda_description/urdf/panda.urdf`` (``srdf/panda.srdf``)."""
+def srdf_path(urdf_path: Path | None = None) -> Path:
+    """Return the SRDF of ``<description>/urdf/<name>.urdf``: ``<description>/srdf/<name>.srdf``."""
     urdf = Path(urdf_path) if urdf_path is not None else panda_urdf_path()
-    path = urdf.parents[1] / 'srdf' / 'panda.srdf'
+    path = urdf.parents[1] / 'srdf' / f'{urdf.stem}.srdf'
     if not path.is_file():
-        raise FileNotFoundError(f'the Panda SRDF {path} (disabled collision pairs) is missing')
+        raise FileNotFoundError(f'the SRDF {path} (disabled collision pairs) is missing')
     return path
+
+
+def _on_the_table(model: pin.Model) -> frozenset[str]:
+    """Links mounted on the table, never paired with it: the base link and the first joint's."""
+    return frozenset(frame.name for frame in model.frames
+                     if frame.type == pin.FrameType.BODY and frame.parentJoint in (0, 1))
 
 
 def box_placement(box: Sequence[float]) -> tuple[pin.SE3, np.ndarray]:
@@ -53,15 +59,18 @@ def box_placement(box: Sequence[float]) -> tuple[pin.SE3, np.ndarray]:
     return pin.SE3(np.eye(3), 0.5 * (box[:3] + box[3:])), box[3:] - box[:3]
 
 
-class PandaCollision:
+class ArmCollision:
     """
-    The Panda's collision model: self-collision, a table and keep-out boxes.
+    The arm's collision model: self-collision, a table and keep-out boxes.
 
     Parameters
     ----------
     urdf_path
-        The URDF (default example-robot-data's ``panda.urdf``); meshes are resolved from the
-        ``share`` directory that holds ``example-robot-data``; the SRDF is beside it.
+        The URDF (default example-robot-data's ``panda.urdf``); ``package://`` meshes are
+        resolved from the ``share`` directory four levels above it (as example-robot-data's);
+        the SRDF is beside it (:func:`srdf_path`).
+    joint_names
+        The seven arm joints (the others, the fingers, are locked closed).
     table_height
         Top of the table, ``z`` [m] in ``panda_link0`` (0: the plane the arm is mounted on).
     keep_out_boxes
@@ -70,7 +79,9 @@ class PandaCollision:
     """
 
     def __init__(self, urdf_path: Path | None = None, table_height: float = 0.0,
-                 keep_out_boxes: Sequence[Sequence[float]] = ()) -> None:
+                 keep_out_boxes: Sequence[Sequence[float]] = (),
+                 joint_names: Sequence[str] = PANDA_JOINT_NAMES) -> None:
+        joint_names = tuple(joint_names)
         urdf = Path(urdf_path) if urdf_path is not None else panda_urdf_path()
         full = pin.buildModelFromUrdf(str(urdf))
         # package://example-robot-data/robots/... from share/example-robot-data/robots/...
@@ -82,17 +93,17 @@ class PandaCollision:
                 item.geometry.buildConvexRepresentation(False)
                 item.geometry = item.geometry.convex
         lock = [full.getJointId(name) for name in full.names[1:]
-                if name not in PANDA_JOINT_NAMES]   # the fingers, closed as in kinematics
+                if name not in joint_names]   # the fingers, closed as in kinematics
         model, geometry = pin.buildReducedModel(full, geometry, lock, pin.neutral(full))
-        if tuple(model.names[1:]) != PANDA_JOINT_NAMES:
+        if tuple(model.names[1:]) != joint_names:
             raise ValueError(f'unexpected joints {list(model.names[1:])} in {urdf}')
         geometry.addAllCollisionPairs()
-        pin.removeCollisionPairs(model, geometry, str(panda_srdf_path(urdf)))
+        pin.removeCollisionPairs(model, geometry, str(srdf_path(urdf)))
         links = list(range(len(geometry.geometryObjects)))
         self._link_names = [model.frames[item.parentFrame].name
                             for item in geometry.geometryObjects]
         table_top = pin.SE3(np.eye(3), np.array([0.0, 0.0, table_height - 0.5 * TABLE_SIZE[2]]))
-        obstacles = [(TABLE, table_top, np.array(TABLE_SIZE), ON_THE_TABLE)]
+        obstacles = [(TABLE, table_top, np.array(TABLE_SIZE), _on_the_table(model))]
         for k, box in enumerate(keep_out_boxes):
             obstacles.append((f'keep-out box {k}', *box_placement(box), frozenset()))
         for name, placement, size, exempt in obstacles:
@@ -185,7 +196,7 @@ class PandaCollision:
 
 
 @lru_cache(maxsize=8)
-def collision_model(urdf_path: Path | None, table_height: float,
-                    keep_out_boxes: tuple[tuple[float, ...], ...]) -> PandaCollision:
-    """Return the (cached) :class:`PandaCollision` of these arguments: built once per cell."""
-    return PandaCollision(urdf_path, table_height, keep_out_boxes)
+def collision_model(urdf_path: Path | None, joint_names: tuple[str, ...], table_height: float,
+                    keep_out_boxes: tuple[tuple[float, ...], ...]) -> ArmCollision:
+    """Return the (cached) :class:`ArmCollision` of these arguments: built once per cell."""
+    return ArmCollision(urdf_path, table_height, keep_out_boxes, joint_names)

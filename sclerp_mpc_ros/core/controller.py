@@ -30,7 +30,7 @@ from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOut
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
 from sclerp_mpc_ros.core.dual_quaternion import hamilton_plus
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
 
 TASK_RANK = 6
@@ -89,7 +89,7 @@ def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarr
     x_desired : np.ndarray, shape (8,)
         Desired pose.
     pose_jacobian : np.ndarray, shape (8, 7)
-        ``J`` with ``vec8(x_dot) = J q_dot`` (:meth:`PandaKinematics.pose_jacobian`).
+        ``J`` with ``vec8(x_dot) = J q_dot`` (:meth:`ArmKinematics.pose_jacobian`).
 
     """
     jacobian = hamilton_plus(dq.conj(x_desired)) @ pose_jacobian
@@ -116,17 +116,17 @@ class KinematicController:
 
     Parameters
     ----------
-    kinematics : PandaKinematics
+    kinematics : ArmKinematics
         Kinematics of the controlled frame.
     config : ControllerConfig
         Gains, damping, limits.
 
     """
 
-    def __init__(self, kinematics: PandaKinematics, config: ControllerConfig | None = None
+    def __init__(self, kinematics: ArmKinematics, config: ControllerConfig | None = None
                  ) -> None:
-        if not isinstance(kinematics, PandaKinematics):
-            raise TypeError(f'kinematics must be a PandaKinematics, got {kinematics!r}')
+        if not isinstance(kinematics, ArmKinematics):
+            raise TypeError(f'kinematics must be a ArmKinematics, got {kinematics!r}')
         config = ControllerConfig() if config is None else config
         if not isinstance(config, ControllerConfig):
             raise TypeError(f'config must be a ControllerConfig, got {config!r}')
@@ -158,7 +158,7 @@ class KinematicController:
         return self._config
 
     @property
-    def kinematics(self) -> PandaKinematics:
+    def kinematics(self) -> ArmKinematics:
         """Return the kinematics model."""
         return self._kinematics
 

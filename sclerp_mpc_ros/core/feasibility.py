@@ -23,7 +23,6 @@ import numpy as np
 
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import KeypointError
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.screw_path import GeometricPath
 
 GRID_STEP = 0.004
@@ -163,6 +162,7 @@ def check_joint_path(path: GeometricPath, joints: JointPath, controller: Kinemat
     if bad.size == 0:
         return
     j = int(bad[0])
+    names = controller.kinematics.joint_names
     segment = path.segment_of(float(joints.s[j]))
     where = (f'keypoint {segment.keypoint} ({"long" if segment.long_way else "short"} screw, '
              f'path sample {j} of {len(joints.s)}, s = {joints.s[j]:.3f} s)')
@@ -170,9 +170,9 @@ def check_joint_path(path: GeometricPath, joints: JointPath, controller: Kinemat
         k = int(np.flatnonzero(outside[j])[0])
         bound = high[k] if joints.q[j, k] > high[k] else low[k]
         raise InfeasiblePathError(
-            f'{where}: {PANDA_JOINT_NAMES[k]} would reach {joints.q[j, k]:.4f} rad, beyond '
+            f'{where}: {names[k]} would reach {joints.q[j, k]:.4f} rad, beyond '
             f'{bound:.4f} rad (its limit with a {margin} rad margin)', segment.keypoint, j,
-            PANDA_JOINT_NAMES[k])
+            names[k])
     raise InfeasiblePathError(
         f'{where}: the arm would come within a singularity (smallest task singular value '
         f'{joints.sigma[j]:.4f} < {sigma_bound})', segment.keypoint, j, None)

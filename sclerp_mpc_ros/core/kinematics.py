@@ -1,9 +1,11 @@
 """
-Pinocchio kinematics of the Franka Emika Panda as unit dual quaternions.
+Pinocchio kinematics of a seven-joint arm (default the Franka Emika Panda) as dual quaternions.
 
-The model is example-robot-data's ``panda.urdf`` with the two finger joints locked
-(``pinocchio.buildReducedModel``), so it has the seven arm joints ``panda_joint1..7``. The base
-frame is ``panda_link0`` (Pinocchio's universe); poses are unit dual quaternions
+The model is a URDF (default example-robot-data's ``panda.urdf``) reduced to seven named arm
+joints, every other joint locked at its neutral position (``pinocchio.buildReducedModel``: the
+Panda's two fingers), default ``panda_joint1..7``; an FR3 is ``fr3_joint1..7`` of its URDF.
+The base frame is the URDF's root link (Pinocchio's universe: ``panda_link0``); poses are
+unit dual quaternions
 ``x = r + eps 1/2 p r`` of ``T_base_tcp`` (docs/conventions.md) and twists the 6-vectors
 ``[p_dot; omega]`` (TCP point velocity and angular velocity, base-frame axes, m/s and rad/s).
 """
@@ -67,6 +69,19 @@ def panda_urdf_path() -> Path:
         f'(pip wheel, cmeel prefix). Searched:\n  {searched}')
 
 
+class RobotModelError(ValueError):
+    """
+    A URDF, joint list or frame :class:`ArmKinematics` cannot use.
+
+    ``argument`` is the constructor argument at fault: ``'urdf_path'``, ``'joint_names'`` or
+    ``'tcp_frame'`` (the parameter layer names its own parameter from it).
+    """
+
+    def __init__(self, argument: str, message: str) -> None:
+        super().__init__(message)
+        self.argument = argument
+
+
 def _twist_operator() -> np.ndarray:
     """
     Matrix ``S`` (48, 4) with ``M(p).ravel() == S @ [1, p]``, ``M(p) t = twist_to_dq(t, p)``.
@@ -96,9 +111,9 @@ def _joint_vector(q) -> np.ndarray:
     return q
 
 
-class PandaKinematics:
+class ArmKinematics:
     """
-    Forward kinematics and Jacobians of a Panda frame (default the TCP ``panda_hand_tcp``).
+    Forward kinematics and Jacobians of a frame of a seven-joint arm (default the Panda's TCP).
 
     Every query runs one Pinocchio frame-Jacobian pass (forward kinematics along the support
     of the frame and its placement) on preallocated ``Data``.
@@ -109,37 +124,56 @@ class PandaKinematics:
         Name of the controlled frame of the URDF.
     urdf_path : str or Path, optional
         URDF to load instead of example-robot-data's ``panda.urdf``.
+    joint_names : sequence of str
+        The seven arm joints of the URDF, in the order of ``q``; every other joint is locked.
 
     Raises
     ------
-    ValueError
-        If ``tcp_frame`` is not a frame of the model (the message lists the valid ones).
+    RobotModelError
+        If the URDF does not exist or cannot be parsed, ``joint_names`` are not seven distinct
+        single-axis joints of it (the message names the missing ones), or ``tcp_frame`` is not
+        a frame of the model (the message lists the valid ones).
     FileNotFoundError
-        If the URDF cannot be found.
+        If no URDF is given and example-robot-data's cannot be found.
 
     """
 
-    def __init__(self, tcp_frame: str = 'panda_hand_tcp', urdf_path=None) -> None:
+    def __init__(self, tcp_frame: str = 'panda_hand_tcp', urdf_path=None,
+                 joint_names=PANDA_JOINT_NAMES) -> None:
         path = Path(urdf_path) if urdf_path is not None else panda_urdf_path()
+        names = tuple(joint_names)
+        if len(names) != 7 or not all(isinstance(n, str) for n in names) \
+                or len(set(names)) != 7:
+            raise RobotModelError('joint_names',
+                                  f'joint_names must be 7 distinct names, got {list(names)}')
         if not path.is_file():
-            raise FileNotFoundError(f'URDF {path} does not exist')
-        full = pin.buildModelFromUrdf(str(path))
-        missing = [name for name in PANDA_JOINT_NAMES if not full.existJointName(name)]
+            raise RobotModelError('urdf_path', f'URDF {path} does not exist')
+        try:
+            full = pin.buildModelFromUrdf(str(path))
+        except (ValueError, RuntimeError) as error:
+            raise RobotModelError('urdf_path', f'URDF {path} cannot be read: {error}') from None
+        missing = [name for name in names if not full.existJointName(name)]
         if missing:
-            raise ValueError(f'{path} lacks the arm joints {missing}')
-        lock = [full.getJointId(name) for name in full.names[1:]
-                if name not in PANDA_JOINT_NAMES]
+            raise RobotModelError('joint_names', f'{path} lacks the joints {missing} (its '
+                                  f'joints: {list(full.names[1:])})')
+        lock = [full.getJointId(name) for name in full.names[1:] if name not in names]
         model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
-        if tuple(model.names[1:]) != PANDA_JOINT_NAMES or model.nq != 7:
-            raise ValueError(f'unexpected joints {list(model.names[1:])} in {path}')
+        if sorted(model.names[1:]) != sorted(names) or model.nq != 7:
+            raise RobotModelError('joint_names', f'the joints {list(names)} of {path} are not '
+                                  f'seven single-axis joints (nq = {model.nq})')
+        if tuple(model.names[1:]) != names:
+            raise RobotModelError('joint_names', f'joint_names {list(names)} are not in the '
+                                  f'order of the chain of {path}: {list(model.names[1:])}')
         frames = [frame.name for frame in model.frames]
         if not isinstance(tcp_frame, str) or tcp_frame not in frames:
-            raise ValueError(f'unknown frame {tcp_frame!r}; valid frames: {frames}')
+            raise RobotModelError('tcp_frame',
+                                  f'unknown frame {tcp_frame!r}; valid frames: {frames}')
         self._model = model
         self._data = model.createData()
         self._frame_id = model.getFrameId(tcp_frame)
         self._tcp_frame = tcp_frame
         self._urdf_path = path
+        self._joint_names = names
         self._columns = np.zeros((8, 8))   # [M(p) J6 | xi] of pose_jacobian_unchecked
 
     # ------------------------------------------------------------------ model
@@ -147,6 +181,11 @@ class PandaKinematics:
     def model(self) -> 'pin.Model':
         """Return the reduced Pinocchio model of the seven arm joints."""
         return self._model
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The seven arm joints, in the order of ``q``."""
+        return self._joint_names
 
     @property
     def tcp_frame(self) -> str:
@@ -177,7 +216,7 @@ class PandaKinematics:
         Returns
         -------
         np.ndarray, shape (8,)
-            ``vec8(x)``, ``x = r + eps 1/2 p r``, base ``panda_link0``, ``p`` in m. The sign of
+            ``vec8(x)``, ``x = r + eps 1/2 p r``, in the base (root) link, ``p`` in m. The sign of
             ``r`` is Eigen's (``x`` and ``-x`` are the same pose).
 
         """

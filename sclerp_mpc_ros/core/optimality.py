@@ -198,7 +198,6 @@ def run_optimal_time(result, values: dict, keypoints=(), requested_speeds: bool 
     (:func:`requested_speed_caps`).
     """
     from sclerp_mpc_ros.core import params
-    from sclerp_mpc_ros.core.kinematics import PandaKinematics
     from sclerp_mpc_ros.core.tcp_motion import tcp_poses
     arm = result.metrics['arm']
     if arm['time_to_goal_s'] is None:
@@ -210,7 +209,7 @@ def run_optimal_time(result, values: dict, keypoints=(), requested_speeds: bool 
     controller_values = values['kinematic_controller']
     controller = params.controller_config(controller_values)
     margin, limits = controller.shaper_margin, controller.joint_limits
-    poses = tcp_poses(PandaKinematics(controller_values['tcp_frame']), q)
+    poses = tcp_poses(params.arm_kinematics(controller_values), q)
     planner = values['keypoint_planner']
     caps = None
     if requested_speeds and planner['timing'] == 'nominal' and keypoints:

@@ -21,6 +21,10 @@ from sclerp_mpc_ros.core.segment import per_axis_bounds
 
 TOPIC_NAME = r'[~/]?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*'
 """A ROS topic name (absolute, relative or private; no substitutions)."""
+URDF_NAME = r'[A-Za-z_][A-Za-z0-9_.\-]*'
+"""A URDF joint or link name as this package accepts it (no spaces, no slashes)."""
+PANDA_JOINT_NAMES = [f'panda_joint{i}' for i in range(1, 8)]
+"""The default arm joints (``core.kinematics.PANDA_JOINT_NAMES``, which imports Pinocchio)."""
 
 
 class ParameterError(SclerpMpcError):
@@ -32,9 +36,10 @@ class ParameterSpec:
     """
     One declared parameter.
 
-    ``default`` fixes the type (float, int, bool, str, list of float); ``length`` the size
-    of a list; ``minimum``/``maximum`` an inclusive range on the number or on every element;
-    ``choices`` the allowed strings; ``pattern`` a regular expression a string must match.
+    ``default`` fixes the type (float, int, bool, str, list of float, non-empty list of str);
+    ``length`` the size of a list; ``minimum``/``maximum`` an inclusive range on the number or
+    on every element; ``choices`` the allowed strings; ``pattern`` a regular expression a
+    string, or every string of a list, must match.
     """
 
     name: str
@@ -51,6 +56,21 @@ class ParameterSpec:
         """Return ``value`` converted to the declared type or raise :class:`ParameterError`."""
         where = f'{node}.{self.name}'
         kind = type(self.default)
+        if self.is_string_list:
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str)
+                                                               for v in value):
+                raise ParameterError(f'{where} must be a list of strings, got {value!r}')
+            value = list(value)
+            if self.length is not None and len(value) != self.length:
+                raise ParameterError(
+                    f'{where} must have {self.length} elements, got {len(value)}: {value}')
+            if len(set(value)) != len(value):
+                raise ParameterError(f'{where} must not repeat a name, got {value}')
+            for element in value:
+                if self.pattern is not None and not re.fullmatch(self.pattern, element):
+                    raise ParameterError(
+                        f'{where}: {element!r} is not a valid value ({self.pattern})')
+            return value
         if kind is list:
             if not isinstance(value, (list, tuple)) or any(
                     isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
@@ -84,6 +104,12 @@ class ParameterSpec:
         value = float(value)
         self._check_range(where, value)
         return value
+
+    @property
+    def is_string_list(self) -> bool:
+        """Whether the parameter is a list of strings (a ROS STRING_ARRAY)."""
+        return (isinstance(self.default, list) and bool(self.default)
+                and all(isinstance(v, str) for v in self.default))
 
     def _check_range(self, where: str, value: float) -> None:
         if not math.isfinite(value):
@@ -142,10 +168,22 @@ _COMMAND_INTERFACE = (
 )
 """How the controller commands the arm; the fake arm listens the same way."""
 
+_ROBOT_DESCRIPTION_FILE = ParameterSpec(
+    'robot_description_file', '',
+    "path of the arm's URDF (empty: the Panda of example-robot-data); published on "
+    '/robot_description by the kinematic_controller')
+_JOINT_NAMES = ParameterSpec(
+    'joint_names', PANDA_JOINT_NAMES,
+    'the seven arm joints of the URDF, base to tip, in the order of q and of the joint '
+    'vectors (other joints, e.g. fingers, are locked)', length=7, pattern=URDF_NAME)
+_ROBOT_MODEL = (_ROBOT_DESCRIPTION_FILE, _JOINT_NAMES)
+"""The arm the controller moves; the planner checks paths with the same model."""
+
 SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIMITS),
                                'kinematic_controller': ('tcp_frame',) + tuple(
-                                   spec.name for spec in _REDUNDANCY)},
-          'fake_panda': {'kinematic_controller': tuple(s.name for s in _COMMAND_INTERFACE)}}
+                                   spec.name for spec in _ROBOT_MODEL + _REDUNDANCY)},
+          'fake_panda': {'kinematic_controller': tuple(
+              s.name for s in _COMMAND_INTERFACE + (_JOINT_NAMES,))}}
 """Parameters a node holds as copies of another node's: they must be equal."""
 
 _TCP_FRAME = ParameterSpec('tcp_frame', 'panda_hand_tcp', 'controlled frame of the URDF')
@@ -202,6 +240,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       'on): no link but panda_link0 and panda_link1 may reach below it',
                       -2.0, 1.0),
         *_CARTESIAN_LIMITS,
+        *_ROBOT_MODEL,
         _TCP_FRAME,
         *_REDUNDANCY,
     ),
@@ -244,6 +283,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('period', 0.001, 'control period [s]', 1e-4, 0.1, exclusive_minimum=True),
         ParameterSpec('gain', 50.0, 'K of eq:inner_control_law [1/s]', 0.0, 1000.0,
                       exclusive_minimum=True),
+        *_ROBOT_MODEL,
         _TCP_FRAME,
         ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
         ParameterSpec('tracking_tolerance', 0.0025,
@@ -270,6 +310,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('initial_positions', READY_POSE, 'joint positions at start [rad]',
                       -4.0, 4.0, 7),
         ParameterSpec('reflex', False, 'stop like the real arm when a limit is violated'),
+        _JOINT_NAMES,
         *_COMMAND_INTERFACE,
     ),
 }

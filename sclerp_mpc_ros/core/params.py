@@ -134,7 +134,8 @@ def load_parameters(overrides: list[str | Path] = ()) -> dict[str, dict]:
 
     In each file the ``/**`` section applies first, then the node sections. Returns
     ``{node: {name: value}}`` for every node of
-    :data:`~sclerp_mpc_ros.core.parameter_schema.SCHEMA`, validated.
+    :data:`~sclerp_mpc_ros.core.parameter_schema.SCHEMA`, validated (the robot model too: its
+    URDF is loaded once, :func:`arm_kinematics`).
     """
     merged: dict[str, dict] = {node: {} for node in SCHEMA}
     for path in [default_config_path(), *overrides]:
@@ -152,6 +153,7 @@ def load_parameters(overrides: list[str | Path] = ()) -> dict[str, dict]:
             merged[node].update(values)
     validated = {node: validate_node(node, values) for node, values in merged.items()}
     validate_cascade(validated)
+    arm_kinematics(validated['kinematic_controller'])   # the URDF, joints and TCP frame exist
     return validated
 
 
@@ -229,6 +231,42 @@ def planning_configs(values: Mapping):
                       twist_limit=np.array(values['twist_limit']),
                       acceleration_limit=np.array(values['acceleration_limit']),
                       jerk_limit=np.array(values['jerk_limit'])))
+
+
+def robot_description_path(values: Mapping, node: str = 'kinematic_controller') -> Path:
+    """
+    Return the URDF of ``values['robot_description_file']`` (empty: example-robot-data's Panda).
+
+    Raises :class:`ParameterError` naming ``node.robot_description_file`` when it is missing.
+    """
+    from sclerp_mpc_ros.core.kinematics import panda_urdf_path
+    where = f'{node}.robot_description_file'
+    name = values['robot_description_file']
+    if not name:
+        try:
+            return panda_urdf_path()
+        except FileNotFoundError as error:
+            raise ParameterError(f'{where} is empty (the Panda) and {error}') from None
+    path = Path(name).expanduser()
+    if not path.is_file():
+        raise ParameterError(f'{where} {name!r} is not a file')
+    return path
+
+
+def arm_kinematics(values: Mapping, node: str = 'kinematic_controller'):
+    """
+    :class:`~sclerp_mpc_ros.core.kinematics.ArmKinematics` of controller-like values.
+
+    The URDF of ``robot_description_file``, its ``joint_names`` and ``tcp_frame``; a model
+    they cannot make raises :class:`ParameterError` naming ``node`` and the parameter.
+    """
+    from sclerp_mpc_ros.core.kinematics import ArmKinematics, RobotModelError
+    path = robot_description_path(values, node)
+    try:
+        return ArmKinematics(values['tcp_frame'], path, tuple(values['joint_names']))
+    except RobotModelError as error:
+        parameter = {'urdf_path': 'robot_description_file'}.get(error.argument, error.argument)
+        raise ParameterError(f'{node}.{parameter}: {error}') from None
 
 
 def fake_arm_config(values: Mapping):

@@ -94,8 +94,8 @@ def feasible_geometry(start: np.ndarray, q0: np.ndarray, keypoints: Sequence[Key
 
     """
     settings = _settings(config)
-    collision = collision_model(controller.kinematics.urdf_path, config.table_height,
-                                config.keep_out_boxes)
+    collision = collision_model(controller.kinematics.urdf_path, controller.kinematics.joint_names,
+                                config.table_height, config.keep_out_boxes)
     long_way: frozenset[int] = frozenset()
     warnings = []
     short_errors: dict[int, str] = {}   # why the short screw of a keypoint was infeasible
@@ -227,9 +227,8 @@ def plan_for_cascade(values: dict, keypoints: Sequence[Keypoint], q0,
     controller's redundancy resolution, and the request is planned from there.
     """
     from sclerp_mpc_ros.core import params
-    from sclerp_mpc_ros.core.kinematics import PandaKinematics
     controller_values = values['kinematic_controller']
-    controller = KinematicController(PandaKinematics(controller_values['tcp_frame']),
+    controller = KinematicController(params.arm_kinematics(controller_values),
                                      params.controller_config(controller_values))
     config = params.planner_config(values['keypoint_planner'])
     q0 = np.asarray(q0, dtype=float)

@@ -22,7 +22,7 @@ from sclerp_mpc_ros.core import params as parameters
 from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
 from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.keypoints import KeypointList
-from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.metrics import ORIENTATION_TOLERANCE, POSITION_TOLERANCE, RunData
 from sclerp_mpc_ros.core.metrics import run_metrics
 from sclerp_mpc_ros.core.mpc import TwistMpc
@@ -88,7 +88,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     planner_config = parameters.planner_config(values['keypoint_planner'])
     mpc_config = parameters.mpc_config(values['mpc'])
     controller_values = values['kinematic_controller']
-    kinematics = PandaKinematics(controller_values['tcp_frame'])
+    kinematics = parameters.arm_kinematics(controller_values)
     controller = KinematicController(kinematics, parameters.controller_config(controller_values))
     arm = FakePanda(parameters.fake_arm_config(values['fake_panda']))
     tracker = MpcTracker(TwistMpc(mpc_config))
@@ -154,7 +154,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
                             plan_warnings=plan.warnings)
 
 
-def run_data(control: np.ndarray, path: SampledPath, values: dict, kinematics: PandaKinematics,
+def run_data(control: np.ndarray, path: SampledPath, values: dict, kinematics: ArmKinematics,
              joint_limit_violations: int, solve_times, step_times) -> RunData:
     """
     Build the metrics input of a simulated run from its control rows (:data:`CONTROL_COLUMNS`).

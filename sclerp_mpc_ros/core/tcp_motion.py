@@ -19,7 +19,7 @@ def tcp_poses(kinematics, joint_positions: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    kinematics : PandaKinematics
+    kinematics : ArmKinematics
         The arm model (its ``fk(q)``, TCP frame in the base frame).
     joint_positions : np.ndarray, shape (N, 7)
         Joint positions [rad].

@@ -18,7 +18,7 @@ import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.errors import SclerpMpcError
-from sclerp_mpc_ros.core.kinematics import PandaKinematics
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 
 SHOULDER_POINT = np.array([0.0, 0.0, 0.333])
 """Origin of ``panda_joint2`` in ``panda_link0`` [m], fixed for every ``q``."""
@@ -38,7 +38,7 @@ class UnreachableError(SclerpMpcError):
     """A pose outside the Panda's reach; the message names the sample index and position."""
 
 
-def shoulder_point(kinematics: PandaKinematics | None = None) -> np.ndarray:
+def shoulder_point(kinematics: ArmKinematics | None = None) -> np.ndarray:
     """
     Return the shoulder point [m]: the origin of ``panda_joint2`` in the base frame.
 
@@ -51,7 +51,7 @@ def shoulder_point(kinematics: PandaKinematics | None = None) -> np.ndarray:
     return np.array(placement.translation)
 
 
-def link_offset_bound(kinematics: PandaKinematics) -> float:
+def link_offset_bound(kinematics: ArmKinematics) -> float:
     """
     Return the guaranteed bound [m] on the shoulder-TCP distance (triangle inequality).
 
@@ -65,7 +65,7 @@ def link_offset_bound(kinematics: PandaKinematics) -> float:
     return total + float(np.linalg.norm(frame.placement.translation))
 
 
-def check_reachable(poses, kinematics: PandaKinematics | None = None,
+def check_reachable(poses, kinematics: ArmKinematics | None = None,
                     radius: float = REACH_RADIUS) -> None:
     """
     Reject poses whose TCP position is farther than ``radius`` from the shoulder point.
@@ -77,7 +77,7 @@ def check_reachable(poses, kinematics: PandaKinematics | None = None,
     ----------
     poses : array_like, shape (N, 8) or (8,)
         Unit dual quaternions of the TCP in ``panda_link0``.
-    kinematics : PandaKinematics, optional
+    kinematics : ArmKinematics, optional
         Model the shoulder point is read from (default the Panda's :data:`SHOULDER_POINT`).
     radius : float
         Reach radius [m], :data:`REACH_RADIUS` by default.

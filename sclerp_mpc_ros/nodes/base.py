@@ -108,6 +108,10 @@ class CascadeNode(Node):
                     from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
         if spec.choices:
             descriptor.additional_constraints = f'one of {list(spec.choices)}'
+        elif spec.is_string_list:
+            descriptor.additional_constraints = (
+                f'{spec.length} distinct names matching {spec.pattern}' if spec.length
+                else f'names matching {spec.pattern}')
         return descriptor
 
     def _changed_values(self, parameters: list[Parameter]) -> dict:

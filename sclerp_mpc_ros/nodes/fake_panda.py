@@ -21,7 +21,6 @@ import numpy as np
 from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
@@ -61,8 +60,10 @@ class FakePandaNode(CascadeNode):
         self.late_ticks = 0   # ticks this node's own timer came too late for (bridged)
         self.violations_after_late_ticks = 0
         self._late_until = -1   # violations up to this tick follow the node's own lateness
-        self._states = JointStateEncoder(PANDA_JOINT_NAMES, ('position', 'velocity'))
-        self._commands = JointStateDecoder(PANDA_JOINT_NAMES)
+        names = tuple(self.values['joint_names'])
+        self._joint_count = len(names)
+        self._states = JointStateEncoder(names, ('position', 'velocity'))
+        self._commands = JointStateDecoder(names)
         self._publisher = self.create_publisher(JointState, relative(topics.JOINT_STATES),
                                                 topics.STREAM_QOS)
         if self.values['command_type'] == 'joint_state':
@@ -97,10 +98,10 @@ class FakePandaNode(CascadeNode):
         It has no stamp: the arm cannot tell a late command from one on time.
         """
         command = np.array(message.data, dtype=float)
-        if command.shape != (len(PANDA_JOINT_NAMES),) or not np.isfinite(command).all():
+        if command.shape != (self._joint_count,) or not np.isfinite(command).all():
             self.rejected_commands += 1
             self.get_logger().error(
-                f'velocity command refused: {len(PANDA_JOINT_NAMES)} finite values in joint '
+                f'velocity command refused: {self._joint_count} finite values in joint '
                 f'order expected, got {message.data.tolist()}', throttle_duration_sec=1.0)
             return
         self._keep(command, self._state_stamp)
@@ -137,7 +138,7 @@ class FakePandaNode(CascadeNode):
                 self._ramp.reset(velocity=self.arm.dq, acceleration=np.clip(
                     self.arm.command_acceleration, -limits.acceleration, limits.acceleration))
                 self._publish_status()
-            self.arm.step(self._ramp.step(np.zeros(len(PANDA_JOINT_NAMES)), self.arm.q))
+            self.arm.step(self._ramp.step(np.zeros(self._joint_count), self.arm.q))
 
     def _publish_status(self) -> None:
         violations = self.arm.total_violations

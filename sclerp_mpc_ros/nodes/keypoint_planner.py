@@ -35,8 +35,7 @@ from nav_msgs.msg import Path
 import rclpy
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, make_keypoint
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
-from sclerp_mpc_ros.core.params import planning_configs
+from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs
 from sclerp_mpc_ros.core.planning import Plan, plan_request, PlannerStatus
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
@@ -93,7 +92,7 @@ class KeypointPlannerNode(CascadeNode):
                          dynamic=frozenset({'nominal_linear_speed', 'nominal_angular_speed'}),
                          **kwargs)
         self._config, controller_config, self._mpc_config = planning_configs(self.values)
-        self._controller = KinematicController(PandaKinematics(self.values['tcp_frame']),
+        self._controller = KinematicController(arm_kinematics(self.values, self.get_name()),
                                                controller_config)
         self._desired_pose: PoseStamped | None = None
         self._joint_state: JointState | None = None
@@ -177,7 +176,8 @@ class KeypointPlannerNode(CascadeNode):
                                     f'{what} running?')
         state = self._joint_state
         try:
-            q0 = joint_values(state.name, state.position, PANDA_JOINT_NAMES)
+            q0 = joint_values(state.name, state.position,
+                              self._controller.kinematics.joint_names)
         except ValueError as error:
             raise KeypointError(f'joint state unusable: {error}') from None
         start = pose_to_dq(self._desired_pose.pose)

@@ -46,9 +46,8 @@ import numpy as np
 from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment, plan_step
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, PandaKinematics
 from sclerp_mpc_ros.core.metrics import pose_errors
-from sclerp_mpc_ros.core.params import controller_config
+from sclerp_mpc_ros.core.params import arm_kinematics, controller_config
 from sclerp_mpc_ros.core.supervisor import JointStateCheck, Mode, Severity, severity
 from sclerp_mpc_ros.core.supervisor import status_name, StopAction, Supervisor
 from sclerp_mpc_ros.nodes import topics
@@ -93,7 +92,8 @@ class KinematicControllerNode(CascadeNode):
     def __init__(self, **kwargs) -> None:
         super().__init__('kinematic_controller', dynamic=frozenset({'gain', 'feedforward'}),
                          **kwargs)
-        self._kinematics = PandaKinematics(self.values['tcp_frame'])
+        self._kinematics = arm_kinematics(self.values, self.get_name())
+        names = self._kinematics.joint_names
         self._controller = KinematicController(self._kinematics,
                                                controller_config(self.values))
         self._plan: tuple[MotionSegment, ...] | None = None   # the MPC's, step by step
@@ -104,17 +104,17 @@ class KinematicControllerNode(CascadeNode):
                                       float(PANDA_JOINT_LIMITS.acceleration.max()),
                                       self._supervisor.state_timeout)
         self._start_time = self.get_clock().now().nanoseconds * 1e-9
-        self._last_command = np.zeros(len(PANDA_JOINT_NAMES))
+        self._last_command = np.zeros(len(names))
         self._answered_ns: int | None = None   # stamp of the last joint state answered
-        self._zero = np.zeros(len(PANDA_JOINT_NAMES))
+        self._zero = np.zeros(len(names))
         self._status: tuple[Mode, ControllerStatus | None] = (Mode.WAITING, None)
         self._sigma = float('nan')
         self._tracking: tuple[np.ndarray, np.ndarray] | None = None
         self._step_times: list[float] = []
         self._status_sent = 0.0
         self._status_dirty = False
-        self._states = JointStateDecoder(PANDA_JOINT_NAMES)
-        self._commands = JointStateEncoder(PANDA_JOINT_NAMES, ('velocity',))
+        self._states = JointStateDecoder(names)
+        self._commands = JointStateEncoder(names, ('velocity',))
         self._pose = PoseStamped()
         self._pose.header.frame_id = self.values['base_frame']
         self._pose_due = 0.0   # time [s] from which the next /sclerp/ee_pose is sent

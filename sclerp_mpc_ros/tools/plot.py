@@ -202,7 +202,7 @@ def measured_tcp(data, values, start_ns) -> dict[str, tuple[np.ndarray, np.ndarr
     :func:`~sclerp_mpc_ros.core.tcp_motion.tcp_twists` and
     :func:`~sclerp_mpc_ros.core.signals.time_derivative` (the figures of ``report``).
     """
-    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    from sclerp_mpc_ros.core import params
     from sclerp_mpc_ros.core.signals import time_derivative
     from sclerp_mpc_ros.core.tcp_motion import tcp_poses, tcp_twists
     from sclerp_mpc_ros.nodes import topics
@@ -212,11 +212,12 @@ def measured_tcp(data, values, start_ns) -> dict[str, tuple[np.ndarray, np.ndarr
     if joints is None or 'position' not in joints.fields:
         return None
     try:
-        columns = joint_columns(joints.joint_names)
+        columns = joint_columns(joints.joint_names,
+                                values['kinematic_controller']['joint_names'])
     except ValueError:
         return None
     times = (bag.uniform_times(joints) - start_ns) * 1e-9
-    kinematics = PandaKinematics(values['kinematic_controller']['tcp_frame'])
+    kinematics = params.arm_kinematics(values['kinematic_controller'])
     poses = tcp_poses(kinematics, joints.fields['position'][:, columns])
     out = {'twist': tcp_twists(times, poses)}
     out['acceleration'] = time_derivative(*out['twist'])

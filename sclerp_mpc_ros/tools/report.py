@@ -116,18 +116,22 @@ def interpolate_poses(sample_times: np.ndarray, sample_poses: np.ndarray,
     return out
 
 
-def joint_columns(names: list[str]) -> list[int]:
-    """Return where each Panda joint is in ``names`` (``panda_joint1`` first)."""
-    from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
-    missing = [name for name in PANDA_JOINT_NAMES if name not in names]
+def joint_columns(names: list[str], joint_names) -> list[int]:
+    """
+    Return where each arm joint of ``joint_names`` (the run's parameter) is in ``names``.
+
+    ``names`` is the ``name`` field of the recorded /joint_states, ``joint_names`` the run's
+    ``kinematic_controller.joint_names`` (first joint first).
+    """
+    missing = [name for name in joint_names if name not in names]
     if missing:
         raise ValueError(f'joint_states lack the joints {missing} (have {names})')
-    return [names.index(name) for name in PANDA_JOINT_NAMES]
+    return [names.index(name) for name in joint_names]
 
 
 def bag_run(data, params_files=None) -> BagRun:
     """Extract the :class:`BagRun` of a read bag; ValueError when something is missing."""
-    from sclerp_mpc_ros.core.kinematics import PandaKinematics
+    from sclerp_mpc_ros.core import params
     from sclerp_mpc_ros.core.metrics import RunData
     from sclerp_mpc_ros.core.tcp_motion import tcp_poses
     from sclerp_mpc_ros.nodes import topics
@@ -147,7 +151,8 @@ def bag_run(data, params_files=None) -> BagRun:
     selected = stamps >= start
     if not selected.any():
         raise ValueError(f'{data.path}: no {topics.JOINT_STATES} after the last {topics.PATH}')
-    columns = joint_columns(joints.joint_names)
+    controller_values = values['kinematic_controller']
+    columns = joint_columns(joints.joint_names, controller_values['joint_names'])
     stamps = stamps[selected]
     q = joints.fields['position'][selected][:, columns]
     period = values['kinematic_controller']['period']
@@ -160,7 +165,7 @@ def bag_run(data, params_files=None) -> BagRun:
         velocities = np.concatenate((np.zeros((1, 7)), np.diff(q, axis=0) / (
             np.diff(ticks)[:, None] * period)))
     times = (stamps - start) * 1e-9
-    kinematics = PandaKinematics(values['kinematic_controller']['tcp_frame'])
+    kinematics = params.arm_kinematics(controller_values)
 
     desired_poses = np.full((len(times), 8), np.nan)
     desired = data.topic(topics.DESIRED_POSE)

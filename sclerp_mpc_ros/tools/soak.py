@@ -29,7 +29,6 @@ from scipy.spatial.transform import Rotation
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.core.kinematics import PandaKinematics
 from sclerp_mpc_ros.core.planning import PlannerStatus
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
@@ -248,7 +247,7 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
     os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
     values = params.load_parameters([])
     planner = values['keypoint_planner']
-    ready_pose = PandaKinematics(planner['tcp_frame']).fk(
+    ready_pose = params.arm_kinematics(planner, 'keypoint_planner').fk(
         np.array(values['fake_panda']['initial_positions']))
     from sclerp_mpc_ros.tools.ros_node import tool_node
     with tempfile.TemporaryDirectory(prefix='sclerp_soak_') as scratch:

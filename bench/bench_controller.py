@@ -21,7 +21,7 @@ from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, ArmKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, PANDA_JOINT_NAMES, READY_POSE
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values
 
 STEPS = 6000

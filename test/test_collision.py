@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.core.collision import srdf_path, ArmCollision, TABLE
+from sclerp_mpc_ros.core.collision import ArmCollision, srdf_path, TABLE
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError, joint_path
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
@@ -123,7 +123,7 @@ def test_the_table_distance_is_the_height_of_the_lowest_vertex(kinematics, heigh
 def test_a_keep_out_box_collides_with_the_links_inside_it():
     """Box 0 around the fingers at the ready pose (TCP [0.307, 0, 0.487]), box 1 on the base."""
     model = ArmCollision(keep_out_boxes=[(0.25, -0.05, 0.45, 0.35, 0.05, 0.55),
-                                           (-0.1, -0.1, 0.0, 0.1, 0.1, 0.05)])
+                                         (-0.1, -0.1, 0.0, 0.1, 0.1, 0.05)])
     pairs = model.colliding_pairs(READY_POSE)
     assert {second for _, second in pairs} == {'keep-out box 0', 'keep-out box 1'}
     assert {first for first, second in pairs if second == 'keep-out box 0'} >= {

@@ -39,7 +39,7 @@ TABLE_SIZE = (20.0, 20.0, 1.0)
 
 
 def srdf_path(urdf_path: Path | None = None) -> Path:
-    """Return the SRDF of ``<description>/urdf/<name>.urdf``: ``<description>/srdf/<name>.srdf``."""
+    """Return the SRDF ``../srdf/<name>.srdf`` of a URDF ``<description>/urdf/<name>.urdf``."""
     urdf = Path(urdf_path) if urdf_path is not None else panda_urdf_path()
     path = urdf.parents[1] / 'srdf' / f'{urdf.stem}.srdf'
     if not path.is_file():

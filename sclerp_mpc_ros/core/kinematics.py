@@ -184,7 +184,7 @@ class ArmKinematics:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
-        """The seven arm joints, in the order of ``q``."""
+        """Return the seven arm joints, in the order of ``q``."""
         return self._joint_names
 
     @property

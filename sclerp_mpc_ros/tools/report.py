@@ -265,7 +265,7 @@ def summary(metrics: dict) -> str:
         f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']} "
         f"({metrics['joint_limit_violations_at_missed_commands']} at missed or late commands, "
         f"{metrics['joint_limit_violations_after_arm_late_ticks']} of them after the arm's own "
-        "late ticks)",
+        'late ticks)',
         f"MPC command max |value|/limit: twist {command['max_twist_ratio']:.3f}, "
         f"acceleration {command['max_acceleration_ratio']:.3f}, "
         f"jerk {command['max_jerk_ratio']:.3f}",

@@ -2,6 +2,9 @@
 # Vectors are [vx, vy, vz, wx, wy, wz] (base frame, m/s and rad/s and their derivatives).
 # Limits are per-axis box bounds: the Franka Panda magnitude limits divided by sqrt(3)
 # (rounded down), which guarantees |v| <= 1.7 m/s, |w| <= 2.5 rad/s, and so on.
+# Joint limits (joint_position_min/max, joint_velocity/acceleration/jerk_limit) are per joint
+# of joint_names: the Panda's manufacturer values (core/joint_limits.py PANDA_JOINT_LIMITS);
+# config/robots/fr3.yaml sets those of an FR3.
 
 keypoint_planner:
   ros__parameters:
@@ -21,12 +24,17 @@ keypoint_planner:
     workspace_box: [-0.95, -0.95, 0.05, 0.95, 0.95, 1.3]  # box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] that every path sample of the TCP must stay inside (z_min: above the table)
     keep_out_boxes: []  # boxes [x_min, y_min, z_min, x_max, y_max, z_max, ...] in the base frame [m], 6 numbers a box, that no keypoint, path sample of the TCP or link may enter (empty: none)
     table_height: 0.0  # top of the table, z in the base frame [m] (0: the plane the arm stands on): no link but panda_link0 and panda_link1 may reach below it
-    # copies of the mpc's bounds and of the controller's robot model and redundancy parameters: must be equal
+    # copies of the mpc's bounds and of the controller's robot model, joint limits and redundancy parameters: must be equal
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]
     jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]
     robot_description_file: ''
     joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+    joint_position_min: [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
+    joint_position_max: [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
+    joint_velocity_limit: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]
+    joint_acceleration_limit: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]
+    joint_jerk_limit: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]
     tcp_frame: panda_hand_tcp
     null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
@@ -61,6 +69,11 @@ kinematic_controller:
     gain: 50.0  # K of eq:inner_control_law [1/s]
     robot_description_file: ''  # path of the arm's URDF (empty: the Panda of example-robot-data); published on /robot_description by the kinematic_controller
     joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]  # the seven arm joints of the URDF, base to tip, in the order of q and of the joint vectors (other joints, e.g. fingers, are locked)
+    joint_position_min: [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]  # lower joint position limits [rad], per joint of joint_names (default: the Panda's manufacturer values), each < joint_position_max
+    joint_position_max: [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]  # upper joint position limits [rad], per joint
+    joint_velocity_limit: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]  # bound on |joint velocity| [rad/s], per joint (the shaper keeps a margin inside it)
+    joint_acceleration_limit: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # bound on |joint acceleration| [rad/s^2], per joint
+    joint_jerk_limit: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]  # bound on |joint jerk| [rad/s^3], per joint
     tcp_frame: panda_hand_tcp  # controlled frame of the URDF
     feedforward: true  # add the desired twist as feed-forward
     tracking_tolerance: 0.0025  # |vec8(e)| above which, for 20 periods, the status is TRACKING_ERROR (about half the position error [m] plus half the angle [rad])
@@ -78,9 +91,14 @@ kinematic_controller:
 fake_panda:
   ros__parameters:
     period: 0.001  # integration period [s]
-    initial_positions: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # joint positions at start [rad]
+    initial_positions: [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]  # joint positions at start [rad], inside the joint position limits
     reflex: false  # stop like the real arm when a limit is violated
     joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]  # names of the joints in /joint_states and in the commands: kinematic_controller.joint_names
+    joint_position_min: [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]  # kinematic_controller.joint_position_min
+    joint_position_max: [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]  # kinematic_controller.joint_position_max
+    joint_velocity_limit: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]  # kinematic_controller.joint_velocity_limit
+    joint_acceleration_limit: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # kinematic_controller.joint_acceleration_limit
+    joint_jerk_limit: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]  # kinematic_controller.joint_jerk_limit
     command_type: joint_state  # joint velocity command message: joint_state (sensor_msgs/JointState, stamped with the joint state it answers) or float64_multi_array (std_msgs/Float64MultiArray in joint order, for ros2_control's JointGroupVelocityController)
     command_topic: joint_velocity_command  # topic of the joint velocity commands (relative: in the node namespace; e.g. /forward_velocity_controller/commands)
     use_sim_time: false  # take the time from /clock (declared by rclpy itself)

@@ -217,7 +217,7 @@ class RunData:
     mpc_solve_times, controller_step_times : np.ndarray
         Durations [s].
     joint_limits : JointLimits
-        The arm's joint limits.
+        The arm's joint limits (the run's joint-limit parameters, ``params.joint_limits``).
     joints_from_rest : bool
         The joint signal starts at rest (``v = a = 0`` before the first sample).
 

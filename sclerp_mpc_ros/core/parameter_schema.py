@@ -16,6 +16,7 @@ import math
 import re
 
 from sclerp_mpc_ros.core.errors import SclerpMpcError
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.sclerp import DURATION_CHOICES, SCREW_CHOICES, TIMINGS
 from sclerp_mpc_ros.core.segment import per_axis_bounds
 
@@ -179,11 +180,39 @@ _JOINT_NAMES = ParameterSpec(
 _ROBOT_MODEL = (_ROBOT_DESCRIPTION_FILE, _JOINT_NAMES)
 """The arm the controller moves; the planner checks paths with the same model."""
 
+
+def _panda(field: str) -> list[float]:
+    """Return a vector of :data:`~sclerp_mpc_ros.core.joint_limits.PANDA_JOINT_LIMITS`."""
+    return getattr(PANDA_JOINT_LIMITS, field).tolist()
+
+
+_JOINT_LIMITS = (
+    ParameterSpec('joint_position_min', _panda('position_min'),
+                  'lower joint position limits [rad], per joint of joint_names (default: the '
+                  "Panda's manufacturer values), each < joint_position_max",
+                  -2 * math.pi, 2 * math.pi, 7),
+    ParameterSpec('joint_position_max', _panda('position_max'),
+                  'upper joint position limits [rad], per joint', -2 * math.pi, 2 * math.pi, 7),
+    ParameterSpec('joint_velocity_limit', _panda('velocity'),
+                  'bound on |joint velocity| [rad/s], per joint (the shaper keeps a margin '
+                  'inside it)', 0.0, 10.0, 7, exclusive_minimum=True),
+    ParameterSpec('joint_acceleration_limit', _panda('acceleration'),
+                  'bound on |joint acceleration| [rad/s^2], per joint', 0.0, 100.0, 7,
+                  exclusive_minimum=True),
+    ParameterSpec('joint_jerk_limit', _panda('jerk'),
+                  'bound on |joint jerk| [rad/s^3], per joint', 0.0, 1e5, 7,
+                  exclusive_minimum=True),
+)
+"""The arm's joint limits (:func:`~sclerp_mpc_ros.core.params.joint_limits`)."""
+JOINT_LIMIT_NAMES = tuple(spec.name for spec in _JOINT_LIMITS)
+"""The names of the joint-limit parameters, in the order of :class:`JointLimits`' fields."""
+
 SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIMITS),
                                'kinematic_controller': ('tcp_frame',) + tuple(
-                                   spec.name for spec in _ROBOT_MODEL + _REDUNDANCY)},
+                                   spec.name for spec in
+                                   _ROBOT_MODEL + _JOINT_LIMITS + _REDUNDANCY)},
           'fake_panda': {'kinematic_controller': tuple(
-              s.name for s in _COMMAND_INTERFACE + (_JOINT_NAMES,))}}
+              s.name for s in _COMMAND_INTERFACE + (_JOINT_NAMES,) + _JOINT_LIMITS)}}
 """Parameters a node holds as copies of another node's: they must be equal."""
 
 _TCP_FRAME = ParameterSpec('tcp_frame', 'panda_hand_tcp', 'controlled frame of the URDF')
@@ -241,6 +270,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       -2.0, 1.0),
         *_CARTESIAN_LIMITS,
         *_ROBOT_MODEL,
+        *_JOINT_LIMITS,
         _TCP_FRAME,
         *_REDUNDANCY,
     ),
@@ -284,6 +314,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('gain', 50.0, 'K of eq:inner_control_law [1/s]', 0.0, 1000.0,
                       exclusive_minimum=True),
         *_ROBOT_MODEL,
+        *_JOINT_LIMITS,
         _TCP_FRAME,
         ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
         ParameterSpec('tracking_tolerance', 0.0025,
@@ -307,10 +338,12 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
     'fake_panda': (
         ParameterSpec('period', 0.001, 'integration period [s]', 1e-4, 0.1,
                       exclusive_minimum=True),
-        ParameterSpec('initial_positions', READY_POSE, 'joint positions at start [rad]',
+        ParameterSpec('initial_positions', READY_POSE,
+                      'joint positions at start [rad], inside the joint position limits',
                       -4.0, 4.0, 7),
         ParameterSpec('reflex', False, 'stop like the real arm when a limit is violated'),
         _JOINT_NAMES,
+        *_JOINT_LIMITS,
         *_COMMAND_INTERFACE,
     ),
 }

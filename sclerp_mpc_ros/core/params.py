@@ -35,12 +35,35 @@ def validate_node(node: str, values: Mapping) -> dict:
         raise ParameterError(
             f'mpc.control_horizon {out["control_horizon"]} exceeds '
             f'mpc.prediction_horizon {out["prediction_horizon"]}')
+    if 'joint_position_min' in out:
+        _check_joint_limits(node, out)
     if node == 'keypoint_planner':   # the planner's own checks (boxes: 6 numbers, min < max)
         try:
             planner_config(out)
         except ValueError as error:
             raise ParameterError(f'keypoint_planner.{error}') from None
     return out
+
+
+def _check_joint_limits(node: str, values: Mapping) -> None:
+    """Joint position ranges not empty; the postures a node holds inside them."""
+    low, high = (np.array(values[name]) for name in ('joint_position_min', 'joint_position_max'))
+    empty = np.flatnonzero(low >= high)
+    if empty.size:
+        k = int(empty[0])
+        raise ParameterError(
+            f'{node}.joint_position_min[{k}] {low[k]!r} must be < '
+            f'{node}.joint_position_max[{k}] {high[k]!r}')
+    for name in ('initial_positions', 'rest_posture'):
+        if name not in values:
+            continue
+        q = np.array(values[name])
+        outside = np.flatnonzero((q < low) | (q > high))
+        if outside.size:
+            k = int(outside[0])
+            raise ParameterError(
+                f'{node}.{name}[{k}] {q[k]!r} is outside the joint position limits '
+                f'[{low[k]!r}, {high[k]!r}] (joint_position_min, joint_position_max)')
 
 
 def validate_cascade(values: Mapping[str, Mapping]) -> None:
@@ -203,6 +226,7 @@ def controller_config(values: Mapping):
     from sclerp_mpc_ros.core.controller_types import ControllerConfig
     config = ControllerConfig(period=values['period'], gain=values['gain'],
                               feedforward=values['feedforward'],
+                              joint_limits=joint_limits(values),
                               redundancy=redundancy_config(values),
                               tracking_tolerance=values['tracking_tolerance'])
     return config
@@ -213,20 +237,40 @@ def redundancy_config(values: Mapping):
     from sclerp_mpc_ros.core.redundancy import RedundancyConfig
     return RedundancyConfig(gain=values['null_space_gain'], limit_band=values['joint_limit_band'],
                             posture_weight=values['posture_weight'],
-                            rest_posture=tuple(values['rest_posture']))
+                            rest_posture=tuple(values['rest_posture']),
+                            limits=joint_limits(values))
+
+
+def joint_limits(values: Mapping):
+    """
+    :class:`~sclerp_mpc_ros.core.joint_limits.JointLimits` of a node's ``joint_*`` values.
+
+    The one place the joint-limit parameters (defaults:
+    :data:`~sclerp_mpc_ros.core.joint_limits.PANDA_JOINT_LIMITS`) become the limits the
+    controller's shaper, its redundancy, the planner's feasibility and timing, the fake arm
+    and the metrics use.
+    """
+    from sclerp_mpc_ros.core.joint_limits import JointLimits
+    return JointLimits(position_min=values['joint_position_min'],
+                       position_max=values['joint_position_max'],
+                       velocity=values['joint_velocity_limit'],
+                       acceleration=values['joint_acceleration_limit'],
+                       jerk=values['joint_jerk_limit'])
 
 
 def planning_configs(values: Mapping):
     """
     ``(PlannerConfig, ControllerConfig, MpcConfig)`` of the keypoint_planner values.
 
-    The planner checks paths with the controller's redundancy and times them inside the
-    MPC's bounds; it holds copies of those parameters
+    The planner checks paths with the controller's joint limits and redundancy and times them
+    inside those joint limits and the MPC's bounds; it holds copies of those parameters
     (:data:`~sclerp_mpc_ros.core.parameter_schema.SHARED`).
     """
     from sclerp_mpc_ros.core.controller_types import ControllerConfig
     from sclerp_mpc_ros.core.mpc import MpcConfig
-    return (planner_config(values), ControllerConfig(redundancy=redundancy_config(values)),
+    return (planner_config(values),
+            ControllerConfig(joint_limits=joint_limits(values),
+                             redundancy=redundancy_config(values)),
             MpcConfig(period=values['sample_period'],
                       twist_limit=np.array(values['twist_limit']),
                       acceleration_limit=np.array(values['acceleration_limit']),
@@ -274,4 +318,4 @@ def fake_arm_config(values: Mapping):
     from sclerp_mpc_ros.core.fake_arm import FakeArmConfig
     return FakeArmConfig(period=values['period'],
                          initial_positions=np.array(values['initial_positions']),
-                         reflex=values['reflex'])
+                         reflex=values['reflex'], limits=joint_limits(values))

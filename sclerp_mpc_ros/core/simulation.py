@@ -178,4 +178,5 @@ def run_data(control: np.ndarray, path: SampledPath, values: dict, kinematics: A
         command_twists=control[:, DESIRED_TWIST_COLUMNS],
         command_period=values['kinematic_controller']['period'],
         joint_limit_violations=int(joint_limit_violations),
+        joint_limits=parameters.joint_limits(values['kinematic_controller']),
         mpc_solve_times=np.array(solve_times), controller_step_times=np.array(step_times))

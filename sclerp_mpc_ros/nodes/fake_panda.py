@@ -19,7 +19,7 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from sclerp_mpc_ros.core.fake_arm import FakePanda
-from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
@@ -48,7 +48,7 @@ class FakePandaNode(CascadeNode):
         self._period_ns = round(config.period * 1e9)
         self._command_timeout = COMMAND_TIMEOUT_PERIODS * config.period
         self.arm = FakePanda(config)
-        self._ramp = JointVelocityShaper(PANDA_JOINT_LIMITS, config.period)
+        self._ramp = JointVelocityShaper(config.limits, config.period)
         self._pending: tuple[np.ndarray, int] | None = None
         self._state_stamp: int | None = None   # [ns] of the last joint state published
         self._last_command_time: float | None = None
@@ -134,7 +134,7 @@ class FakePandaNode(CascadeNode):
             if not self._ramping:
                 self._ramping = True
                 # continue the checked command signal: same velocity and acceleration
-                limits = PANDA_JOINT_LIMITS
+                limits = self.arm.config.limits
                 self._ramp.reset(velocity=self.arm.dq, acceleration=np.clip(
                     self.arm.command_acceleration, -limits.acceleration, limits.acceleration))
                 self._publish_status()

@@ -45,7 +45,6 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 from sclerp_mpc_ros.core.controller import ControllerStatus, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment, plan_step
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.metrics import pose_errors
 from sclerp_mpc_ros.core.params import arm_kinematics, controller_config
 from sclerp_mpc_ros.core.supervisor import JointStateCheck, Mode, Severity, severity
@@ -94,14 +93,14 @@ class KinematicControllerNode(CascadeNode):
                          **kwargs)
         self._kinematics = arm_kinematics(self.values, self.get_name())
         names = self._kinematics.joint_names
-        self._controller = KinematicController(self._kinematics,
-                                               controller_config(self.values))
+        config = controller_config(self.values)
+        self._controller = KinematicController(self._kinematics, config)
         self._plan: tuple[MotionSegment, ...] | None = None   # the MPC's, step by step
         self._q: np.ndarray | None = None
         self._supervisor = Supervisor(self.values['period'],
                                       tuple(self.values['engage_tolerance']))
         self._check = JointStateCheck(self.values['joint_jump_tolerance'],
-                                      float(PANDA_JOINT_LIMITS.acceleration.max()),
+                                      float(config.joint_limits.acceleration.max()),
                                       self._supervisor.state_timeout)
         self._start_time = self.get_clock().now().nanoseconds * 1e-9
         self._last_command = np.zeros(len(names))
@@ -146,8 +145,8 @@ class KinematicControllerNode(CascadeNode):
         """Apply a new gain or feed-forward switch: same shaper state, no jump in the command."""
         shaper = self._controller.shaper
         velocity, acceleration = shaper.velocity.copy(), shaper.acceleration.copy()
-        self._controller = KinematicController(self._kinematics,
-                                               controller_config(self.values))
+        config = controller_config(self.values)
+        self._controller = KinematicController(self._kinematics, config)
         self._controller.shaper.reset(velocity=velocity, acceleration=acceleration)
 
     # ------------------------------------------------------------------------ inputs

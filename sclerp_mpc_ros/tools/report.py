@@ -207,6 +207,7 @@ def bag_run(data, params_files=None) -> BagRun:
         joint_limit_violations=int(violations.max()) if violations.size else 0,
         missed_command_violations=int(missed.max()) if missed.size else 0,
         late_tick_violations=int(late.max()) if late.size else 0,
+        joint_limits=params.joint_limits(controller_values),
         mpc_solve_times=bag.diagnostic_values(data, 'solve_us', start) * 1e-6,
         controller_step_times=bag.diagnostic_values(data, 'step_us', start) * 1e-6,
         joints_from_rest=False)

@@ -97,8 +97,8 @@ def test_colcon_installs_package_xml_config_launch_rviz_and_the_index_marker(wor
     assert filecmp.cmp(share / 'package.xml', ROOT / 'package.xml', shallow=False)
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).is_file()
     assert (share / 'config' / 'sclerp_mpc.yaml').is_file()
-    for pattern in ('config/*.yaml', 'config/motions/*.yaml', 'launch/*.launch.py',
-                    'rviz/*.rviz'):
+    for pattern in ('config/*.yaml', 'config/motions/*.yaml', 'config/robots/*.yaml',
+                    'launch/*.launch.py', 'rviz/*.rviz'):
         files = sorted(ROOT.glob(pattern))
         assert files, pattern
         for path in files:

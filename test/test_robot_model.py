@@ -52,6 +52,15 @@ def _fr3_parameters(urdf: Path, folder: Path) -> Path:
                            tcp_frame='fr3_hand_tcp', base_frame='fr3_link0')
 
 
+FR3_FILE = params.default_config_path().parent / 'robots' / 'fr3.yaml'
+FR3_LIMITS = {   # Franka's "Limits for Franka Research 3 (FR3)" table, as config/robots/fr3.yaml
+    'joint_position_min': [-2.9007, -1.8361, -2.9007, -3.0770, -2.8763, 0.4398, -3.0508],
+    'joint_position_max': [2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508],
+    'joint_velocity_limit': [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26],
+    'joint_acceleration_limit': [10.0] * 7,
+    'joint_jerk_limit': [5000.0] * 7}
+
+
 def test_the_defaults_are_the_panda_of_example_robot_data():
     values = params.load_parameters()
     for node in ('keypoint_planner', 'kinematic_controller', 'fake_panda'):
@@ -84,6 +93,31 @@ def test_an_fr3_is_a_parameter_file_away(fr3, tmp_path):
     assert result.metrics['joint_limit_violations'] == 0
     final = kinematics.fk(result.control_rows[-1, 1:8])
     np.testing.assert_allclose(dq.translation(final), [0.40, 0.10, 0.40], atol=1e-3)
+
+
+def test_the_fr3_file_loads_validates_and_moves_the_arm_inside_its_limits(fr3, tmp_path):
+    """config/robots/fr3.yaml, its robot_description_file given (the renamed Panda URDF)."""
+    assert 'robot_description_file' not in params.read_parameter_file(FR3_FILE)['*']
+    with pytest.raises(ParameterError, match=r'joint_names: .* lacks the joints'):
+        params.load_parameters([FR3_FILE])   # the Panda's URDF has no fr3_* joints
+    urdf = _parameter_file(tmp_path, robot_description_file=str(fr3))
+    values = params.load_parameters([FR3_FILE, urdf])
+    for node in ('keypoint_planner', 'kinematic_controller', 'fake_panda'):
+        assert values[node]['joint_names'] == FR3_JOINTS
+        assert {name: values[node][name] for name in FR3_LIMITS} == FR3_LIMITS, node
+    assert values['kinematic_controller']['tcp_frame'] == 'fr3_hand_tcp'
+    assert values['mpc']['base_frame'] == 'fr3_link0'
+    limits = params.fake_arm_config(values['fake_panda']).limits
+    np.testing.assert_array_equal(limits.velocity, FR3_LIMITS['joint_velocity_limit'])
+    requested = parse_keypoints({'frame_id': 'fr3_link0', 'keypoints': [
+        {'position': [0.45, 0.15, 0.35], 'orientation': [1.0, 0.0, 0.0, 0.0]}]}, 'fr3_link0')
+    result = simulate(requested, values, 10.0)
+    assert result.metrics['reached'], result.metrics
+    assert result.metrics['joint_limit_violations'] == 0   # counted against the FR3's
+    assert result.metrics['arm']['max_joint_acceleration_ratio'] <= 0.95 + 1e-9
+    q = result.control_rows[:, 1:8]
+    assert np.all(q > FR3_LIMITS['joint_position_min']) and np.all(
+        q < FR3_LIMITS['joint_position_max'])
 
 
 def test_the_cli_simulates_the_fr3(fr3, tmp_path):
@@ -142,12 +176,14 @@ def test_the_ros_cascade_moves_the_fr3(fr3):
     from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
     from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
     from sclerp_mpc_ros.nodes.mpc import MpcNode
+    limits = [Parameter(name, value=value) for name, value in FR3_LIMITS.items()]
     model = [Parameter('robot_description_file', value=str(fr3)),
              Parameter('joint_names', value=FR3_JOINTS),
              Parameter('tcp_frame', value='fr3_hand_tcp'),
-             Parameter('base_frame', value='fr3_link0')]
+             Parameter('base_frame', value='fr3_link0')] + limits
     running = Cascade(overrides={
-        FakePandaNode: SLOW[FakePandaNode] + [Parameter('joint_names', value=FR3_JOINTS)],
+        FakePandaNode: SLOW[FakePandaNode] + [Parameter('joint_names', value=FR3_JOINTS)]
+        + limits,
         KinematicControllerNode: SLOW[KinematicControllerNode] + model,
         MpcNode: SLOW[MpcNode] + [Parameter('base_frame', value='fr3_link0')],
         KeypointPlannerNode: model})
@@ -155,6 +191,15 @@ def test_the_ros_cascade_moves_the_fr3(fr3):
         controller = running.nodes[KinematicControllerNode]
         assert controller.values['joint_names'] == FR3_JOINTS
         assert controller._kinematics.urdf_path == fr3   # what /robot_description carries
+        fake = running.nodes[FakePandaNode]
+        for shaped in (controller._controller.config.joint_limits, fake.arm.config.limits,
+                       fake._ramp.limits, running.nodes[KeypointPlannerNode]._controller
+                       .config.joint_limits):
+            np.testing.assert_array_equal(shaped.velocity, FR3_LIMITS['joint_velocity_limit'])
+        # the joint limits are read-only: a change at run time is refused, nothing changes
+        result = controller.set_parameters([Parameter('joint_velocity_limit', value=[1.0] * 7)])
+        assert not result[0].successful
+        assert controller.values['joint_velocity_limit'] == FR3_LIMITS['joint_velocity_limit']
         start = running.wait_until_up()
         goal = offset_goal(start, [0.05, 0.05, -0.05], turn=0.2)
         running.send([goal], frame='fr3_link0')

@@ -47,23 +47,17 @@ def validate_node(node: str, values: Mapping) -> dict:
 
 def _check_joint_limits(node: str, values: Mapping) -> None:
     """Joint position ranges not empty; the postures a node holds inside them."""
-    low, high = (np.array(values[name]) for name in ('joint_position_min', 'joint_position_max'))
-    empty = np.flatnonzero(low >= high)
-    if empty.size:
-        k = int(empty[0])
-        raise ParameterError(
-            f'{node}.joint_position_min[{k}] {low[k]!r} must be < '
-            f'{node}.joint_position_max[{k}] {high[k]!r}')
+    low, high = values['joint_position_min'], values['joint_position_max']
+    for k, (lower, upper) in enumerate(zip(low, high)):
+        if not lower < upper:
+            raise ParameterError(f'{node}.joint_position_min[{k}] {lower!r} must be < '
+                                 f'{node}.joint_position_max[{k}] {upper!r}')
     for name in ('initial_positions', 'rest_posture'):
-        if name not in values:
-            continue
-        q = np.array(values[name])
-        outside = np.flatnonzero((q < low) | (q > high))
-        if outside.size:
-            k = int(outside[0])
-            raise ParameterError(
-                f'{node}.{name}[{k}] {q[k]!r} is outside the joint position limits '
-                f'[{low[k]!r}, {high[k]!r}] (joint_position_min, joint_position_max)')
+        for k, (q, lower, upper) in enumerate(zip(values.get(name, ()), low, high)):
+            if not lower <= q <= upper:
+                raise ParameterError(
+                    f'{node}.{name}[{k}] {q!r} is outside the joint position limits '
+                    f'[{lower!r}, {upper!r}] (joint_position_min, joint_position_max)')
 
 
 def validate_cascade(values: Mapping[str, Mapping]) -> None:

@@ -133,7 +133,7 @@ def twist_at(seconds: float) -> list[float]:
     return [VX_ACCELERATION * seconds, 0.0, 0.0, 0.0, WY_ACCELERATION * seconds, 0.0]
 
 
-def write_run(path, path_delay_ns: int = 0) -> None:
+def write_run(path, path_delay_ns: int = 0, joint_velocity_limit=None) -> None:
     """Write the synthetic bag of the module docstring (the path ``path_delay_ns`` late)."""
     from rosbags.rosbag2 import Writer
     build = _Messages()
@@ -173,6 +173,9 @@ def write_run(path, path_delay_ns: int = 0) -> None:
 
     values = params.load_parameters([])
     values['mpc']['twist_limit'] = RECORDED_TWIST_LIMIT
+    if joint_velocity_limit is not None:   # the arm's joint limits, as the run recorded them
+        for node in ('keypoint_planner', 'kinematic_controller', 'fake_panda'):
+            values[node]['joint_velocity_limit'] = list(joint_velocity_limit)
     writer = Writer(path, version=9)
     writer.open()
     connections = {}
@@ -256,6 +259,14 @@ def test_report_figures_are_the_known_ones(run_bag):
     assert joint_states['p50'] == pytest.approx(1000.0)
     assert joint_states['max'] == pytest.approx(3000.0)
     assert metrics['rates'][topics.TWIST]['max'] == pytest.approx(2000.0)
+
+
+def test_report_measures_the_joints_against_the_recorded_limits(tmp_path):
+    path = tmp_path / 'slow_arm'
+    write_run(path, joint_velocity_limit=0.5 * PANDA_JOINT_LIMITS.velocity)
+    metrics, _ = report.bag_report(path)
+    assert metrics['arm']['max_joint_velocity_ratio'] == pytest.approx(
+        0.6 / (0.5 * PANDA_JOINT_LIMITS.velocity[0]))
 
 
 def test_a_latched_path_received_late_starts_the_run_at_its_stamp(run_bag, tmp_path):

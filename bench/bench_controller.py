@@ -15,13 +15,12 @@ import time
 
 from geometry_msgs.msg import Pose
 import numpy as np
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import screw_maps as sm
+from sclerp_mpc_ros.core import dual_quaternion as dq, screw_maps as sm
 from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, PANDA_JOINT_NAMES, READY_POSE
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, PANDA_JOINT_NAMES, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values
 
 STEPS = 6000

@@ -6,13 +6,13 @@ import xml.etree.ElementTree as ElementTree
 import numpy as np
 import pinocchio as pin
 import pytest
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import dual_quaternion as dq, params
 from sclerp_mpc_ros.core.collision import ArmCollision, srdf_path, TABLE
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError, joint_path
+from sclerp_mpc_ros.core.joint_limits import READY_POSE
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.parameter_schema import ParameterError
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.screw_path import build_path, PathSettings

@@ -2,13 +2,12 @@
 import numpy as np
 import pytest
 
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import screw_maps as sm
+from sclerp_mpc_ros.core import dual_quaternion as dq, screw_maps as sm
 from sclerp_mpc_ros.core.controller import (ControllerConfig, ControllerStatus, damping_factor,
                                             error_jacobian, KinematicController, TASK_RANK)
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 
 DT = 0.001
 TWIST = np.array([0.03, -0.02, 0.01, 0.05, -0.03, 0.1])   # [m/s, rad/s]

@@ -5,9 +5,9 @@ import pytest
 from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.controller import ControllerConfig, KinematicController
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
-from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS, READY_POSE
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.metrics import pose_errors
 
 DT = 0.001

@@ -3,9 +3,8 @@ import numpy as np
 import pytest
 
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda, ReflexReason
-from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, PANDA_JOINT_LIMITS, READY_POSE
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import READY_POSE
 
 DT = 0.001
 LIMITS = PANDA_JOINT_LIMITS

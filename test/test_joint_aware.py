@@ -10,10 +10,10 @@ from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
+from sclerp_mpc_ros.core.joint_limits import READY_POSE
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, load_keypoints
 from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.optimality import run_optimal_time
-from sclerp_mpc_ros.core.parameter_schema import READY_POSE
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
 from sclerp_mpc_ros.core.screw_path import build_path, PathSettings

@@ -3,9 +3,8 @@ import numpy as np
 import pytest
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.fake_arm import FakePanda
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, READY_POSE
 from sclerp_mpc_ros.core.keypoints import load_keypoints
-from sclerp_mpc_ros.core.kinematics import READY_POSE
 from sclerp_mpc_ros.core.optimality import run_optimal_time
 from sclerp_mpc_ros.core.parameter_schema import JOINT_LIMIT_NAMES, ParameterError, SCHEMA
 from sclerp_mpc_ros.core.planning import plan_for_cascade

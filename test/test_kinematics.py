@@ -11,8 +11,8 @@ import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import (ArmKinematics, PANDA_JOINT_NAMES,
-                                            panda_urdf_path, READY_POSE)
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, panda_urdf_path
 
 RNG_SEED = 20240611
 

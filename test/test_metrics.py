@@ -8,10 +8,9 @@ deviation and keypoint miss, a known motion for the time to the goal.
 import numpy as np
 import pinocchio as pin
 import pytest
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import metrics, signals, tcp_motion
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
+from sclerp_mpc_ros.core import dual_quaternion as dq, metrics, signals, tcp_motion
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 
 DT = 1e-3
 TOOL_DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # [w, x, y, z]: 180 deg about x

@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from ros_cascade import Cascade, commands_legal, offset_goal
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.supervisor import FAULTS
 from sclerp_mpc_ros.core.tracker import Loss
 from sclerp_mpc_ros.nodes import topics

@@ -21,10 +21,9 @@ import json
 import numpy as np
 import pytest
 
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, PANDA_JOINT_NAMES, READY_POSE
+from sclerp_mpc_ros.core import dual_quaternion as dq, params
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, PANDA_JOINT_NAMES, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools import bag, bag_metadata, plot, report
 

@@ -3,10 +3,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import dual_quaternion as dq, params
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES, READY_POSE
 from sclerp_mpc_ros.core.keypoints import parse_keypoints
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, panda_urdf_path, READY_POSE
+from sclerp_mpc_ros.core.kinematics import panda_urdf_path
 from sclerp_mpc_ros.core.parameter_schema import ParameterError, SCHEMA
 from sclerp_mpc_ros.core.simulation import simulate
 from sclerp_mpc_ros.tools.cli import main

@@ -10,11 +10,9 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal, SLOW
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.core import screw_maps as sm
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, PANDA_JOINT_NAMES
+from sclerp_mpc_ros.core import dual_quaternion as dq, params, screw_maps as sm
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, PANDA_JOINT_NAMES
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode

@@ -3,11 +3,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.core import dual_quaternion as dq, params
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError
+from sclerp_mpc_ros.core.joint_limits import READY_POSE
 from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, READY_POSE
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.screw_path import build_path
 from sclerp_mpc_ros.core.simulation import simulate
 from sclerp_mpc_ros.core.workspace import (check_reachable, link_offset_bound,

@@ -29,7 +29,8 @@ import numpy as np
 import pinocchio as pin
 
 from sclerp_mpc_ros.core.feasibility import InfeasiblePathError, JointPath
-from sclerp_mpc_ros.core.kinematics import PANDA_JOINT_NAMES, panda_urdf_path
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES
+from sclerp_mpc_ros.core.kinematics import panda_urdf_path
 from sclerp_mpc_ros.core.screw_path import GeometricPath
 
 TABLE = 'table'

@@ -25,8 +25,7 @@ import enum
 import numpy as np
 
 from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, bridged_velocity, JointLimits
-from sclerp_mpc_ros.core.joint_limits import N_JOINTS, PANDA_JOINT_LIMITS
-from sclerp_mpc_ros.core.kinematics import READY_POSE
+from sclerp_mpc_ros.core.joint_limits import N_JOINTS, PANDA_JOINT_LIMITS, READY_POSE
 
 
 class ReflexReason(enum.Enum):

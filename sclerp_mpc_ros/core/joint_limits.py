@@ -20,6 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 N_JOINTS = 7
+PANDA_JOINT_NAMES = tuple(f'panda_joint{i}' for i in range(1, 8))
+"""The Panda's arm joints, base to tip: the order of ``q`` and of every joint vector."""
+READY_POSE = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+"""The Panda's ready posture [rad] (read-only)."""
+READY_POSE.setflags(write=False)
 BRIDGED_PERIODS = 3
 """Periods a missing command is bridged by the constant-acceleration model; then held."""
 

@@ -11,7 +11,6 @@ unit dual quaternions
 """
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 import sysconfig
@@ -20,13 +19,8 @@ import numpy as np
 import pinocchio as pin
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES
 
-PANDA_JOINT_NAMES = tuple(f'panda_joint{i}' for i in range(1, 8))
-"""Arm joints in the order of ``q``."""
-
-READY_POSE = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
-"""The Panda's ready configuration [rad]."""
-READY_POSE.setflags(write=False)
 
 _URDF_RELATIVE = Path('share', 'example-robot-data', 'robots', 'panda_description', 'urdf',
                       'panda.urdf')

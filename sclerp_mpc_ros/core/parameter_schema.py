@@ -5,9 +5,9 @@ The parameter table: every parameter of every node with its type, default, range
 ``fake_panda``) to its :class:`ParameterSpec` tuple; the nodes declare exactly these (with
 descriptors) and ``config/sclerp_mpc.yaml`` sets them. Units are in each description (m, rad,
 s; twists and their bounds in the order ``[vx vy vz wx wy wz]``). :data:`SHARED` lists the
-parameters one node holds as copies of another's; :data:`READY_POSE` is the Panda's ready
-posture [rad]. Validation of whole files and the core configs built from the values are in
-:mod:`~sclerp_mpc_ros.core.params`.
+parameters one node holds as copies of another's. The defaults are the Panda's
+(:mod:`~sclerp_mpc_ros.core.joint_limits`). Validation of whole files and the core configs
+built from the values are in :mod:`~sclerp_mpc_ros.core.params`.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import math
 import re
 
 from sclerp_mpc_ros.core.errors import SclerpMpcError
-from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, PANDA_JOINT_NAMES, READY_POSE
 from sclerp_mpc_ros.core.sclerp import DURATION_CHOICES, SCREW_CHOICES, TIMINGS
 from sclerp_mpc_ros.core.segment import per_axis_bounds
 
@@ -24,8 +24,6 @@ TOPIC_NAME = r'[~/]?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*'
 """A ROS topic name (absolute, relative or private; no substitutions)."""
 URDF_NAME = r'[A-Za-z_][A-Za-z0-9_.\-]*'
 """A URDF joint or link name as this package accepts it (no spaces, no slashes)."""
-PANDA_JOINT_NAMES = [f'panda_joint{i}' for i in range(1, 8)]
-"""The default arm joints (``core.kinematics.PANDA_JOINT_NAMES``, which imports Pinocchio)."""
 
 
 class ParameterError(SclerpMpcError):
@@ -128,8 +126,6 @@ def _per_axis(linear: float, angular: float) -> list[float]:
     return per_axis_bounds(linear, angular).tolist()
 
 
-READY_POSE = [0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4]
-
 _CARTESIAN_LIMITS = (
     ParameterSpec('twist_limit', _per_axis(1.7, 2.5),
                   'per-axis |twist| bound [vx vy vz wx wy wz] in m/s, rad/s '
@@ -152,7 +148,7 @@ _REDUNDANCY = (
                   'distance inside each joint limit where the avoidance acts [rad]', 0.0, 2.0,
                   exclusive_minimum=True),
     ParameterSpec('posture_weight', 0.1, 'weight of the pull toward rest_posture', 0.0, 10.0),
-    ParameterSpec('rest_posture', READY_POSE, 'rest posture of the null-space pull [rad]',
+    ParameterSpec('rest_posture', READY_POSE.tolist(), 'rest posture of the null-space pull [rad]',
                   -4.0, 4.0, 7),
 )
 """The controller's redundancy resolution; the planner's feasibility check uses the same."""
@@ -174,7 +170,7 @@ _ROBOT_DESCRIPTION_FILE = ParameterSpec(
     "path of the arm's URDF (empty: the Panda of example-robot-data); published on "
     '/robot_description by the kinematic_controller')
 _JOINT_NAMES = ParameterSpec(
-    'joint_names', PANDA_JOINT_NAMES,
+    'joint_names', list(PANDA_JOINT_NAMES),
     'the seven arm joints of the URDF, base to tip, in the order of q and of the joint '
     'vectors (other joints, e.g. fingers, are locked)', length=7, pattern=URDF_NAME)
 _ROBOT_MODEL = (_ROBOT_DESCRIPTION_FILE, _JOINT_NAMES)
@@ -338,7 +334,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
     'fake_panda': (
         ParameterSpec('period', 0.001, 'integration period [s]', 1e-4, 0.1,
                       exclusive_minimum=True),
-        ParameterSpec('initial_positions', READY_POSE,
+        ParameterSpec('initial_positions', READY_POSE.tolist(),
                       'joint positions at start [rad], inside the joint position limits',
                       -4.0, 4.0, 7),
         ParameterSpec('reflex', False, 'stop like the real arm when a limit is violated'),

@@ -27,6 +27,9 @@ from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
 
 NODE_CLASSES = (FakePandaNode, KinematicControllerNode, MpcNode, KeypointPlannerNode)
+PATIENCE = 3.0
+"""Factor on the deadlines of the asserted waits, which end as soon as their condition holds:
+a one-process cascade runs at a fraction of its rate on a loaded 2-core machine."""
 CONTROL_PERIOD = 0.003
 """
 Period [s] of the arm and the controller in one process (a third of their rate).

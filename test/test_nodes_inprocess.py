@@ -12,7 +12,7 @@ import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from ros_cascade import Cascade, commands_legal, offset_goal
+from ros_cascade import Cascade, commands_legal, offset_goal, PATIENCE
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.parameter_schema import ParameterError
@@ -54,7 +54,8 @@ def test_keypoints_in_arm_on_goal_twists_inside_limits(cascade):
     start = cascade.wait_until_up()
     goal = offset_goal(start, [0.12, -0.1, -0.08], turn=0.6)
     cascade.send([goal])
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0), 'arm did not reach the goal'
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), PATIENCE * 20.0), \
+        'arm did not reach the goal'
     assert len(cascade.twists) > 50
     assert twist_inside_limits(*cascade.twist_log())
     fake = cascade.nodes[FakePandaNode]
@@ -100,13 +101,13 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     client = cascade.probe.create_client(Trigger, topics.STOP)
     assert client.wait_for_service(timeout_sec=5.0)
     cascade.send([goal])
-    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.02, 10.0)
+    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.02, PATIENCE * 10.0)
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
-    assert cascade.wait_for(future.done, 5.0)
+    assert cascade.wait_for(future.done, PATIENCE * 5.0)
     assert future.result().success and 'braking to rest' in future.result().message
     fake = cascade.nodes[FakePandaNode]
-    assert cascade.wait_for(cascade.settled, 10.0), 'not at rest on the desired pose'
+    assert cascade.wait_for(cascade.settled, PATIENCE * 10.0), 'not at rest on the desired pose'
     held = cascade.last_ee()
     cascade.wait_for(lambda: False, 0.5)
     # holds: only the last of the feedback's convergence (< 0.1 mm)
@@ -119,7 +120,8 @@ def test_the_stop_service_brakes_inside_the_limits_and_holds(cascade):
     assert cascade.nodes[MpcNode].stops == 1
     # the next request starts where it stopped
     cascade.send([goal])
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), 60.0), 'the next request failed'
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), PATIENCE * 60.0), \
+        'the next request failed'
 
 
 FORWARD_CONTROLLER = [Parameter('command_type', value='float64_multi_array'),
@@ -135,7 +137,7 @@ def test_the_cascade_drives_a_forward_velocity_controller_interface():
         start = running.wait_until_up()
         goal = offset_goal(start, [0.1, -0.05, -0.05], turn=0.4)
         running.send([goal])
-        assert running.wait_for(lambda: running.on_goal(goal), 20.0), 'goal not reached'
+        assert running.wait_for(lambda: running.on_goal(goal), PATIENCE * 20.0), 'goal not reached'
         fake = running.nodes[FakePandaNode]
         assert fake.rejected_commands == 0
         (kind,) = {kind for _, kinds in running.probe.get_topic_names_and_types()
@@ -145,13 +147,13 @@ def test_the_cascade_drives_a_forward_velocity_controller_interface():
         publisher = running.probe.create_publisher(
             Float64MultiArray, '/forward_velocity_controller/commands', topics.STREAM_QOS)
         running.remove(KinematicControllerNode)
-        assert running.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-9, 5.0)
+        assert running.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-9, PATIENCE * 5.0)
         q = fake.arm.q.copy()
-        assert running.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0)
+        assert running.wait_for(lambda: publisher.get_subscription_count() > 0, PATIENCE * 5.0)
         for data in ([0.1] * 6, [0.1, 0.0, math.nan, 0.0, 0.0, 0.0, 0.0]):
             publisher.publish(Float64MultiArray(data=data))
             running.wait_for(lambda: False, 0.05)
-        assert running.wait_for(lambda: fake.rejected_commands == 2, 5.0)
+        assert running.wait_for(lambda: fake.rejected_commands == 2, PATIENCE * 5.0)
         assert np.max(np.abs(fake.arm.q - q)) < 1e-9
     finally:
         running.close()
@@ -165,7 +167,7 @@ def test_a_timed_request_keeps_its_durations_and_bad_times_are_refused(cascade):
     goal = offset_goal(start, [0.04, -0.03, 0.02])
     publisher = cascade.probe.create_publisher(MultiDOFJointTrajectory, topics.TIMED_KEYPOINTS,
                                                topics.EVENT_QOS)
-    assert cascade.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0)
+    assert cascade.wait_for(lambda: publisher.get_subscription_count() > 0, PATIENCE * 5.0)
     bad = timed_message(KeypointList('panda_link0', (Keypoint(goal, 1.0), Keypoint(start, 1.0))))
     bad.points[1].time_from_start = bad.points[0].time_from_start
     publisher.publish(bad)
@@ -177,7 +179,7 @@ def test_a_timed_request_keeps_its_durations_and_bad_times_are_refused(cascade):
                             10.0)
     planned = cascade.status_details('keypoint_planner')[-1][1]
     assert float(planned['duration']) == pytest.approx(1.5, abs=0.02), planned  # 2 samples
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), 10.0)
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), PATIENCE * 10.0)
 
 
 def test_a_gain_far_too_small_shows_the_tracking_error_status(cascade):
@@ -200,10 +202,11 @@ def test_replanning_mid_motion_stays_inside_the_limits(cascade):
     second = offset_goal(start, [0.1, -0.2, 0.05], turn=-0.5)
     cascade.send([first])
     planner = cascade.nodes[KeypointPlannerNode]
-    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.15, 10.0)
+    assert cascade.wait_for(lambda: np.max(np.abs(cascade.twists[-1][:3])) > 0.15, PATIENCE * 10.0)
     cascade.send([second])          # while moving fast toward the first goal
-    assert cascade.wait_for(lambda: planner.requests == 2, 5.0)
-    assert cascade.wait_for(lambda: cascade.on_goal(second), 20.0), 'did not reach the second'
+    assert cascade.wait_for(lambda: planner.requests == 2, PATIENCE * 5.0)
+    assert cascade.wait_for(lambda: cascade.on_goal(second), PATIENCE * 20.0), \
+        'did not reach the second'
     assert twist_inside_limits(*cascade.twist_log())
     assert commands_legal(cascade.nodes[FakePandaNode])
 
@@ -212,7 +215,7 @@ def test_bad_keypoints_are_refused_and_change_nothing(cascade):
     start = cascade.wait_until_up()
     planner = cascade.nodes[KeypointPlannerNode]
     cascade.send([start], frame='world')
-    assert cascade.wait_for(lambda: planner.rejections == 1, 5.0)
+    assert cascade.wait_for(lambda: planner.rejections == 1, PATIENCE * 5.0)
     cascade.wait_for(lambda: False, 0.3)
     assert cascade.on_goal(start, tol_p=1e-6, tol_r=1e-6)
 
@@ -220,7 +223,8 @@ def test_bad_keypoints_are_refused_and_change_nothing(cascade):
 def test_planner_says_ready_and_answers_a_resent_request_once(cascade):
     start = cascade.wait_until_up()
     planner = cascade.nodes[KeypointPlannerNode]
-    assert cascade.wait_for(lambda: 'READY' in cascade.status_messages('keypoint_planner'), 5.0)
+    assert cascade.wait_for(
+        lambda: 'READY' in cascade.status_messages('keypoint_planner'), PATIENCE * 5.0)
     request = PoseArray()
     request.header.frame_id = 'panda_link0'
     request.header.stamp = cascade.probe.get_clock().now().to_msg()
@@ -232,7 +236,7 @@ def test_planner_says_ready_and_answers_a_resent_request_once(cascade):
     def answers():
         return [(code, values) for code, values in cascade.status_details('keypoint_planner')
                 if values.get('request') == stamp]
-    assert cascade.wait_for(lambda: len(answers()) == 2, 10.0), answers()
+    assert cascade.wait_for(lambda: len(answers()) == 2, PATIENCE * 10.0), answers()
     assert [code for code, _ in answers()] == ['PLANNED', 'PLANNED']
     assert all(values['ready'] == 'True' for _, values in answers())
     assert planner.requests == 1        # planned once
@@ -300,7 +304,8 @@ def test_in_a_namespace_the_whole_cascade_runs_there():
         start = cascade.wait_until_up()
         goal = offset_goal(start, [0.05, 0.05, 0.0])
         cascade.send([goal])
-        assert cascade.wait_for(lambda: cascade.on_goal(goal), 60.0), 'no motion in /left'
+        assert cascade.wait_for(lambda: cascade.on_goal(goal), PATIENCE * 60.0), \
+            'no motion in /left'
         names = {name for name, _ in cascade.probe.get_topic_names_and_types()}
         assert {'/left/joint_states', '/left/sclerp/path', '/left/joint_velocity_command',
                 '/left/sclerp/mpc_status', '/left/robot_description'} <= names, names

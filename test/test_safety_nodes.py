@@ -9,7 +9,7 @@ from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal, SLOW
+from ros_cascade import Cascade, commands_legal, CONTROL_PERIOD, offset_goal, PATIENCE, SLOW
 from sclerp_mpc_ros.core import dual_quaternion as dq, params, screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.kinematics import ArmKinematics
@@ -20,9 +20,6 @@ from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sensor_msgs.msg import JointState
 
-PATIENCE = 3.0
-"""Factor on the deadlines of the asserted waits, which end as soon as their condition holds:
-this one-process cascade runs at a fraction of its rate on a loaded 2-core machine."""
 SLOW_TCP_FRAME = params.load_parameters()['kinematic_controller']['tcp_frame']
 """The TCP frame of the cascade's controller (its ee_pose)."""
 

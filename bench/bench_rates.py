@@ -20,6 +20,7 @@ from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.tools import bag
+from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
 
 WARM_UP = 1.0
@@ -51,8 +52,15 @@ def measure(executor: str) -> dict:
     keypoints = params.default_config_path().parent / 'keypoints_default.yaml'
     with tempfile.TemporaryDirectory() as folder:
         status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
-        data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS,
-                                                   topics.FAKE_PANDA_STATUS])
+        try:
+            data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS,
+                                                       topics.FAKE_PANDA_STATUS])
+        except BagError as error:
+            os.environ.pop(EXECUTOR_VARIABLE, None)
+            return {'status': status, 'failed': f'demo exit {status}, {error}'}
+        if any(data.topic(name) is None or len(data.topic(name)) < 2 for name in NOMINAL):
+            os.environ.pop(EXECUTOR_VARIABLE, None)
+            return {'status': status, 'failed': f'demo exit {status}, a stream not recorded'}
         out = {'status': status,
                'step_us': bag.diagnostic_values(data, 'step_us'),
                'solve_us': bag.diagnostic_values(data, 'solve_us'),
@@ -93,6 +101,11 @@ def run(report: list[str]) -> None:
     in_process, loop = [], []
     for executor in ('events', 'events', 'events', 'single'):
         figures = measure(executor)
+        if 'failed' in figures:   # reported, not hidden: the run did not complete
+            report.append(f'| {executor} | (run failed: {figures["failed"]}) | | | | | |')
+            loop.append(f'| {executor} | (run failed) | | | | | | | |')
+            in_process.append(f'| {executor} | (run failed) | | | | |')
+            continue
         for name, nominal in NOMINAL.items():
             f = figures[name]
             report.append(f'| {executor} | `{name}` | {f["rate"]:.1f} | '

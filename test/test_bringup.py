@@ -153,24 +153,27 @@ def test_exit_status_without_signals(capsys):
     assert 'a failed to start' in capsys.readouterr().out
 
 
-def test_cpu_plan_gives_the_controller_a_cpu_of_its_own(capsys):
+def test_cpu_plan_gives_the_1khz_pair_a_cpu_each(capsys):
     plan = bringup.cpu_plan(bringup.NODES, available=[0, 1, 2, 3])
-    assert plan['kinematic_controller'] == {3}
-    others = ('fake_panda', 'mpc', 'keypoint_planner', 'others')
-    assert all(plan[name] == {0, 1, 2} for name in others)
+    assert plan == {'kinematic_controller': {3}, 'fake_panda': {2}}   # the rest not pinned
+    assert bringup.cpu_plan(bringup.NODES, available=[0, 1]) == {
+        'kinematic_controller': {1}, 'fake_panda': {0}}
+    assert bringup.cpu_plan(['kinematic_controller', 'mpc'], available=[0, 1]) == {
+        'kinematic_controller': {1}}
     assert bringup.cpu_plan(bringup.NODES, available=[5]) == {}      # one CPU: not pinned
     assert bringup.cpu_plan(['fake_panda', 'mpc'], available=[0, 1]) == {}
-    # the supervisor starts each child on its CPUs
+    # the supervisor starts each child on its CPUs, the others where it runs itself
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
         pytest.skip('one CPU: nothing to pin')
     plan = bringup.cpu_plan(bringup.NODES)
     children = {name: _child('import os; print(sorted(os.sched_getaffinity(0)))')
-                for name in ('kinematic_controller', 'mpc')}
+                for name in ('kinematic_controller', 'fake_panda', 'mpc')}
     assert processes.supervise(children, install_signal_handlers=False, affinity=plan) == 0
     out = capsys.readouterr().out
     assert f'[kinematic_controller] {[cpus[-1]]}' in out
-    assert f'[mpc] {cpus[:-1]}' in out
+    assert f'[fake_panda] {[cpus[-2]]}' in out
+    assert f'[mpc] {cpus}' in out
 
 
 def test_effective_parameters_and_node_commands(tmp_path, monkeypatch):

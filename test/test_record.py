@@ -145,13 +145,14 @@ def test_a_silent_stream_is_reported_as_a_hole_in_its_stamps(tmp_path, ros_popen
     holes = [float(m.group(1)) for line in seen if (m := re.fullmatch(
         rf'hole of ([0-9.]+) ms in the header stamps of {topics.JOINT_STATES}', line))]
     assert len(holes) == 1 and 290.0 <= holes[0] <= 600.0, seen
-    summary = next(line for line in seen if line.startswith(f'  {topics.JOINT_STATES}: lost'))
-    match = re.fullmatch(rf'  {topics.JOINT_STATES}: lost (\d+), (\d+) stamp holes > 5 periods '
+    gaps = seen[seen.index('gaps (holes in the header stamps of a stream):'):]
+    summary = next(line for line in gaps if line.startswith(f'  {topics.JOINT_STATES}: '))
+    match = re.fullmatch(rf'  {topics.JOINT_STATES}: (\d+) stamp holes > 5 periods '
                          r'\(period ([0-9.]+) ms\), longest stamp step ([0-9.]+) ms', summary)
     assert match, summary
-    assert int(match.group(2)) >= 1 and float(match.group(4)) == pytest.approx(holes[0], abs=0.1)
-    assert float(match.group(3)) == pytest.approx(1e3 / RATE_HZ, rel=0.5)
-    assert f'  {topics.PATH}: lost 0' in seen, 'an event topic has no stamp holes'
+    assert int(match.group(1)) >= 1 and float(match.group(3)) == pytest.approx(holes[0], abs=0.1)
+    assert float(match.group(2)) == pytest.approx(1e3 / RATE_HZ, rel=0.5)
+    assert f'  {topics.PATH}: not a stream' in gaps, 'an event topic has no stamp holes'
 
 
 def test_sigkill_keeps_all_but_the_last_second(tmp_path, ros_popen, publisher):

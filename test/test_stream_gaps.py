@@ -1,4 +1,4 @@
-"""The recorder's gap watch: stamps read from the CDR bytes, holes and lost samples."""
+"""The recorder's gap watch: stamps read from the CDR bytes, holes."""
 import numpy as np
 import pytest
 from sclerp_mpc_ros.tools import bag
@@ -50,11 +50,4 @@ def test_repeated_or_backward_stamps_and_event_topics_count_no_hole():
     events = StreamGaps(stream=False)
     for t in (1, 10**9, 5 * 10**9):
         assert events.stamp(t) is None
-    assert events.largest == 0.0 and events.summary() == 'lost 0'
-
-
-def test_lost_samples_keep_the_middleware_running_count():
-    gaps = StreamGaps(stream=True)
-    gaps.message_lost(3)
-    gaps.message_lost(2)      # a count never goes back
-    assert gaps.lost == 3 and gaps.summary().startswith('lost 3, 0 stamp holes')
+    assert events.largest == 0.0 and events.summary() == 'not a stream'

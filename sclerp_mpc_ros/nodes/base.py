@@ -167,11 +167,12 @@ def raise_priority(node_class: type) -> str | None:
     Give a process whose loop has a deadline a higher scheduling priority, for all its threads.
 
     ``node_class.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority (the arm,
-    which clocks the 1 kHz loop: it sleeps between ticks and must wake on time), like
-    ros2_control's real-time thread; ``node_class.NICE`` < 0 lowers the niceness (controller,
-    MPC). Linux sets both per thread and a new thread inherits them from its creator: called
-    before ``rclpy.init``, so that the DDS threads (which receive the other nodes' messages)
-    get the priority too, not only the thread that spins. Returns the reason when the
+    which clocks the 1 kHz loop: it sleeps between ticks and must wake on time, and below it
+    the controller, which answers each tick), like ros2_control's real-time thread;
+    ``node_class.NICE`` < 0 lowers the niceness (MPC). Linux sets both per thread and a new
+    thread inherits them from its creator: called before ``rclpy.init``, so that the DDS
+    threads (which receive the other nodes' messages) get the priority too, not only the
+    thread that spins. Returns the reason when the
     permission is missing (not root, no CAP_SYS_NICE): the node then runs at the normal
     priority and says so.
     """

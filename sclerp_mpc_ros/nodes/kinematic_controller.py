@@ -85,8 +85,10 @@ def control_time(stamp_ns: int, now_ns: int) -> float:
 class KinematicControllerNode(CascadeNode):
     """Tracks the MPC's desired pose with the Panda's joints."""
 
-    NICE = -10
-    """Niceness of the process: its loop runs at 1 kHz (nodes.base.raise_priority)."""
+    REALTIME_PRIORITY = 5
+    """SCHED_FIFO priority, below the arm's: it answers every joint state within the 1 ms
+    period (nodes.base.raise_priority). At niceness -10, with the recorder and the planner free
+    to run on its CPU, 82-93 % of the joint states were answered (docs/tools.md)."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('kinematic_controller', dynamic=frozenset({'gain', 'feedforward'}),

@@ -5,8 +5,9 @@ Each node runs its console script with ``--ros-args --params-file FILE``, FILE b
 installed config merged with the ``--params`` files (validated first). Output lines are
 forwarded with a ``[node]`` prefix; SIGINT/SIGTERM are forwarded as SIGINT, then SIGTERM
 and SIGKILL after grace periods; a node that dies is reported and the others keep running.
-With ``--affinity auto`` (the default) the kinematic_controller runs alone on the last CPU
-and the other nodes on the rest (:func:`cpu_plan`). With ``--respawn`` a node that exits
+With ``--affinity auto`` (the default) the two 1 kHz processes get a CPU each, the
+kinematic_controller the last one, the fake arm the one before; the MPC and the planner run
+where the kernel puts them (:func:`cpu_plan`). With ``--respawn`` a node that exits
 before the stop is started again, with the same command, environment and CPUs, after
 ``--respawn-delay`` seconds (launch's ``respawn``/``respawn_delay``), unless it keeps exiting
 right after its start (bad parameters, say: ``processes.RESPAWN_LIMIT``). The supervision is
@@ -65,25 +66,29 @@ def write_effective_parameters(values: Mapping[str, Mapping], folder: str | Path
     return path
 
 
-CONTROLLER = 'kinematic_controller'
+CONTROLLER, ARM = 'kinematic_controller', 'fake_panda'
 
 
 def cpu_plan(nodes: Sequence[str], available: Sequence[int] | None = None
              ) -> dict[str, frozenset[int]]:
     """
-    Return the CPUs of each process with ``--affinity auto``: the controller gets one alone.
+    Return the CPUs of the pinned processes (``--affinity auto``): one each for the 1 kHz pair.
 
-    The controller answers every joint state within the arm's 1 ms period; sharing its CPU
-    with the arm (which preempts it at SCHED_FIFO every millisecond), the MPC and a recorder
-    makes it late (docs/benchmarks.md). With two or more CPUs it runs on the last one and
-    every other process (the other nodes, ``'others'``: a recorder) on the rest; with one CPU
-    nothing is pinned (an empty plan).
+    Both run at ``SCHED_FIFO`` (the arm above the controller, ``nodes.base.raise_priority``):
+    on one CPU the arm's tick would preempt the controller's answer to it every millisecond.
+    With two or more CPUs the controller gets the last one and the arm the one before; the
+    other processes (MPC, planner, a recorder, clients) are not pinned, so that they use the
+    time the real-time pair leaves on either CPU (pinned to the arm's CPU alone, the planner
+    took 5-40 s to plan the demo instead of 2-14, and the recorder fell behind; the measures
+    are in docs/tools.md). With one CPU, or without the controller, nothing is pinned.
     """
     cpus = sorted(os.sched_getaffinity(0) if available is None else available)
     if len(cpus) < 2 or CONTROLLER not in nodes:
         return {}
-    alone, rest = frozenset(cpus[-1:]), frozenset(cpus[:-1])
-    return {name: alone if name == CONTROLLER else rest for name in (*nodes, 'others')}
+    plan = {CONTROLLER: frozenset(cpus[-1:])}
+    if ARM in nodes:
+        plan[ARM] = frozenset(cpus[-2:-1])
+    return plan
 
 
 def command_bringup(args) -> int:
@@ -127,8 +132,9 @@ def register(subparsers) -> None:
     parser.add_argument('--grace', type=non_negative_float, default=5.0, metavar='S',
                         help='seconds between the forwarded SIGINT and SIGTERM (default 5)')
     parser.add_argument('--affinity', choices=('auto', 'none'), default='auto',
-                        help='auto: the kinematic_controller alone on the last CPU, the '
-                             'other nodes on the rest (with 2 or more CPUs); none: no pinning')
+                        help='auto: the kinematic_controller on the last CPU, fake_panda on '
+                             'the one before, the other nodes not pinned (with 2 or more '
+                             'CPUs); none: no pinning')
     parser.add_argument('--respawn', action='store_true',
                         help='restart a node that exits before the stop (not one that exits '
                              f'{RESPAWN_LIMIT} times in a row within {QUICK_EXIT:g} s of its '

@@ -24,7 +24,10 @@ from sclerp_mpc_ros.tools.outputs import write_yaml
 from sclerp_mpc_ros.tools.processes import child_environment, stop_process
 
 STOP_TIMEOUT = 15.0
-"""Seconds a stopped process may take before it is killed."""
+"""Seconds a stopped node process may take before it is killed."""
+RECORDER_STOP_TIMEOUT = 60.0
+"""Seconds the stopped recorder may take: it writes what it has queued before it closes the bag
+(a recorder that fell behind on a loaded machine, killed, loses the end of the run)."""
 LOG_TAIL = 40
 """Lines of the nodes' log shown when the keypoints were not executed."""
 RECORDER_TIMEOUT = 30.0
@@ -104,7 +107,7 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
             # the nodes first: the controller brakes and its last, zero command is recorded
             bringup_status = stop_process(bringup, '[demo] bringup', STOP_TIMEOUT)
             time.sleep(0.3)
-            record_status = stop_process(recorder, '[demo] record', STOP_TIMEOUT)
+            record_status = stop_process(recorder, '[demo] record', RECORDER_STOP_TIMEOUT)
     print(f'[demo] send-keypoints exit {sent.returncode}, record exit {record_status}, '
           f'bringup exit {bringup_status} (130: stopped by SIGINT, as intended)')
     if sent.returncode != 0:

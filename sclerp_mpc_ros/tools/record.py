@@ -7,9 +7,8 @@ a writer thread owns the ``rosbags`` Writer, so the executor thread does no I/O.
 seconds, so a recorder killed with SIGKILL leaves a readable bag up to the last flush;
 ``mcap`` is only complete after a clean stop (see docs/tools.md). SIGINT and SIGTERM stop
 the recording: what DDS has already delivered is still written (``_drain``), then the bag is
-closed. Gaps are reported (``tools/stream_gaps.py``): samples DDS lost to a subscription, and
-holes in the header stamps of the streams, each of 50 ms or more as it is written, and a
-summary per topic at the end.
+closed. Gaps are reported (``tools/stream_gaps.py``): holes in the header stamps of the
+streams, each of 50 ms or more as it is written, and a summary per topic at the end.
 
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """
@@ -210,6 +209,9 @@ def command_record(args) -> int:
     try:
         failed = _spin(args, selected, thread, stop)
     finally:
+        backlog = thread.inbox.qsize()
+        if backlog:
+            print(f'writing the {backlog} messages still queued', flush=True)
         thread.inbox.put(None)
         thread.join()
         for s, handler in previous.items():
@@ -223,7 +225,7 @@ def command_record(args) -> int:
     print(f'recording {reason}: {total} messages in {path}', flush=True)
     for topic, count in thread.counts.items():
         print(f'  {topic}: {count}', flush=True)
-    print('gaps (lost: reported by DDS; holes: in the header stamps of a stream):', flush=True)
+    print('gaps (holes in the header stamps of a stream):', flush=True)
     for (topic, _, _), gaps in zip(selected, thread.gaps):
         print(f'  {topic}: {gaps.summary()}', flush=True)
     return EXIT_FAILED if failed else EXIT_OK
@@ -231,8 +233,6 @@ def command_record(args) -> int:
 
 def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
     """Subscribe and spin until stopped; True if ROS failed."""
-    from rclpy.event_handler import SubscriptionEventCallbacks
-
     from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
         with tool_node('sclerp_recorder') as node:
@@ -243,11 +243,9 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
                 def callback(data, index=index, now=clock.now, put=put, taken=taken):
                     put((index, now().nanoseconds, data))
                     taken[0] += 1
-                events = SubscriptionEventCallbacks(
-                    message_lost=lambda info, gaps=thread.gaps[index]: gaps.message_lost(
-                        info.total_count))
+                # no message-lost event callback: it deadlocks (stream_gaps)
                 node.create_subscription(message_class(msgtype), topic, callback,
-                                         subscriber_qos(qos), raw=True, event_callbacks=events)
+                                         subscriber_qos(qos), raw=True)
             executor = _executor(node.context)
             executor.add_node(node)
             print(f'recording {len(selected)} topics to {args.dir} '

@@ -2,8 +2,8 @@
 Soak and storms: the whole stack over DDS for minutes, a request every 2 s, bursts of 50 in 1 s.
 
 ``sclerp-mpc bringup`` runs the four nodes as processes (CPUs as ``--affinity auto`` plans
-them); the client (``soak_client.SoakClient``) runs in this process, off the controller's
-CPU like the demo's recorder. Every :data:`REQUEST_PERIOD` it sends a new random request,
+them); the client (``soak_client.SoakClient``) runs in this process, not pinned, like the
+demo's recorder. Every :data:`REQUEST_PERIOD` it sends a new random request,
 one keypoint near the ready pose (:func:`random_goal`); ``bursts`` times, evenly spread, it
 sends :data:`BURST_SIZE` distinct requests within :data:`BURST_LENGTH` and then sends
 nothing until the planner has answered the last one: the latched /sclerp/path must then be
@@ -31,7 +31,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.planning import PlannerStatus
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
+from sclerp_mpc_ros.tools.bringup import NODES
 from sclerp_mpc_ros.tools.processes import child_environment, stop_process
 from sclerp_mpc_ros.tools.soak_client import answer_name, RATE_WINDOW, SoakClient
 
@@ -257,9 +257,6 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
             bringup = subprocess.Popen(
                 [sys.executable, '-m', 'sclerp_mpc_ros.tools.cli', 'bringup'],
                 env=child_environment(), stdout=log, stderr=subprocess.STDOUT)
-            others = cpu_plan(NODES).get('others')
-            if others:   # this process and its DDS threads off the controller's CPU
-                os.sched_setaffinity(0, others)
             try:
                 with tool_node('sclerp_soak') as node:
                     client = SoakClient(node, planner['base_frame'])

@@ -1,16 +1,16 @@
 """
-What a recording is missing of a stream: samples DDS lost and holes in the header stamps.
+What a recording is missing of a stream: holes in the header stamps.
 
-The recorder (``tools/record.py``) keeps one :class:`StreamGaps` per recorded topic. Two kinds
-of gap are told apart, because a hole in a bag has two causes that the bag alone cannot name:
+The recorder (``tools/record.py``) keeps one :class:`StreamGaps` per recorded topic. On a
+stream (the cascade's periodic, stamped topics) a **hole** is a step of the recorded header
+stamps more than :data:`HOLE_PERIODS` times the stream's period (the median of its first
+:data:`PERIOD_SAMPLES` steps): the publisher was silent, or what it sent did not reach the bag.
 
-* **lost**: samples the subscription knew of and lost (the DDS *message lost* event of the
-  reader: a history overflow, a reliable repair that came too late, a fragment that never
-  came), as counted by the middleware;
-* **holes**: on a stream (the cascade's periodic, stamped topics), a step of the recorded
-  header stamps more than :data:`HOLE_PERIODS` times the stream's period (the median of its
-  first :data:`PERIOD_SAMPLES` steps): the publisher was silent, or what it sent did not
-  reach the bag.
+The middleware's own count (the reader's *message lost* event) is not used: with the
+EventsExecutor, taking that event deadlocks the recorder against Fast DDS's receive thread in
+the rmw_fastrtps of these wheels (an AB-BA lock order between the reader and the rmw event
+mutex, fixed upstream in ros2/rmw_fastrtps pull request 890, 2026): under load, where samples
+are lost, the recorder froze and ignored SIGINT (docs/tools.md).
 
 Header stamps are read from the serialised CDR without deserialising the message: every
 stamped message of the cascade starts with ``std_msgs/Header``, whose ``stamp`` (int32
@@ -50,8 +50,6 @@ class StreamGaps:
 
     Attributes
     ----------
-    lost : int
-        Samples the middleware reported lost to the recorder's subscription.
     holes : int
         Stamp steps longer than :data:`HOLE_PERIODS` periods (streams only).
     largest : float
@@ -64,16 +62,11 @@ class StreamGaps:
     def __init__(self, stream: bool) -> None:
         """Watch a topic; only a ``stream`` (periodic, stamped) is checked for holes."""
         self.stream = stream
-        self.lost = 0
         self.holes = 0
         self.largest = 0.0
         self.period: float | None = None
         self._steps: list[float] = []
         self._last_ns: int | None = None
-
-    def message_lost(self, total_count: int) -> None:
-        """Take the middleware's running count of lost samples."""
-        self.lost = max(self.lost, int(total_count))
 
     def stamp(self, stamp_ns: int | None) -> float | None:
         """
@@ -100,11 +93,9 @@ class StreamGaps:
         return None
 
     def summary(self) -> str:
-        """One line: lost samples and, for a stream, its holes and longest stamp step."""
-        text = f'lost {self.lost}'
-        if self.stream:
-            period = 'period unknown' if self.period is None else \
-                f'period {1e3 * self.period:.2f} ms'
-            text += (f', {self.holes} stamp holes > {HOLE_PERIODS:g} periods ({period}), '
-                     f'longest stamp step {1e3 * self.largest:.1f} ms')
-        return text
+        """One line: for a stream, its holes and longest stamp step; else 'not a stream'."""
+        if not self.stream:
+            return 'not a stream'
+        period = 'period unknown' if self.period is None else f'period {1e3 * self.period:.2f} ms'
+        return (f'{self.holes} stamp holes > {HOLE_PERIODS:g} periods ({period}), '
+                f'longest stamp step {1e3 * self.largest:.1f} ms')

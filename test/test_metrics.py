@@ -251,3 +251,9 @@ def run_data(times, tcp, desired=None, path=None, keypoints=None, goal=None,
         command_twists=np.zeros((n, 6)) if command is None else command,
         command_period=DT, joint_limit_violations=0, mpc_solve_times=np.zeros(0),
         controller_step_times=np.zeros(0))
+
+
+def test_percentiles_leave_out_the_statuses_that_cover_no_step():
+    figures = metrics.percentiles_us([100e-6, float('nan'), 300e-6, 200e-6])
+    assert figures == pytest.approx({'p50': 200.0, 'p99': 298.0, 'max': 300.0})
+    assert all(np.isnan(value) for value in metrics.percentiles_us([float('nan')]).values())

@@ -36,8 +36,14 @@ _CHUNK = 512
 
 
 def percentiles_us(seconds) -> dict[str, float]:
-    """``{p50, p99, max}`` of durations given in seconds, in microseconds."""
+    """
+    ``{p50, p99, max}`` of durations given in seconds, in microseconds (NaN when none).
+
+    NaN entries are left out: a node's status that covers no step reports its duration as
+    ``nan`` (one in a run made every percentile NaN).
+    """
     values = np.asarray(seconds, dtype=float) * 1e6
+    values = values[np.isfinite(values)]
     if values.size == 0:
         return {'p50': float('nan'), 'p99': float('nan'), 'max': float('nan')}
     return {'p50': float(np.percentile(values, 50)), 'p99': float(np.percentile(values, 99)),

@@ -7,6 +7,7 @@ exits 3 at once.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import queue
@@ -19,7 +20,8 @@ import time
 from conftest import ContextNode, read_lines, wait_for_line
 import pytest
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.tools import bringup, processes
+from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.tools import bringup, common, processes
 import yaml
 
 POLITE = """import signal, sys, time
@@ -188,6 +190,8 @@ def test_effective_parameters_and_node_commands(tmp_path, monkeypatch):
     assert list(commands) == list(bringup.NODES)
     for argv in commands.values():
         assert argv[-3:] == ['--ros-args', '--params-file', str(path)]
+    in_left = bringup.node_commands(path, ['mpc'], '/left')['mpc']
+    assert in_left[-5:] == ['--ros-args', '--params-file', str(path), '-r', '__ns:=/left']
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
     monkeypatch.delenv('RMW_IMPLEMENTATION', raising=False)
     env = processes.child_environment()
@@ -202,6 +206,19 @@ def test_bad_parameters_exit_2(tmp_path, capsys):
     bad.write_text('mpc:\n  ros__parameters:\n    control_horizon: -1\n')
     assert bringup.main(['--params', str(bad)]) == 2
     assert 'control_horizon' in capsys.readouterr().err
+
+
+def test_namespaces_are_checked_as_ros_checks_them(capsys):
+    assert [common.ros_namespace(text) for text in ('left', '/left', '/robot1/left', '/')] == \
+        ['/left', '/left', '/robot1/left', '']
+    assert topics.in_namespace(topics.JOINT_STATES, '/left') == '/left/joint_states'
+    assert topics.in_namespace(topics.DIAGNOSTICS, '/left') == topics.DIAGNOSTICS
+    assert topics.in_namespace(topics.PATH, '') == topics.PATH
+    for bad in ('/a//b', '/left/', '/1x', 'le ft'):
+        with pytest.raises(argparse.ArgumentTypeError):
+            common.ros_namespace(bad)
+        assert bringup.main(['--namespace', bad]) == 2        # argparse: nothing started
+        assert 'namespace' in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------- send-keypoints

@@ -2,7 +2,9 @@
 The four nodes as processes over Fast DDS, recorded, read back with rosbags.
 
 ``sclerp-mpc demo`` end to end: bringup + record + send-keypoints --wait + SIGINT + plot +
-report, with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the session's own ROS_DOMAIN_ID.
+report, with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the session's own ROS_DOMAIN_ID; the
+module's demo runs in the namespace /left (``--namespace``: nodes, recorder and client), the
+forward-controller one in the root.
 The message counts are checked against the rates loosely (a node that runs at all, at its
 own rate); the rate figures themselves are benchmarks (docs/benchmarks.md).
 """
@@ -17,13 +19,15 @@ from sclerp_mpc_ros.tools import bag, bag_metadata
 from sclerp_mpc_ros.tools.demo import run_demo
 
 KEYPOINTS = params.default_config_path().parent / 'keypoints_default.yaml'
+NAMESPACE = '/left'
 
 
 @pytest.fixture(scope='module')
 def demo_run(tmp_path_factory):
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     out = tmp_path_factory.mktemp('demo')
-    status = run_demo(str(KEYPOINTS), out, [], timeout=90.0)   # demo's default
+    status = run_demo(str(KEYPOINTS), out, [], timeout=90.0,   # demo's default
+                      namespace=NAMESPACE)
     return status, out
 
 
@@ -46,7 +50,11 @@ def test_demo_reaches_the_goal_and_writes_everything(demo_run):
 def test_bag_holds_every_topic_and_no_stream_twice(demo_run):
     _, out = demo_run
     data = bag.read_bag(out / 'bag')
-    assert bag_metadata.read_metadata(out / 'bag')['version'] == 9
+    metadata = bag_metadata.read_metadata(out / 'bag')
+    assert metadata['version'] == 9
+    stored = {entry['topic_metadata']['name'] for entry in metadata['topics_with_message_count']}
+    assert stored == {topics.in_namespace(name, NAMESPACE) for name in data.topics}
+    assert all(name.startswith(NAMESPACE + '/') for name in stored - {topics.DIAGNOSTICS})
     for name in set(topics.TOPIC_TYPES) - {topics.TIMED_KEYPOINTS}:   # the demo sends none
         assert data.topic(name) is not None, f'nothing recorded on {name}'
 

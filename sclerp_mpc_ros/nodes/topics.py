@@ -97,6 +97,19 @@ def offered_qos(requested: QoSProfile) -> QoSProfile:
     return STREAM_QOS if requested == CONTROL_QOS else requested
 
 
+def in_namespace(name: str, namespace: str = '') -> str:
+    """
+    Return the full name of the cascade's ``name`` (a constant above) in ``namespace``.
+
+    ``'/left'`` + ``'/joint_states'`` is ``'/left/joint_states'``, what a node started with
+    ``-r __ns:=/left`` resolves :func:`relative` names to; the root namespace (``''`` or
+    ``'/'``) and /diagnostics (absolute) leave ``name`` as it is.
+    """
+    if name == DIAGNOSTICS or namespace in ('', '/'):
+        return name
+    return namespace.rstrip('/') + name
+
+
 def relative(name: str) -> str:
     """
     Return the name a node creates its endpoint with: ``name`` without its leading slash.

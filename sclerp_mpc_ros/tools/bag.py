@@ -25,6 +25,10 @@ from sclerp_mpc_ros.tools.bag_metadata import BagError, read_metadata, recover
 PARAMETERS_KEY = 'sclerp_mpc_ros.parameters'
 """``custom_data`` key of the bag metadata holding the parameter document of the run."""
 PARAMETER_FILES_KEY = 'sclerp_mpc_ros.parameter_files'
+NAMESPACE_KEY = 'sclerp_mpc_ros.namespace'
+"""``custom_data`` key of the namespace the cascade ran in (``/``: the root). The bag keeps
+the full topic names (``/left/joint_states``, as ``ros2 bag play`` republishes them);
+:func:`read_bag` names the topics as in the root namespace (``topics.TOPIC_TYPES``)."""
 """``custom_data`` key: the parameter files that were merged (informative)."""
 
 
@@ -153,7 +157,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
     path
         The bag folder.
     topics
-        Topics to read (default: all in the bag).
+        Topics to read (default: all in the bag), named as in the root namespace: a bag
+        recorded in a namespace (:data:`NAMESPACE_KEY`) has its prefix taken off.
     decode
         Topics whose messages are deserialised into fields (default: all read topics);
         the others get receive times only, which is much faster for 1 kHz streams.
@@ -175,6 +180,10 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
                            'summary nor metadata.yaml; rosbags cannot read it (the mcap '
                            'CLI `mcap recover` may rebuild it)')
     metadata = read_metadata(path)
+    prefix = (metadata.get('custom_data') or {}).get(NAMESPACE_KEY, '/').rstrip('/') + '/'
+
+    def root_name(topic: str) -> str:
+        return topic[len(prefix) - 1:] if prefix != '/' and topic.startswith(prefix) else topic
     store = typestore()
     wanted = None if topics is None else set(topics)
     decoded = None if decode is None else set(decode)
@@ -185,17 +194,18 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
     try:
         with Reader(path) as reader:
             connections = [c for c in reader.connections
-                           if wanted is None or c.topic in wanted]
+                           if wanted is None or root_name(c.topic) in wanted]
             for connection in connections:
-                types[connection.topic] = connection.msgtype
-                receive.setdefault(connection.topic, [])
-                raw.setdefault(connection.topic, [])
+                name = root_name(connection.topic)
+                types[name] = connection.msgtype
+                receive.setdefault(name, [])
+                raw.setdefault(name, [])
             for connection, timestamp, data in reader.messages(connections=connections):
-                receive[connection.topic].append(timestamp)
-                if ((decoded is None or connection.topic in decoded
+                name = root_name(connection.topic)
+                receive[name].append(timestamp)
+                if ((decoded is None or name in decoded
                      or connection.msgtype in kinds) and connection.msgtype in store.types):
-                    raw[connection.topic].append(
-                        store.deserialize_cdr(data, connection.msgtype))
+                    raw[name].append(store.deserialize_cdr(data, connection.msgtype))
             start = reader.start_time if reader.message_count else 0
     except (ReaderError, KeyError, ValueError, OSError, apsw.Error) as error:
         raise BagError(f'{path}: cannot read bag ({error!r})') from None

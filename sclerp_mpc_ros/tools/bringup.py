@@ -26,7 +26,8 @@ from pathlib import Path
 import sys
 import tempfile
 
-from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, non_negative_float, tool_main
+from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT
+from sclerp_mpc_ros.tools.common import non_negative_float, tool_main
 from sclerp_mpc_ros.tools.processes import child_environment, QUICK_EXIT, RESPAWN_DELAY
 from sclerp_mpc_ros.tools.processes import RESPAWN_LIMIT, supervise
 
@@ -51,10 +52,12 @@ def node_executable(name: str) -> list[str]:
             f'import sys; from {PACKAGE}.nodes.{name} import main; sys.exit(main())']
 
 
-def node_commands(params_file: str | Path, nodes: Sequence[str] = NODES) -> dict[str, list[str]]:
-    """``{node: argv}`` of the nodes with the standard ROS arguments."""
-    return {name: [*node_executable(name), '--ros-args', '--params-file', str(params_file)]
-            for name in nodes}
+def node_commands(params_file: str | Path, nodes: Sequence[str] = NODES,
+                  namespace: str = '') -> dict[str, list[str]]:
+    """``{node: argv}`` of the nodes with the standard ROS arguments (``-r __ns:=`` if any)."""
+    remap = ['-r', f'__ns:={namespace}'] if namespace else []
+    return {name: [*node_executable(name), '--ros-args', '--params-file', str(params_file),
+                   *remap] for name in nodes}
 
 
 def write_effective_parameters(values: Mapping[str, Mapping], folder: str | Path) -> Path:
@@ -115,9 +118,11 @@ def command_bringup(args) -> int:
               f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")} '
               f'RMW_IMPLEMENTATION={env["RMW_IMPLEMENTATION"]}; '
               f'CPUs: {pinned or "not pinned"}; '
+              f'namespace {args.namespace or "/"}; '
               + (f'respawn after {args.respawn_delay:g} s' if args.respawn else 'no respawn'),
               flush=True)
-        return supervise(node_commands(params_file, nodes), env=env, grace=args.grace,
+        return supervise(node_commands(params_file, nodes, args.namespace), env=env,
+                         grace=args.grace,
                          affinity=plan, respawn=args.respawn, respawn_delay=args.respawn_delay)
 
 
@@ -143,6 +148,7 @@ def register(subparsers) -> None:
                         metavar='S', help=f'seconds before a restart (default {RESPAWN_DELAY:g})')
     parser.add_argument('--write-params', metavar='FILE',
                         help='also save the effective parameter file here')
+    add_namespace_argument(parser, 'start the nodes')
     parser.set_defaults(run=command_bringup)
 
 

@@ -38,6 +38,29 @@ def positive_float(text: str) -> float:
     return value
 
 
+def ros_namespace(text: str) -> str:
+    """
+    Parse a ROS namespace (``left``, ``/left``, ``/robot1/left``): returned absolute.
+
+    Checked with rclpy's own rules (``validate_namespace``); the root is ``''``.
+    """
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+    name = text if text.startswith('/') else '/' + text
+    try:
+        validate_namespace(name)
+    except InvalidNamespaceException as error:
+        raise argparse.ArgumentTypeError(str(error).splitlines()[0]) from None
+    return '' if name == '/' else name
+
+
+def add_namespace_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """Add ``--namespace NS``: ``what`` works on the cascade started in NS."""
+    parser.add_argument('--namespace', type=ros_namespace, default='', metavar='NS',
+                        help=f'{what} in the namespace NS (the nodes started with '
+                             '`-r __ns:=/NS`, bringup --namespace; default: the root)')
+
+
 def non_negative_float(text: str) -> float:
     """Parse an argument that must be a finite number >= 0."""
     value = float(text)

@@ -18,8 +18,8 @@ import time
 
 from sclerp_mpc_ros.core import params as parameters
 from sclerp_mpc_ros.core.parameter_schema import ParameterError
-from sclerp_mpc_ros.tools.bringup import cpu_plan, NODES
-from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
+from sclerp_mpc_ros.tools.common import EXIT_OK
 from sclerp_mpc_ros.tools.outputs import write_yaml
 from sclerp_mpc_ros.tools.processes import child_environment, stop_process
 
@@ -62,8 +62,14 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, '-m', 'sclerp_mpc_ros.tools.cli', *args]
 
 
-def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float) -> int:
-    """Run the demo into ``out``; return 0 when the arm reached the goal and the tools ran."""
+def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float,
+             namespace: str = '') -> int:
+    """
+    Run the demo into ``out``; return 0 when the arm reached the goal and the tools ran.
+
+    In ``namespace`` (absolute, ``''``: the root) the nodes, the recorder and the client run
+    there; the bag names its topics in full (``/left/joint_states``).
+    """
     from sclerp_mpc_ros.nodes import topics
     out.mkdir(parents=True, exist_ok=True)
     bag, figures = out / 'bag', out / 'figures'
@@ -73,21 +79,16 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
     effective = out / 'params.yaml'
     write_yaml(effective, parameters.to_parameter_document(values))
     env = child_environment()
-    others = cpu_plan(NODES).get('others')
-
-    def off_controller() -> None:
-        """Keep the recorder and the client off the controller's CPU (bringup --affinity)."""
-        if others:
-            os.sched_setaffinity(0, others)
+    in_namespace = ['--namespace', namespace] if namespace else []
     print(f'[demo] ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
           f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}', flush=True)
     with open(out / 'bringup.log', 'w') as bringup_log, \
             open(out / 'record.log', 'w') as record_log:
-        bringup = subprocess.Popen(_cli('bringup', '--params', str(effective)), env=env,
-                                   stdout=bringup_log, stderr=subprocess.STDOUT)
-        recorder = subprocess.Popen(_cli('record', str(bag), '--params', str(effective)),
-                                    env=env, stdout=record_log, stderr=subprocess.STDOUT,
-                                    preexec_fn=off_controller)
+        bringup = subprocess.Popen(_cli('bringup', '--params', str(effective), *in_namespace),
+                                   env=env, stdout=bringup_log, stderr=subprocess.STDOUT)
+        recorder = subprocess.Popen(_cli('record', str(bag), '--params', str(effective),
+                                         *in_namespace),
+                                    env=env, stdout=record_log, stderr=subprocess.STDOUT)
         try:
             if not wait_for_recorder(out / 'record.log', recorder,
                                      (topics.PLANNER_STATUS, topics.JOINT_STATES),
@@ -96,8 +97,8 @@ def run_demo(keypoints: str, out: Path, params_files: list[str], timeout: float)
                       f'within {RECORDER_TIMEOUT:g} s; sending anyway', file=sys.stderr)
             sent = subprocess.run(_cli('send-keypoints', keypoints, '--wait', '--timeout',
                                        str(timeout), '--params', str(effective),
-                                       '--min-subscribers', '2'), env=env,  # + recorder
-                                  preexec_fn=off_controller)
+                                       '--min-subscribers', '2', *in_namespace),
+                                  env=env)  # + recorder
             if sent.returncode == 0 and not wait_for_recorder(
                     out / 'record.log', recorder, (topics.PATH,), RECORDER_TIMEOUT):
                 print(f'[demo] warning: the recorder has not written the path '
@@ -130,7 +131,8 @@ def command_demo(args) -> int:
         print(f'error: no keypoint file {args.keypoints}', file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        return run_demo(args.keypoints, Path(args.out), args.params or [], args.timeout)
+        return run_demo(args.keypoints, Path(args.out), args.params or [], args.timeout,
+                        args.namespace)
     except ParameterError as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -150,4 +152,5 @@ def register(subparsers) -> None:
                         help='deadline of send-keypoints (discovery, planning and motion) '
                              '[s] (default 90: a loaded 2-core machine took 30 s to match '
                              'the planner and 8 s to plan)')
+    add_namespace_argument(parser, 'run the whole demo')
     parser.set_defaults(run=command_demo)

@@ -23,8 +23,8 @@ import sys
 import threading
 import time
 
-from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, positive_float
-from sclerp_mpc_ros.tools.common import tool_main
+from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
+from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
 from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
 
 SUBSCRIBER_DEPTH = 1000
@@ -165,14 +165,19 @@ class BagWriterThread(threading.Thread):
             writer.close()
 
 
-def _parse_topics(names: list[str] | None):
+def _parse_topics(names: list[str] | None, namespace: str = ''):
+    """
+    Return ``(full name, type, QoS)`` of the topics to record, in ``namespace``.
+
+    ``names`` are the cascade's names in the root namespace (``topics.TOPIC_TYPES``).
+    """
     from sclerp_mpc_ros.nodes import topics
-    if not names:
-        return [(name, kind, qos) for name, (kind, qos) in topics.TOPIC_TYPES.items()]
+    names = names or list(topics.TOPIC_TYPES)
     unknown = [name for name in names if name not in topics.TOPIC_TYPES]
     if unknown:
         raise ValueError(f'unknown topics {unknown}; known: {sorted(topics.TOPIC_TYPES)}')
-    return [(name, *topics.TOPIC_TYPES[name]) for name in dict.fromkeys(names)]
+    return [(topics.in_namespace(name, namespace), *topics.TOPIC_TYPES[name])
+            for name in dict.fromkeys(names)]
 
 
 def command_record(args) -> int:
@@ -185,12 +190,13 @@ def command_record(args) -> int:
         print(f'error: {path} exists already; record writes a new bag folder', file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        selected = _parse_topics(args.topics)
+        selected = _parse_topics(args.topics, args.namespace)
         values = params.load_parameters(args.params or [])
     except (ValueError, FileNotFoundError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    custom = {bag.PARAMETERS_KEY: bag.parameter_document_text(values),
+    custom = {bag.NAMESPACE_KEY: args.namespace or '/',
+              bag.PARAMETERS_KEY: bag.parameter_document_text(values),
               bag.PARAMETER_FILES_KEY: ', '.join(
                   [str(params.default_config_path()), *map(str, args.params or [])])}
 
@@ -235,7 +241,7 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
     """Subscribe and spin until stopped; True if ROS failed."""
     from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
-        with tool_node('sclerp_recorder') as node:
+        with tool_node('sclerp_recorder', args.namespace) as node:
             clock = node.get_clock()
             put = thread.inbox.put
             taken = [0]  # messages handed over by the executor, for the drain
@@ -315,6 +321,7 @@ def register(subparsers) -> None:
                         help='commit to disk every S seconds (default 0.5)')
     parser.add_argument('--duration', type=positive_float, metavar='S',
                         help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
+    add_namespace_argument(parser, 'record the cascade')
     parser.set_defaults(run=command_record)
 
 

@@ -6,9 +6,12 @@ import os
 
 
 @contextmanager
-def tool_node(name: str):
+def tool_node(name: str, namespace: str = ''):
     """
     Yield a node named ``name`` in a Context of its own; destroy it and shut down after.
+
+    In ``namespace`` (absolute, ``''``: the root) the tool's relative topic names
+    (``topics.relative``) resolve to the cascade's in that namespace.
 
     DDS stays on this machine unless the user set a discovery range. rclpy installs no signal
     handlers: the tool handles SIGINT/SIGTERM itself (to close a bag, to return an exit code).
@@ -21,7 +24,8 @@ def tool_node(name: str):
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = rclpy.create_node(name, context=context, start_parameter_services=False)
+        node = rclpy.create_node(name, namespace=namespace or None, context=context,
+                                 start_parameter_services=False)
         yield node
     finally:
         if node is not None:

@@ -25,8 +25,8 @@ import time
 
 import numpy as np
 
-from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
-from sclerp_mpc_ros.tools.common import positive_float, tool_main
+from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
+from sclerp_mpc_ros.tools.common import EXIT_INTERRUPTED, EXIT_OK, positive_float, tool_main
 
 EXIT_REFUSED = 3
 HOLD_S = 0.2
@@ -158,10 +158,10 @@ def command_send_keypoints(args) -> int:
 
     from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
-        with tool_node('sclerp_send_keypoints') as node:
+        with tool_node('sclerp_send_keypoints', args.namespace) as node:
             client = _PlannerClient(node, keypoints.keypoints[-1].pose,
                                     values['keypoint_planner']['sample_period'],
-                                    time.monotonic() + args.timeout, args.timed)
+                                    time.monotonic() + args.timeout, args.timed, args.namespace)
             status = client.wait_ready(args.min_subscribers)
             if status == EXIT_OK:
                 build = timed_message if args.timed else keypoint_message
@@ -177,7 +177,7 @@ class _PlannerClient:
     """The ROS side of ``send-keypoints``: readiness, request and answer, goal monitor."""
 
     def __init__(self, node, goal: np.ndarray, sample_period: float, deadline: float,
-                 timed: bool = False) -> None:
+                 timed: bool = False, namespace: str = '') -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseArray, PoseStamped
         from rclpy.executors import SingleThreadedExecutor
@@ -188,7 +188,10 @@ class _PlannerClient:
         self.sample_period = sample_period
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
-        self.topic = topics.TIMED_KEYPOINTS if timed else topics.KEYPOINTS
+        self.name = {name: topics.in_namespace(name, namespace)
+                     for name in (topics.KEYPOINTS, topics.TIMED_KEYPOINTS, topics.EE_POSE,
+                                  topics.PATH, topics.PLANNER_STATUS)}
+        self.topic = self.name[topics.TIMED_KEYPOINTS if timed else topics.KEYPOINTS]
         self.publisher = node.create_publisher(
             MultiDOFJointTrajectory if timed else PoseArray, self.topic, topics.EVENT_QOS)
         self.monitor = GoalMonitor(goal)
@@ -196,10 +199,12 @@ class _PlannerClient:
         self.sent_ns: int | None = None
         self.ready = False
         self.answers: list[tuple[str, dict[str, str]]] = []
-        node.create_subscription(PoseStamped, topics.EE_POSE, self._on_pose, topics.CONTROL_QOS)
-        node.create_subscription(PoseArray, topics.PATH, self._on_path, topics.LATCHED_QOS)
-        node.create_subscription(DiagnosticArray, topics.PLANNER_STATUS, self._on_status,
-                                 topics.LATCHED_STATUS_QOS)
+        node.create_subscription(PoseStamped, self.name[topics.EE_POSE], self._on_pose,
+                                 topics.CONTROL_QOS)
+        node.create_subscription(PoseArray, self.name[topics.PATH], self._on_path,
+                                 topics.LATCHED_QOS)
+        node.create_subscription(DiagnosticArray, self.name[topics.PLANNER_STATUS],
+                                 self._on_status, topics.LATCHED_STATUS_QOS)
 
     def _on_pose(self, message) -> None:
         p, q = message.pose.position, message.pose.orientation
@@ -291,9 +296,9 @@ class _PlannerClient:
         def failure():
             position_error, angle = self.monitor.last_error
             seen = (f'last error {position_error * 1e3:.3f} mm, {angle:.4f} rad'
-                    if self.monitor.samples else f'no new {self.topics.PATH}'
+                    if self.monitor.samples else f'no new {self.name[self.topics.PATH]}'
                     if self.monitor.active_from is None else
-                    f'no message on {self.topics.EE_POSE}')
+                    f'no message on {self.name[self.topics.EE_POSE]}')
             return f'goal not reached in time ({seen})'
         if not self._spin_until(lambda: self.reached, failure):
             return EXIT_FAILED
@@ -323,6 +328,7 @@ def register(subparsers) -> None:
     parser.add_argument('--params', action='append', metavar='FILE',
                         help='parameter YAML the nodes run with (base_frame check; '
                              'repeatable)')
+    add_namespace_argument(parser, 'send to the planner')
     parser.set_defaults(run=command_send_keypoints)
 
 

@@ -94,8 +94,10 @@ def run(report: list[str]) -> None:
                'three runs with the EventsExecutor (the default) show the run-to-run spread; '
                'rate = messages / recording time (receive times, the first second of each '
                'topic left out), deviation from nominal, receive-period percentiles (at the '
-               'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO, the '
-               'controller and MPC processes at nice -10 (nodes/base.raise_priority).', '',
+               'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO 10 and the '
+               'controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at nice -10, '
+               'the planner and the recorder unpinned (nodes/base.raise_priority, '
+               'bringup.cpu_plan).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']
     in_process, loop = [], []

@@ -11,6 +11,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
+  <!-- the FollowKeypoints action: interfaces/sclerp_mpc_interfaces, in this repository -->
+  <exec_depend>sclerp_mpc_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

@@ -62,7 +62,20 @@ def test_package_xml_declares_what_the_code_imports():
     depends = {e.text for e in root.iter('exec_depend')}
     for package in ('rclpy', 'ament_index_python', 'diagnostic_msgs', 'geometry_msgs',
                     'nav_msgs', 'sensor_msgs', 'std_msgs', 'std_srvs', 'trajectory_msgs',
-                    'visualization_msgs', 'python3-rosbags-pip', 'pinocchio'):
+                    'visualization_msgs', 'python3-rosbags-pip', 'pinocchio', 'action_msgs',
+                    'sclerp_mpc_interfaces'):
         assert package in depends, package
     # no key that rosdep cannot resolve in any ROS 2 distribution
     assert 'example-robot-data' not in depends
+
+
+def test_the_interface_package_is_an_interface_package_of_the_action():
+    folder = ROOT / 'interfaces' / 'sclerp_mpc_interfaces'
+    root = ElementTree.parse(folder / 'package.xml').getroot()
+    assert root.get('format') == '3' and root.findtext('name') == 'sclerp_mpc_interfaces'
+    assert root.findtext('member_of_group') == 'rosidl_interface_packages'
+    assert root.find('export').findtext('build_type') == 'ament_cmake'
+    assert '"action/FollowKeypoints.action"' in (folder / 'CMakeLists.txt').read_text()
+    from sclerp_mpc_interfaces.action import FollowKeypoints   # built by make setup
+    assert set(FollowKeypoints.Goal.get_fields_and_field_types()) == {'keypoints',
+                                                                      'time_from_start'}

@@ -143,6 +143,26 @@ def make_poses(positions, orientations_xyzw, name: str = 'pose') -> np.ndarray:
     return dq.from_position_quaternion_xyzw(p, unit)
 
 
+def durations_from_times(times: Sequence[float]) -> list[float]:
+    """
+    Return each keypoint's duration [s] from the times it is to be reached at [s].
+
+    ``times[i]`` counts from the request (a timed request's ``time_from_start``); keypoint
+    ``i``'s duration is the time since keypoint ``i - 1`` (the first: since the request).
+    The times must be finite and increase strictly from 0.
+    """
+    durations, previous = [], 0.0
+    for index, time in enumerate(times):
+        if not math.isfinite(time):
+            raise KeypointError(f'keypoint {index}: time_from_start {time} s is not finite')
+        if not time > previous:
+            raise KeypointError(f'keypoint {index}: time_from_start {time:.6f} s does not '
+                                f'increase (the one before: {previous:.6f} s)')
+        durations.append(time - previous)
+        previous = time
+    return durations
+
+
 def parse_keypoints(data, expected_frame: str | None = None) -> KeypointList:
     """
     Validate a keypoint document (the parsed YAML mapping).

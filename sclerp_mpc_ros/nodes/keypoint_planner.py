@@ -29,12 +29,15 @@ answer) is not planned again: the last answer is published again.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Path
 import rclpy
 from sclerp_mpc_ros.core.controller import KinematicController
-from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError, make_keypoint
+from sclerp_mpc_ros.core.keypoints import durations_from_times, Keypoint, KeypointError
+from sclerp_mpc_ros.core.keypoints import make_keypoint
 from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs
 from sclerp_mpc_ros.core.planning import Plan, plan_request, PlannerStatus
 from sclerp_mpc_ros.nodes import topics
@@ -42,9 +45,11 @@ from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
+from sclerp_mpc_ros.nodes.follow_keypoints import FollowKeypointsServer, Planned
 from sclerp_mpc_ros.nodes.topics import relative
 from sclerp_mpc_ros.nodes.visualization import keypoint_markers, path_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -60,24 +65,29 @@ def timed_targets(message: MultiDOFJointTrajectory) -> list[tuple]:
 
     Each point holds one transform (the TCP's pose in the base frame) and its
     ``time_from_start``; a keypoint's duration is the time since the one before (the first:
-    since the request). Times must increase strictly.
+    since the request). Times must increase strictly
+    (:func:`~sclerp_mpc_ros.core.keypoints.durations_from_times`).
     """
     if not message.points:
         raise KeypointError('timed request without points')
-    targets, previous = [], 0.0
     for index, point in enumerate(message.points):
         if len(point.transforms) != 1:
             raise KeypointError(f'keypoint {index}: {len(point.transforms)} transforms, '
                                 'one (the TCP pose) expected')
-        time = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
-        if not time > previous:
-            raise KeypointError(f'keypoint {index}: time_from_start {time:.6f} s does not '
-                                f'increase (the one before: {previous:.6f} s)')
-        transform = point.transforms[0]
-        t, r = transform.translation, transform.rotation
-        targets.append(([t.x, t.y, t.z], [r.x, r.y, r.z, r.w], time - previous))
-        previous = time
+    durations = durations_from_times([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+                                      for p in message.points])
+    targets = []
+    for point, duration in zip(message.points, durations):
+        t, r = point.transforms[0].translation, point.transforms[0].rotation
+        targets.append(([t.x, t.y, t.z], [r.x, r.y, r.z, r.w], duration))
     return targets
+
+
+def request_targets(message: PoseArray | MultiDOFJointTrajectory) -> list[tuple]:
+    """Return ``(position, quaternion xyzw, duration or None)`` per keypoint of a request."""
+    if isinstance(message, MultiDOFJointTrajectory):
+        return timed_targets(message)
+    return [(*pose_arrays(pose), None) for pose in message.poses]
 
 
 def _unused(_message) -> None:
@@ -123,6 +133,8 @@ class KeypointPlannerNode(CascadeNode):
         self._readiness = self.create_timer(READINESS_PERIOD, self._take_inputs)
         self.requests = 0
         self.rejections = 0
+        self._follow = FollowKeypointsServer(self, self._inputs, self.answer,
+                                             self._mpc_config.period)
         self._publish_status(WARN, PlannerStatus.WAITING, 'no desired pose and joint state yet')
 
     def on_parameters_changed(self) -> None:
@@ -130,7 +142,8 @@ class KeypointPlannerNode(CascadeNode):
         self._config = planning_configs(self.values)[0]
 
     def destroy_node(self) -> None:
-        """Destroy the input node too."""
+        """Destroy the action server and the input node too."""
+        self._follow.destroy()
         self._inputs.destroy_node()
         super().destroy_node()
 
@@ -150,20 +163,16 @@ class KeypointPlannerNode(CascadeNode):
             self._readiness.cancel()
             self._publish_status(OK, PlannerStatus.READY, 'desired pose and joint state received')
 
-    def plan(self, message: PoseArray | MultiDOFJointTrajectory
-             ) -> tuple[Plan, list[Keypoint]]:
+    def plan(self, frame_id: str, targets: list[tuple]) -> tuple[Plan, list[Keypoint]]:
         """
         Validate a request and plan it for the arm; the plan and the keypoints, or KeypointError.
 
-        A PoseArray carries no durations: it is timed by the nominal speeds. A timed request
-        (MultiDOFJointTrajectory) gives each keypoint its ``time_from_start``.
+        ``targets``: ``(position [m], quaternion xyzw, duration [s] or None)`` per keypoint in
+        ``frame_id`` (:func:`request_targets`); no duration: timed by the nominal speeds.
         """
         base_frame = self.values['base_frame']
-        if message.header.frame_id != base_frame:
-            raise KeypointError(
-                f'frame_id {message.header.frame_id!r} is not the base frame {base_frame!r}')
-        targets = (timed_targets(message) if isinstance(message, MultiDOFJointTrajectory)
-                   else [(*pose_arrays(pose), None) for pose in message.poses])
+        if frame_id != base_frame:
+            raise KeypointError(f'frame_id {frame_id!r} is not the base frame {base_frame!r}')
         self._take_inputs()
         now = self.get_clock().now().nanoseconds
         for sample, topic, what in ((self._desired_pose, topics.DESIRED_POSE, 'the mpc'),
@@ -193,25 +202,39 @@ class KeypointPlannerNode(CascadeNode):
         return plan, keypoints
 
     def _on_keypoints(self, message: PoseArray | MultiDOFJointTrajectory) -> None:
-        """Plan a request (PoseArray or timed) once per stamp and answer it."""
+        """Plan a topic request (PoseArray or timed) once per stamp and answer it."""
         request = stamp_ns(message.header.stamp)
         if request != 0 and request == self._last_request_ns:
             if self._last_answer is not None:   # a resent request: answer it again
                 self._status_pub.publish(self._last_answer)
             return
-        self._last_request_ns = request
-        self.requests += 1
         count = len(message.points if isinstance(message, MultiDOFJointTrajectory)
                     else message.poses)
+        self.answer(message.header, lambda: request_targets(message), count)
+
+    def answer(self, header: Header, targets: Callable[[], list[tuple]], count: int
+               ) -> Planned | None:
+        """
+        Plan a request of ``count`` keypoints, publish its path and answer it on the status.
+
+        The one path of every request (the topics' and the action's): ``header`` names the
+        frame and the request (its stamp), ``targets()`` gives the keypoints
+        (:meth:`plan`) or raises KeypointError. A planned request replaces the motion (and
+        aborts the action goal that followed it); a refused one changes nothing. Returns
+        what was published, or None when refused.
+        """
+        request = stamp_ns(header.stamp)
+        self._last_request_ns = request
+        self.requests += 1
         self.get_logger().info(f'request of {count} keypoints received')
         try:
-            plan, keypoints = self.plan(message)
+            plan, keypoints = self.plan(header.frame_id, targets())
         except KeypointError as error:
             self.rejections += 1
             self.get_logger().error(f'keypoints refused, current motion unchanged: {error}')
             self._last_answer = self._publish_status(ERROR, PlannerStatus.REFUSED, str(error),
                                                      request)
-            return
+            return None
         for warning in plan.warnings:
             self.get_logger().warning(warning)
         path = plan.path
@@ -221,6 +244,7 @@ class KeypointPlannerNode(CascadeNode):
         out.header.stamp = now.to_msg()
         out.header.frame_id = frame
         out.poses = [fill_pose(Pose(), x) for x in path.poses]
+        self._follow.replace(request)
         self._publisher.publish(out)
         self._path_view.publish(path_message(path.poses, path.times, frame, now.nanoseconds))
         self._markers.publish(keypoint_markers([fill_pose(Pose(), k.pose) for k in keypoints],
@@ -230,6 +254,7 @@ class KeypointPlannerNode(CascadeNode):
         self._last_answer = self._publish_status(
             WARN if plan.warnings else OK, PlannerStatus.PLANNED, '; '.join(plan.warnings),
             request, duration=f'{path.duration:.3f}')
+        return Planned(keypoints[-1].pose, len(path.times), now.nanoseconds)
 
     def _publish_status(self, level: bytes, code: PlannerStatus, detail: str,
                         request: int | None = None, **values) -> DiagnosticArray:

@@ -46,7 +46,7 @@ from sclerp_mpc_ros.core.tracker import Loss, MpcTracker
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_array_arrays, pose_to_dq
-from sclerp_mpc_ros.nodes.conversions import from_time, plan_to_trajectory, to_time
+from sclerp_mpc_ros.nodes.conversions import from_time, plan_to_trajectory, stamp_ns, to_time
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.topics import relative
 from std_srvs.srv import Trigger
@@ -85,6 +85,7 @@ class MpcNode(CascadeNode):
         self._tracker = MpcTracker(TwistMpc(self._config), watch_config(self.values))
         self._period_ns = int(round(self._config.period * 1e9))
         self._segment: MotionSegment | None = None
+        self._path_stamp = 0   # [ns] of the path set last (the status names it while tracked)
         self._next_tick_ns: int | None = None
         self.fallbacks = 0
         self.steps = 0
@@ -244,6 +245,7 @@ class MpcNode(CascadeNode):
         # start the motion in the past, ahead of the arm, which held still meanwhile.
         self._on_timer()
         self._tracker.set_path(path)
+        self._path_stamp = stamp_ns(message.header.stamp)
         self.get_logger().info(f'new path: {len(poses)} samples')
 
     # ------------------------------------------------------------------------- steps
@@ -293,7 +295,9 @@ class MpcNode(CascadeNode):
             return
         values = {'status': int(result.status), 'solve_us': f'{result.solve_time * 1e6:.1f}',
                   'iterations': result.iterations, 'fallbacks': self.fallbacks,
-                  'path_tick': self._tracker.path_index, 'losses': self._tracker.losses,
+                  'path_tick': self._tracker.path_index,
+                  'path_stamp': self._path_stamp if self._tracker.tracking else 0,
+                  'losses': self._tracker.losses,
                   'last_loss': self._tracker.loss.name}
         array = status_array('mpc', OK if result.status == MpcStatus.SOLVED else WARN,
                              result.status.name, values, stamp)

@@ -28,6 +28,8 @@ PLANNED_PATH = '/sclerp/planned_path'
 KEYPOINT_MARKERS = '/sclerp/keypoint_markers'
 STOP = '/sclerp/stop'
 """std_srvs/Trigger service of the mpc: brake to rest inside the limits and hold."""
+FOLLOW_KEYPOINTS = '/sclerp/follow_keypoints'
+"""sclerp_mpc_interfaces/FollowKeypoints action server of the planner (feedback, cancel)."""
 
 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

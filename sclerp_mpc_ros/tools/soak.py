@@ -8,7 +8,7 @@ one keypoint near the ready pose (:func:`random_goal`); ``bursts`` times, evenly
 sends :data:`BURST_SIZE` distinct requests within :data:`BURST_LENGTH` and then sends
 nothing until the planner has answered the last one: the latched /sclerp/path must then be
 that request's (stamped after it, ending on its goal) and the TCP must hold its goal
-(``send_keypoints.GoalMonitor``: 1 mm, 5 mrad, 0.2 s). Every :data:`RSS_PERIOD` the VmRSS of
+(``core.goal_monitor.GoalMonitor``: 1 mm, 5 mrad, 0.2 s). Every :data:`RSS_PERIOD` the VmRSS of
 the bringup and of its node processes is read from /proc (a process gone before the stop is
 a crash); /joint_states and /sclerp/twist (the MPC) are counted in
 ``soak_client.RATE_WINDOW`` windows; the last /fake_panda/status gives the arm's violation

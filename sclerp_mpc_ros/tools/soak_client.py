@@ -5,7 +5,7 @@ The soak's ROS client: sends the requests, follows the answers, the path and the
 a thread with the EventsExecutor. It publishes one-keypoint requests on /sclerp/keypoints
 (:meth:`SoakClient.send`), keeps the planner's answer to each (/sclerp/planner_status), the
 latest latched /sclerp/path and the last /fake_panda/status, follows the TCP (/sclerp/ee_pose)
-to the goal of the watched request with ``send_keypoints.GoalMonitor``, and counts the
+to the goal of the watched request with ``core.goal_monitor.GoalMonitor``, and counts the
 messages of :data:`RATE_TOPICS` in :data:`RATE_WINDOW` windows. ``tools/soak.py`` runs the
 schedule with it; rclpy and the message types are imported only when a client is made.
 """
@@ -127,7 +127,7 @@ class SoakClient:
         from geometry_msgs.msg import Pose, PoseArray
 
         from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns
-        from sclerp_mpc_ros.tools.send_keypoints import GoalMonitor
+        from sclerp_mpc_ros.core.goal_monitor import GoalMonitor
         stamp = max(self.node.get_clock().now().nanoseconds, self._last_stamp + 1)
         self._last_stamp = stamp
         message = PoseArray(poses=[fill_pose(Pose(), goal)])

@@ -12,10 +12,13 @@ instead, as a ``MultiDOFJointTrajectory`` on /sclerp/timed_keypoints (every keyp
 one). ``--wait`` then waits
 for the planner's new ``/sclerp/path`` (stamped at or after the request), lets its duration
 elapse and follows ``/sclerp/ee_pose`` until the TCP holds within 1 mm / 0.005 rad of the
-last keypoint for 0.2 s.
+last keypoint for 0.2 s. ``--action`` sends the keypoints as one goal to the planner's
+FollowKeypoints action server instead, with their durations if every keypoint has one, and
+follows it to its result (:mod:`~sclerp_mpc_ros.tools.send_action`).
 
-Exit status: 0 planned (with ``--wait``: reached), 1 no ready planner, no answer or not
-reached before the deadline, 2 bad file or parameters, 3 refused by the planner.
+Exit status: 0 planned (with ``--wait``: reached; with ``--action``: succeeded), 1 no ready
+planner, no answer or not reached before the deadline (``--action``: aborted or canceled),
+2 bad file or parameters, 3 refused by the planner (``--action``: the goal rejected).
 """
 from __future__ import annotations
 
@@ -29,8 +32,6 @@ from sclerp_mpc_ros.tools.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERR
 from sclerp_mpc_ros.tools.common import positive_float, tool_main
 
 EXIT_REFUSED = 3
-HOLD_S = 0.2
-"""How long the TCP must stay within the goal tolerances."""
 MATCH_SETTLE_S = 0.5
 """Wait after the first matched subscriber, for the others (e.g. a recorder) to match."""
 RESEND_S = 2.0
@@ -84,43 +85,6 @@ def keypoint_message(keypoints, stamp=None):
     return message
 
 
-class GoalMonitor:
-    """
-    Whether TCP poses have stayed within the goal tolerances for :data:`HOLD_S`.
-
-    Poses count only from :attr:`active_from` on (monotonic seconds; the end of the path
-    that answers the request), so a TCP that starts on the goal is not "reached" at once.
-    """
-
-    def __init__(self, goal: np.ndarray, hold: float = HOLD_S) -> None:
-        self.goal, self.hold = goal, hold
-        self.active_from: float | None = None
-        self.inside_since: float | None = None
-        self.last_error = (float('nan'), float('nan'))
-        self.samples = 0
-
-    def update(self, position, quaternion_xyzw, now: float) -> bool:
-        """Feed one pose received at ``now`` (monotonic seconds); True once reached."""
-        if self.active_from is None or now < self.active_from:
-            return False
-        from sclerp_mpc_ros.core import dual_quaternion as dq
-        from sclerp_mpc_ros.core import metrics
-        pose = dq.from_position_quaternion_xyzw(np.asarray(position, dtype=float),
-                                                np.asarray(quaternion_xyzw, dtype=float)
-                                                / np.linalg.norm(quaternion_xyzw))
-        position_error, angle = metrics.pose_errors(pose, self.goal)
-        self.last_error = (float(position_error), float(angle))
-        self.samples += 1
-        inside = (position_error <= metrics.POSITION_TOLERANCE
-                  and angle <= metrics.ORIENTATION_TOLERANCE)
-        if not inside:
-            self.inside_since = None
-            return False
-        if self.inside_since is None:
-            self.inside_since = now
-        return now - self.inside_since >= self.hold
-
-
 def _load(args):
     from sclerp_mpc_ros.core import params
     from sclerp_mpc_ros.core.parameter_schema import ParameterError
@@ -151,7 +115,11 @@ def command_send_keypoints(args) -> int:
         print(f'error: --timed needs a duration for every keypoint; keypoints {untimed} have '
               'none', file=sys.stderr)
         return EXIT_BAD_INPUT
-    if timed and not args.timed:
+    if args.action and timed and untimed:
+        print(f'error: --action sends the durations of every keypoint or of none; keypoints '
+              f'{untimed} have none', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if timed and not (args.timed or args.action):
         print(f'warning: durations of keypoints {timed} are not sent (PoseArray has none; '
               '--timed sends them); the planner times topic requests with its nominal speeds',
               file=sys.stderr)
@@ -159,6 +127,10 @@ def command_send_keypoints(args) -> int:
     from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
         with tool_node('sclerp_send_keypoints') as node:
+            if args.action:
+                from sclerp_mpc_ros.tools.send_action import ActionRequest, goal_message
+                request = ActionRequest(node, time.monotonic() + args.timeout)
+                return request.run(goal_message(keypoints))
             client = _PlannerClient(node, keypoints.keypoints[-1].pose,
                                     values['keypoint_planner']['sample_period'],
                                     time.monotonic() + args.timeout, args.timed)
@@ -183,6 +155,7 @@ class _PlannerClient:
         from rclpy.executors import SingleThreadedExecutor
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+        from sclerp_mpc_ros.core.goal_monitor import GoalMonitor
         from sclerp_mpc_ros.nodes import topics
         self.node, self.topics, self.deadline = node, topics, deadline
         self.sample_period = sample_period
@@ -309,17 +282,22 @@ def register(subparsers) -> None:
                                    help='send a keypoint file to the running planner',
                                    description=__doc__.split('\n\n')[1])
     parser.add_argument('keypoints', help='keypoint YAML file')
-    parser.add_argument('--timed', action='store_true',
-                        help='send the durations: a MultiDOFJointTrajectory on '
-                             '/sclerp/timed_keypoints (every keypoint needs a duration)')
+    how = parser.add_mutually_exclusive_group()
+    how.add_argument('--timed', action='store_true',
+                     help='send the durations: a MultiDOFJointTrajectory on '
+                          '/sclerp/timed_keypoints (every keypoint needs a duration)')
+    how.add_argument('--action', action='store_true',
+                     help='send one goal to the FollowKeypoints action server '
+                          '/sclerp/follow_keypoints (with the durations if every keypoint '
+                          'has one), print its feedback, wait for its result')
     parser.add_argument('--wait', action='store_true',
                         help='wait until the TCP holds the last keypoint for 0.2 s')
     parser.add_argument('--min-subscribers', type=int, default=1, metavar='N',
                         help='wait for N matched subscribers of the keypoint topic (the '
                              'planner, plus a recorder that must record the request)')
     parser.add_argument('--timeout', type=positive_float, default=30.0, metavar='S',
-                        help='deadline for matching the planner and, with --wait, for '
-                             'reaching the goal [s] (default 30)')
+                        help='deadline for matching the planner and, with --wait or '
+                             '--action, for reaching the goal [s] (default 30)')
     parser.add_argument('--params', action='append', metavar='FILE',
                         help='parameter YAML the nodes run with (base_frame check; '
                              'repeatable)')

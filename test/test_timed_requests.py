@@ -47,3 +47,24 @@ def test_send_keypoints_timed_needs_every_duration(tmp_path, capsys):
                     '  - {position: [0.45, 0.1, 0.40], orientation: [1, 0, 0, 0]}\n')
     assert main([str(path), '--timed']) == 2
     assert 'keypoints [1] have none' in capsys.readouterr().err
+
+
+def test_send_keypoints_action_sends_every_duration_or_none(tmp_path, capsys):
+    path = tmp_path / 'keypoints.yaml'
+    path.write_text('frame_id: panda_link0\nkeypoints:\n'
+                    '  - {position: [0.40, 0.0, 0.40], orientation: [1, 0, 0, 0], duration: 1}\n'
+                    '  - {position: [0.45, 0.1, 0.40], orientation: [1, 0, 0, 0]}\n')
+    assert main([str(path), '--action']) == 2
+    assert 'every keypoint or of none; keypoints [1] have none' in capsys.readouterr().err
+    assert main([str(path), '--action', '--timed']) == 2   # one way or the other
+
+
+def test_an_action_goal_carries_the_times_from_start():
+    from sclerp_mpc_ros.tools.send_action import goal_message
+    from sclerp_mpc_ros.tools.send_keypoints import keypoint_message
+    keypoints = KeypointList('panda_link0', tuple(
+        Keypoint(pose, duration) for pose, duration in zip(POSES, (0.5, 1.25, 2.0))))
+    goal = goal_message(keypoint_message(keypoints), [0.5, 1.25, 2.0])
+    assert list(goal.time_from_start) == pytest.approx([0.5, 1.75, 3.75], abs=1e-12)
+    assert len(goal.keypoints.poses) == 3 and goal.keypoints.header.frame_id == 'panda_link0'
+    assert list(goal_message(keypoint_message(keypoints), [None] * 3).time_from_start) == []

@@ -19,7 +19,6 @@ import sys
 import time
 
 from sclerp_mpc_ros.tools.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
-from sclerp_mpc_ros.tools.send_keypoints import keypoint_message, MATCH_SETTLE_S
 
 EXIT_REJECTED = 3
 REFUSAL_WAIT_S = 2.0
@@ -28,17 +27,16 @@ CANCEL_WAIT_S = 5.0
 """How long a canceled goal waits for its result [s]."""
 
 
-def goal_message(keypoints):
+def goal_message(keypoints, durations: list[float | None]):
     """
-    Build the FollowKeypoints goal of a :class:`~sclerp_mpc_ros.core.keypoints.KeypointList`.
+    Build the FollowKeypoints goal of ``keypoints`` (a PoseArray) and their durations [s].
 
-    Unstamped: :meth:`ActionRequest.run` stamps it when it sends it.
     ``time_from_start`` [s] is sent when every keypoint has a duration (their running sums),
-    else left empty (the caller refuses a mix).
+    else left empty (the caller refuses a mix). :meth:`ActionRequest.run` stamps the goal
+    when it sends it.
     """
     from sclerp_mpc_interfaces.action import FollowKeypoints
-    goal = FollowKeypoints.Goal(keypoints=keypoint_message(keypoints))
-    durations = [k.duration for k in keypoints.keypoints]
+    goal = FollowKeypoints.Goal(keypoints=keypoints)
     if all(d is not None for d in durations):
         goal.time_from_start = list(itertools.accumulate(durations))
     return goal
@@ -47,15 +45,19 @@ def goal_message(keypoints):
 class ActionRequest:
     """The client side of one goal: send, print the feedback, wait for the result."""
 
-    def __init__(self, node, deadline: float) -> None:
-        """Act from ``node`` until ``deadline`` (monotonic seconds)."""
+    def __init__(self, node, deadline: float, settle: float) -> None:
+        """
+        Act from ``node`` until ``deadline`` (monotonic seconds).
+
+        ``settle`` [s]: the wait between finding a ready planner and sending the goal.
+        """
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.action import ActionClient
         from rclpy.executors import SingleThreadedExecutor
         from sclerp_mpc_interfaces.action import FollowKeypoints
 
         from sclerp_mpc_ros.nodes import topics
-        self.node, self.deadline, self.topics = node, deadline, topics
+        self.node, self.deadline, self.settle, self.topics = node, deadline, settle, topics
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
         self.client = ActionClient(node, FollowKeypoints, topics.FOLLOW_KEYPOINTS)
@@ -104,7 +106,7 @@ class ActionRequest:
             return EXIT_FAILED
         # The server learns of this client's response readers at about the same time: give
         # the discovery a moment, or the answer to the goal can go to no one.
-        settle = time.monotonic() + MATCH_SETTLE_S
+        settle = time.monotonic() + self.settle
         self._spin_until(lambda: time.monotonic() >= settle, self.deadline)
         goal.keypoints.header.stamp = self.node.get_clock().now().to_msg()
         sent = self.client.send_goal_async(goal, feedback_callback=self._on_feedback)

@@ -129,8 +129,9 @@ def command_send_keypoints(args) -> int:
         with tool_node('sclerp_send_keypoints') as node:
             if args.action:
                 from sclerp_mpc_ros.tools.send_action import ActionRequest, goal_message
-                request = ActionRequest(node, time.monotonic() + args.timeout)
-                return request.run(goal_message(keypoints))
+                request = ActionRequest(node, time.monotonic() + args.timeout, MATCH_SETTLE_S)
+                return request.run(goal_message(keypoint_message(keypoints),
+                                                [k.duration for k in keypoints.keypoints]))
             client = _PlannerClient(node, keypoints.keypoints[-1].pose,
                                     values['keypoint_planner']['sample_period'],
                                     time.monotonic() + args.timeout, args.timed)

@@ -153,6 +153,15 @@ class CascadeNode(Node):
         """Repeat what must arrive last (every 10 ms between finishing and destruction)."""
 
 
+def ignore_message(_message) -> None:
+    """
+    Ignore a message: the callback of subscriptions that are taken from, never spun.
+
+    The planner's 1 kHz joint states, 111 Hz desired poses and MPC statuses, and 100 Hz TCP
+    poses belong to a node that no executor spins; the newest samples are taken when needed.
+    """
+
+
 def _plain(value):
     """Parameter values as Python scalars and lists (ROS gives arrays for lists)."""
     if hasattr(value, 'tolist'):

@@ -33,6 +33,7 @@ from sclerp_mpc_interfaces.action import FollowKeypoints
 from sclerp_mpc_ros.core.goal_monitor import Ending, FollowWatch, Outcome
 from sclerp_mpc_ros.core.keypoints import durations_from_times, KeypointError
 from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.nodes.base import ignore_message
 from sclerp_mpc_ros.nodes.conversions import pose_arrays
 from sclerp_mpc_ros.nodes.topics import relative
 from std_srvs.srv import Trigger
@@ -64,10 +65,6 @@ def goal_targets(goal: FollowKeypoints.Goal) -> list[tuple]:
     return [(*pose_arrays(pose), duration) for pose, duration in zip(poses, durations)]
 
 
-def _unused(_message) -> None:
-    """Ignore a message: the subscriptions are taken from, their node never spins."""
-
-
 @dataclass
 class _Goal:
     """An accepted goal: its handle, its watch, the stop call of a cancel, its ending."""
@@ -91,9 +88,9 @@ class FollowKeypointsServer:
                                     cancel_callback=self._on_cancel)
         self._stop = node.create_client(Trigger, relative(topics.STOP))
         self._poses = inputs.create_subscription(PoseStamped, relative(topics.EE_POSE),
-                                                 _unused, topics.CONTROL_QOS)
+                                                 ignore_message, topics.CONTROL_QOS)
         self._statuses = inputs.create_subscription(
-            DiagnosticArray, relative(topics.MPC_STATUS), _unused, STATUS_QUEUE_QOS)
+            DiagnosticArray, relative(topics.MPC_STATUS), ignore_message, STATUS_QUEUE_QOS)
         self._timer = node.create_timer(FEEDBACK_PERIOD, self._tick)
         self._timer.cancel()
         self._planned: Planned | None = None

@@ -26,6 +26,10 @@ says ``WAITING`` (WARN) until it has a desired pose and a joint state, then ``RE
 each request is answered by ``PLANNED`` (OK, or WARN with warnings) or ``REFUSED`` (ERROR).
 A request that repeats the stamp of the last one (a client resending because it heard no
 answer) is not planned again: the last answer is published again.
+
+The same requests come as goals of the FollowKeypoints action server /sclerp/follow_keypoints
+(:mod:`~sclerp_mpc_ros.nodes.follow_keypoints`): planned and answered by the same
+:meth:`KeypointPlannerNode.answer`, then watched to their end (feedback, result, cancel).
 """
 from __future__ import annotations
 
@@ -41,7 +45,7 @@ from sclerp_mpc_ros.core.keypoints import make_keypoint
 from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs
 from sclerp_mpc_ros.core.planning import Plan, plan_request, PlannerStatus
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.nodes.base import CascadeNode, run
+from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
@@ -90,10 +94,6 @@ def request_targets(message: PoseArray | MultiDOFJointTrajectory) -> list[tuple]
     return [(*pose_arrays(pose), None) for pose in message.poses]
 
 
-def _unused(_message) -> None:
-    """Ignore a message: the input subscriptions are taken from, their node never spins."""
-
-
 class KeypointPlannerNode(CascadeNode):
     """Plans a path for every valid keypoint request."""
 
@@ -127,9 +127,9 @@ class KeypointPlannerNode(CascadeNode):
                                          namespace=self.get_namespace(),
                                          start_parameter_services=False)
         self._joint_states = self._inputs.create_subscription(
-            JointState, relative(topics.JOINT_STATES), _unused, topics.CONTROL_QOS)
+            JointState, relative(topics.JOINT_STATES), ignore_message, topics.CONTROL_QOS)
         self._desired_poses = self._inputs.create_subscription(
-            PoseStamped, relative(topics.DESIRED_POSE), _unused, topics.CONTROL_QOS)
+            PoseStamped, relative(topics.DESIRED_POSE), ignore_message, topics.CONTROL_QOS)
         self._readiness = self.create_timer(READINESS_PERIOD, self._take_inputs)
         self.requests = 0
         self.rejections = 0

@@ -163,3 +163,14 @@ def test_a_newer_goal_aborts_the_older_and_is_followed(cascade):
     status, result = result_of(cascade, newer, PATIENCE * 30.0)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert float(metrics.pose_errors(cascade.last_ee(), goal)[0]) <= metrics.POSITION_TOLERANCE
+
+
+def test_an_empty_goal_succeeds_where_the_arm_is_and_nothing_moves(cascade):
+    cascade.wait_until_up()
+    assert cascade.wait_for(cascade.settled, PATIENCE * 10.0)
+    here = cascade.last_ee()
+    handle = send(cascade, make_goal(cascade, []))
+    assert handle.accepted      # as on the topic: an empty request holds the pose
+    status, result = result_of(cascade, handle, PATIENCE * 10.0)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(here)) < 1e-4

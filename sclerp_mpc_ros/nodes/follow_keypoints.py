@@ -48,7 +48,7 @@ STATUS_QUEUE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 
 @dataclass(frozen=True)
 class Planned:
-    """A planned request: last keypoint (unit dual quaternion), path samples, stamp [ns]."""
+    """A planned request: path's last pose (unit dual quaternion), its samples, stamp [ns]."""
 
     goal: np.ndarray
     samples: int

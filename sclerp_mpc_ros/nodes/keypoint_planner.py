@@ -254,7 +254,8 @@ class KeypointPlannerNode(CascadeNode):
         self._last_answer = self._publish_status(
             WARN if plan.warnings else OK, PlannerStatus.PLANNED, '; '.join(plan.warnings),
             request, duration=f'{path.duration:.3f}')
-        return Planned(keypoints[-1].pose, len(path.times), now.nanoseconds)
+        # the path ends on the last keypoint (an empty request: where the motion is)
+        return Planned(path.poses[-1], len(path.times), now.nanoseconds)
 
     def _publish_status(self, level: bytes, code: PlannerStatus, detail: str,
                         request: int | None = None, **values) -> DiagnosticArray:

@@ -40,22 +40,17 @@ def test_a_timed_request_with_times_that_do_not_increase_is_refused():
         timed_targets(message)
 
 
-def test_send_keypoints_timed_needs_every_duration(tmp_path, capsys):
+@pytest.mark.parametrize('mode, message', [
+    ('--timed', 'keypoints [1] have none'),
+    ('--action', 'every keypoint or of none; keypoints [1] have none')])
+def test_send_keypoints_timed_or_action_needs_every_duration_or_none(tmp_path, capsys, mode,
+                                                                    message):
     path = tmp_path / 'keypoints.yaml'
     path.write_text('frame_id: panda_link0\nkeypoints:\n'
                     '  - {position: [0.40, 0.0, 0.40], orientation: [1, 0, 0, 0], duration: 1}\n'
                     '  - {position: [0.45, 0.1, 0.40], orientation: [1, 0, 0, 0]}\n')
-    assert main([str(path), '--timed']) == 2
-    assert 'keypoints [1] have none' in capsys.readouterr().err
-
-
-def test_send_keypoints_action_sends_every_duration_or_none(tmp_path, capsys):
-    path = tmp_path / 'keypoints.yaml'
-    path.write_text('frame_id: panda_link0\nkeypoints:\n'
-                    '  - {position: [0.40, 0.0, 0.40], orientation: [1, 0, 0, 0], duration: 1}\n'
-                    '  - {position: [0.45, 0.1, 0.40], orientation: [1, 0, 0, 0]}\n')
-    assert main([str(path), '--action']) == 2
-    assert 'every keypoint or of none; keypoints [1] have none' in capsys.readouterr().err
+    assert main([str(path), mode]) == 2
+    assert message in capsys.readouterr().err
     assert main([str(path), '--action', '--timed']) == 2   # one way or the other
 
 

@@ -43,8 +43,8 @@ def test_a_timed_request_with_times_that_do_not_increase_is_refused():
 @pytest.mark.parametrize('mode, message', [
     ('--timed', 'keypoints [1] have none'),
     ('--action', 'every keypoint or of none; keypoints [1] have none')])
-def test_send_keypoints_timed_or_action_needs_every_duration_or_none(tmp_path, capsys, mode,
-                                                                    message):
+def test_send_keypoints_timed_or_action_needs_every_duration_or_none(
+        tmp_path, capsys, mode, message):
     path = tmp_path / 'keypoints.yaml'
     path.write_text('frame_id: panda_link0\nkeypoints:\n'
                     '  - {position: [0.40, 0.0, 0.40], orientation: [1, 0, 0, 0], duration: 1}\n'

@@ -49,6 +49,14 @@ def measure(executor: str) -> dict:
     os.environ[EXECUTOR_VARIABLE] = executor
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
+    try:
+        return _demo_figures()
+    finally:
+        os.environ.pop(EXECUTOR_VARIABLE, None)
+
+
+def _demo_figures() -> dict:
+    """One demo run and the figures of its bag (the ``failed`` reason if it has none)."""
     keypoints = params.default_config_path().parent / 'keypoints_default.yaml'
     with tempfile.TemporaryDirectory() as folder:
         status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
@@ -56,10 +64,8 @@ def measure(executor: str) -> dict:
             data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS,
                                                        topics.FAKE_PANDA_STATUS])
         except BagError as error:
-            os.environ.pop(EXECUTOR_VARIABLE, None)
             return {'status': status, 'failed': f'demo exit {status}, {error}'}
         if any(data.topic(name) is None or len(data.topic(name)) < 2 for name in NOMINAL):
-            os.environ.pop(EXECUTOR_VARIABLE, None)
             return {'status': status, 'failed': f'demo exit {status}, a stream not recorded'}
         out = {'status': status,
                'step_us': bag.diagnostic_values(data, 'step_us'),
@@ -83,7 +89,6 @@ def measure(executor: str) -> dict:
                 'p50': float(np.percentile(period, 50)), 'p99': float(np.percentile(period, 99)),
                 'max': float(period.max()),
                 'stamp_rate': (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)}
-    os.environ.pop(EXECUTOR_VARIABLE, None)
     return out
 
 

@@ -35,6 +35,7 @@ from sclerp_mpc_ros.core.keypoints import durations_from_times, KeypointError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import ignore_message
 from sclerp_mpc_ros.nodes.conversions import pose_arrays
+from sclerp_mpc_ros.nodes.diagnostics import first_status
 from sclerp_mpc_ros.nodes.topics import relative
 from std_srvs.srv import Trigger
 
@@ -184,11 +185,10 @@ class FollowKeypointsServer:
             self._timer.cancel()
             return
         watch, now = current.watch, self._now()
-        for array in self._take_statuses():
-            for status in array.status:
-                if status.name == 'mpc':
-                    watch.mpc_status(status.message,
-                                     {kv.key: kv.value for kv in status.values}, now)
+        for array in self._take_statuses():   # the mpc's and the controller's, one each
+            name, message, values = first_status(array)
+            if name == 'mpc':
+                watch.mpc_status(message, values, now)
         taken = self._poses.handle.take_message(PoseStamped, False)
         if taken is not None:
             self._pose = taken[0]

@@ -147,8 +147,8 @@ class KinematicControllerNode(CascadeNode):
         """Apply a new gain or feed-forward switch: same shaper state, no jump in the command."""
         shaper = self._controller.shaper
         velocity, acceleration = shaper.velocity.copy(), shaper.acceleration.copy()
-        config = controller_config(self.values)
-        self._controller = KinematicController(self._kinematics, config)
+        self._controller = KinematicController(self._kinematics,
+                                               controller_config(self.values))
         self._controller.shaper.reset(velocity=velocity, acceleration=acceleration)
 
     # ------------------------------------------------------------------------ inputs

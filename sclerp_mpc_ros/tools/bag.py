@@ -25,11 +25,11 @@ from sclerp_mpc_ros.tools.bag_metadata import BagError, read_metadata, recover
 PARAMETERS_KEY = 'sclerp_mpc_ros.parameters'
 """``custom_data`` key of the bag metadata holding the parameter document of the run."""
 PARAMETER_FILES_KEY = 'sclerp_mpc_ros.parameter_files'
+"""``custom_data`` key: the parameter files that were merged (informative)."""
 NAMESPACE_KEY = 'sclerp_mpc_ros.namespace'
 """``custom_data`` key of the namespace the cascade ran in (``/``: the root). The bag keeps
 the full topic names (``/left/joint_states``, as ``ros2 bag play`` republishes them);
 :func:`read_bag` names the topics as in the root namespace (``topics.TOPIC_TYPES``)."""
-"""``custom_data`` key: the parameter files that were merged (informative)."""
 
 
 @lru_cache(maxsize=1)
@@ -193,15 +193,16 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None,
     types: dict[str, str] = {}
     try:
         with Reader(path) as reader:
+            names = {c.id: root_name(c.topic) for c in reader.connections}
             connections = [c for c in reader.connections
-                           if wanted is None or root_name(c.topic) in wanted]
+                           if wanted is None or names[c.id] in wanted]
             for connection in connections:
-                name = root_name(connection.topic)
+                name = names[connection.id]
                 types[name] = connection.msgtype
                 receive.setdefault(name, [])
                 raw.setdefault(name, [])
             for connection, timestamp, data in reader.messages(connections=connections):
-                name = root_name(connection.topic)
+                name = names[connection.id]
                 receive[name].append(timestamp)
                 if ((decoded is None or name in decoded
                      or connection.msgtype in kinds) and connection.msgtype in store.types):

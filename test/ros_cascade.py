@@ -151,11 +151,25 @@ class Cascade:
         with self.lock:
             return [message for node, message, _ in self.statuses if node == name]
 
-    def wait_for(self, predicate, timeout):
-        """Poll ``predicate`` until it holds (True) or ``timeout`` [s] passes (False)."""
+    def wait_for(self, predicate, timeout, hold=0.0):
+        """
+        Poll ``predicate`` until it holds (True) or ``timeout`` [s] passes (False).
+
+        With ``hold`` [s] it must hold at every poll for that long without a break: a
+        starved one-process cascade can look at rest for a moment (the arm ramps itself to
+        rest on stale commands) and then move again when the commands resume.
+        """
         deadline = time.monotonic() + timeout
+        since = None
         while time.monotonic() < deadline:
-            if predicate():
+            now = time.monotonic()
+            if not predicate():
+                since = None
+            elif since is None and hold <= 0.0:
+                return True
+            elif since is None:
+                since = now
+            elif now - since >= hold:
                 return True
             time.sleep(0.01)
         return False

@@ -310,10 +310,12 @@ def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
     cascade.remove(MpcNode)
     fake = cascade.nodes[FakePandaNode]
     rest = ArmKinematics(SLOW_TCP_FRAME)
-    # at rest, and the TCP stream caught up with it (under load the newest ee_pose can be
-    # tens of ms older than the arm's state, from before it stopped)
+    # at rest for good, and the TCP stream caught up with it (under load the newest ee_pose
+    # can be tens of ms older than the arm's state, from before it stopped; and an arm whose
+    # commands went stale ramps itself to rest and moves again when they resume: CI once took
+    # ``here`` at such a pause)
     assert cascade.wait_for(lambda: at_rest(fake) and cascade.on_goal(
-        rest.fk(fake.arm.q), tol_p=1e-9, tol_r=1e-9), 3.0 * PATIENCE)
+        rest.fk(fake.arm.q), tol_p=1e-9, tol_r=1e-9), 5.0 * PATIENCE, hold=0.5)
     here = cascade.last_ee()
     mpc = cascade.add(MpcNode)       # the latched old path must not be replayed
     assert cascade.wait_for(lambda: mpc.steps > 50, 5.0 * PATIENCE)

@@ -91,7 +91,7 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
     kinematics = parameters.arm_kinematics(controller_values)
     controller = KinematicController(kinematics, parameters.controller_config(controller_values))
     arm = FakePanda(parameters.fake_arm_config(values['fake_panda']))
-    tracker = MpcTracker(TwistMpc(mpc_config))
+    tracker = MpcTracker(TwistMpc(mpc_config), splice=parameters.splice_config(values['mpc']))
 
     control_period = controller_values['period']
     substeps = round(mpc_config.period / control_period)

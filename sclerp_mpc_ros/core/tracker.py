@@ -19,6 +19,12 @@ measured TCP (*settling*) until two in a row show the arm at rest (:data:`REST_S
 :data:`REST_TURN`), so the desired pose follows the arm to rest and starts where it rests.
 While the arm is silent no step runs; :meth:`MpcTracker.suspend` holds it so until
 :meth:`MpcTracker.resume`.
+
+**A new path** (:meth:`MpcTracker.set_path`) is spliced onto the desired pose it meets
+(:func:`~sclerp_mpc_ros.core.splice.splice_path`): it starts exactly there and joins the
+planned path within a few start gaps of progress; farther than ``max_start_gap`` it is
+refused and the current motion goes on. A re-seed while a path is set splices it again onto
+the new seed (dropped, and counted in ``refusals``, if that is now too far).
 """
 from __future__ import annotations
 
@@ -33,6 +39,7 @@ from sclerp_mpc_ros.core.metrics import pose_errors
 from sclerp_mpc_ros.core.mpc import MpcResult, TwistMpc
 from sclerp_mpc_ros.core.sclerp import SampledPath
 from sclerp_mpc_ros.core.segment import segment_mean_twist
+from sclerp_mpc_ros.core.splice import splice_path, SpliceConfig, StartGap, StartGapError
 
 LOST_SAMPLES = 3
 """Measured poses in a row out of tolerance after which the tracking is lost."""
@@ -104,13 +111,23 @@ class MpcTracker:
         The last loss (NONE until one; kept after the re-seed, until a new path).
     losses : int
         How many times the tracking was lost.
+    gap : StartGap | None
+        The start gap of the path set last (None before one).
+    refusals : int
+        Paths dropped at a re-seed: their start had become farther than ``max_start_gap``
+        (:meth:`set_path` raises instead); ``refusal`` says the last one's gap.
 
     """
 
-    def __init__(self, mpc: TwistMpc, watch: WatchConfig = WatchConfig()) -> None:
+    def __init__(self, mpc: TwistMpc, watch: WatchConfig = WatchConfig(),
+                 splice: SpliceConfig = SpliceConfig()) -> None:
         """Track with ``mpc``; :meth:`seed` must be called before the first :meth:`step`."""
         self.mpc = mpc
         self.watch = watch
+        self.splice = splice
+        self.gap: StartGap | None = None
+        self.refusals = 0
+        self.refusal = ''
         self.loss = Loss.NONE
         self.losses = 0
         self._settling = True              # re-seed on the measured poses until at rest
@@ -125,6 +142,7 @@ class MpcTracker:
         self._horizon = mpc.config.prediction_horizon
         self._period = mpc.config.period
         self._pose: np.ndarray | None = None
+        self._planned: SampledPath | None = None   # the path as set, before the splice
         self._path: SampledPath | None = None
         self._index = 0
         self._window: tuple[np.ndarray, np.ndarray] | None = None
@@ -136,7 +154,8 @@ class MpcTracker:
         """
         Start at rest on ``pose`` (the measured TCP pose).
 
-        The MPC is reset; a path already set starts again from its first sample, from here.
+        The MPC is reset; a path already set starts again from its first sample, spliced
+        onto ``pose`` (dropped if that is farther than ``max_start_gap``: ``refusals``).
         """
         self._pose = np.asarray(pose, dtype=float)
         self.mpc.reset()
@@ -146,13 +165,35 @@ class MpcTracker:
         self._waiting = False
         self._out = 0
         self._short_since = None
+        if self._planned is not None:
+            try:
+                self._path, self.gap = splice_path(self._planned, self._pose, self.splice)
+            except StartGapError as error:
+                self.abort()
+                self.refusals += 1
+                self.refusal = str(error)
 
-    def set_path(self, path: SampledPath | None) -> None:
-        """Track ``path`` from its first sample at the next step (None: hold the pose)."""
-        self._path = path
+    def set_path(self, path: SampledPath | None) -> StartGap | None:
+        """
+        Track ``path`` from its first sample at the next step (None: hold the pose).
+
+        Once seeded the path is spliced onto the desired pose (:attr:`pose`); returns its
+        start gap (None before the seed: spliced then).
+
+        Raises
+        ------
+        StartGapError
+            The path starts farther than ``max_start_gap`` from the desired pose: nothing
+            changed, the current motion goes on.
+
+        """
+        spliced, gap = (path, None) if path is None or self._pose is None else \
+            splice_path(path, self._pose, self.splice)
+        self._planned, self._path, self.gap = path, spliced, gap
         self._index = 0
         self._expected = None
         self.loss = Loss.NONE
+        return gap
 
     # ------------------------------------------------------------------------ the arm
     def measure(self, t: float, pose: np.ndarray) -> Loss:
@@ -233,6 +274,7 @@ class MpcTracker:
 
     def abort(self) -> None:
         """Drop the path: the desired motion brakes to rest and holds (a re-seed follows)."""
+        self._planned = None
         self._path = None
         self._expected = None
 

@@ -24,7 +24,10 @@ keypoint_planner:
     workspace_box: [-0.95, -0.95, 0.05, 0.95, 0.95, 1.3]  # box [x_min, y_min, z_min, x_max, y_max, z_max] in the base frame [m] that every path sample of the TCP must stay inside (z_min: above the table)
     keep_out_boxes: []  # boxes [x_min, y_min, z_min, x_max, y_max, z_max, ...] in the base frame [m], 6 numbers a box, that no keypoint, path sample of the TCP or link may enter (empty: none)
     table_height: 0.0  # top of the table, z in the base frame [m] (0: the plane the arm stands on): no link but panda_link0 and panda_link1 may reach below it
+    replan_fraction: 0.5  # after planning, a desired pose that moved farther than this fraction of max_start_gap from the start used is planned from again
+    max_replans: 2  # most re-plans of one request from a newer desired pose (0: none); a start still farther than max_start_gap after them is refused
     # copies of the mpc's bounds and of the controller's robot model, joint limits and redundancy parameters: must be equal
+    max_start_gap: [0.05, 0.2]
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]
     jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]
@@ -60,6 +63,8 @@ mpc:
     arm_tolerance: [0.005, 0.02]  # [position m, angle rad]: the TCP at rest farther than this from a desired pose at rest for 0.5 s aborts the path and re-seeds the desired pose on the TCP (TRACKING_LOST)
     arm_lag_tolerance: [0.1, 0.5]  # [position m, angle rad]: the same for the TCP farther than this from the moving desired pose for 3 samples
     arm_timeout: 1.0  # no measured TCP pose for this long [s] aborts the path and stops the steps until one comes (ARM_SILENT)
+    max_start_gap: [0.05, 0.2]  # [position m, angle rad]: a new path whose first pose is farther than this from the mpc's desired pose (planned from a stale one) is refused; nearer, it is spliced onto it
+    start_blend: 3.0  # a spliced path joins the planned one after this many start gaps of progress (in units of max_start_gap; >= 2: it never runs back)
     use_sim_time: false  # take the time from /clock (declared by rclpy itself)
 
 kinematic_controller:

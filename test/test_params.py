@@ -33,11 +33,14 @@ def test_the_dataclass_defaults_equal_the_installed_file():
     from sclerp_mpc_ros.core.mpc import MpcConfig
     from sclerp_mpc_ros.core.redundancy import RedundancyConfig
     from sclerp_mpc_ros.core.sclerp import PlannerConfig
+    from sclerp_mpc_ros.core.splice import ReplanPolicy, SpliceConfig
     from sclerp_mpc_ros.core.tracker import WatchConfig
     values = params.load_parameters()
     for built, default in (
             (params.mpc_config(values['mpc']), MpcConfig()),
             (params.watch_config(values['mpc']), WatchConfig()),
+            (params.splice_config(values['mpc']), SpliceConfig()),
+            (params.replan_policy(values['keypoint_planner']), ReplanPolicy()),
             (params.controller_config(values['kinematic_controller']), ControllerConfig()),
             (params.redundancy_config(values['keypoint_planner']), RedundancyConfig()),
             (params.planner_config(values['keypoint_planner']), PlannerConfig()),

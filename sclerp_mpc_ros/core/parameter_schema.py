@@ -203,7 +203,15 @@ _JOINT_LIMITS = (
 JOINT_LIMIT_NAMES = tuple(spec.name for spec in _JOINT_LIMITS)
 """The names of the joint-limit parameters, in the order of :class:`JointLimits`' fields."""
 
-SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIMITS),
+_MAX_START_GAP = ParameterSpec(
+    'max_start_gap', [0.05, 0.2],
+    '[position m, angle rad]: a new path whose first pose is farther than this from the '
+    "mpc's desired pose (planned from a stale one) is refused; nearer, it is spliced onto it",
+    0.0, 1.0, 2, exclusive_minimum=True)
+"""The MPC's bound on a new path's start gap; the planner re-plans and refuses against it."""
+
+SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIMITS)
+                               + (_MAX_START_GAP.name,),
                                'kinematic_controller': ('tcp_frame',) + tuple(
                                    spec.name for spec in
                                    _ROBOT_MODEL + _JOINT_LIMITS + _REDUNDANCY)},
@@ -264,6 +272,14 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       'top of the table, z in the base frame [m] (0: the plane the arm stands '
                       'on): no link but panda_link0 and panda_link1 may reach below it',
                       -2.0, 1.0),
+        ParameterSpec('replan_fraction', 0.5,
+                      'after planning, a desired pose that moved farther than this fraction '
+                      'of max_start_gap from the start used is planned from again', 0.0, 1.0,
+                      exclusive_minimum=True),
+        ParameterSpec('max_replans', 2,
+                      'most re-plans of one request from a newer desired pose (0: none); a '
+                      'start still farther than max_start_gap after them is refused', 0, 10),
+        _MAX_START_GAP,
         *_CARTESIAN_LIMITS,
         *_ROBOT_MODEL,
         *_JOINT_LIMITS,
@@ -303,6 +319,11 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         ParameterSpec('arm_timeout', 1.0,
                       'no measured TCP pose for this long [s] aborts the path and stops the '
                       'steps until one comes (ARM_SILENT)', 0.0, 10.0, exclusive_minimum=True),
+        _MAX_START_GAP,
+        ParameterSpec('start_blend', 3.0,
+                      'a spliced path joins the planned one after this many start gaps of '
+                      'progress (in units of max_start_gap; >= 2: it never runs back)', 2.0,
+                      100.0),
     ),
     'kinematic_controller': (
         ParameterSpec('base_frame', 'panda_link0', 'frame of poses'),

@@ -215,6 +215,21 @@ def watch_config(values: Mapping):
                        timeout=values['arm_timeout'])
 
 
+def splice_config(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.splice.SpliceConfig` of the mpc values."""
+    from sclerp_mpc_ros.core.splice import SpliceConfig
+    position, angle = values['max_start_gap']
+    return SpliceConfig(max_position=position, max_angle=angle, blend=values['start_blend'])
+
+
+def replan_policy(values: Mapping):
+    """:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy` of the keypoint_planner values."""
+    from sclerp_mpc_ros.core.splice import ReplanPolicy
+    position, angle = values['max_start_gap']
+    return ReplanPolicy(max_position=position, max_angle=angle,
+                        fraction=values['replan_fraction'], max_replans=values['max_replans'])
+
+
 def controller_config(values: Mapping):
     """:class:`~sclerp_mpc_ros.core.controller_types.ControllerConfig` of the controller values."""
     from sclerp_mpc_ros.core.controller_types import ControllerConfig

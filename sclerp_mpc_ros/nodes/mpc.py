@@ -26,6 +26,13 @@ the desired pose or its joint states, or more than one /joint_states publisher (
 (re-seeded at rest on each one, :class:`~sclerp_mpc_ros.core.tracker.MpcTracker`), and the
 status names the cause meanwhile. While the arm is silent or its state is not trusted no step
 runs and nothing is published but the status.
+
+A new path is adopted from the desired pose of the tick it meets
+(:func:`~sclerp_mpc_ros.core.splice.splice_path`): within ``max_start_gap`` of its first pose
+it is spliced onto it (the gap is logged), farther it was planned from a stale desired pose
+and is refused, with an ERROR log and an ERROR ``PATH_REFUSED`` status naming why (also for
+a path in another frame, with bad poses, empty, or while the arm is not trusted); the current
+motion goes on.
 """
 from __future__ import annotations
 
@@ -39,8 +46,9 @@ from sclerp_mpc_ros.core.controller import ControllerStatus
 from sclerp_mpc_ros.core.desired_motion import MotionSegment, plan_segments
 from sclerp_mpc_ros.core.keypoints import KeypointError, make_poses
 from sclerp_mpc_ros.core.mpc import MpcResult, MpcStatus, TwistMpc
-from sclerp_mpc_ros.core.params import mpc_config, watch_config
+from sclerp_mpc_ros.core.params import mpc_config, splice_config, watch_config
 from sclerp_mpc_ros.core.sclerp import path_from_poses
+from sclerp_mpc_ros.core.splice import StartGapError
 from sclerp_mpc_ros.core.supervisor import FAULTS, Mode, parse_status
 from sclerp_mpc_ros.core.tracker import Loss, MpcTracker
 from sclerp_mpc_ros.nodes import topics
@@ -82,7 +90,11 @@ class MpcNode(CascadeNode):
         super().__init__('mpc', **kwargs)
         self._config = dataclasses.replace(mpc_config(self.values),
                                            time_budget=self.values['time_budget'])
-        self._tracker = MpcTracker(TwistMpc(self._config), watch_config(self.values))
+        self._tracker = MpcTracker(TwistMpc(self._config), watch_config(self.values),
+                                   splice_config(self.values))
+        self.path_refusals = 0
+        self._gap_values = {'start_gap_m': '', 'start_gap_rad': ''}   # of the path tracked
+        self._seed_refusals = 0   # the tracker's refusals (at a re-seed) reported so far
         self._period_ns = int(round(self._config.period * 1e9))
         self._segment: MotionSegment | None = None
         self._path_stamp = 0   # [ns] of the path set last (the status names it while tracked)
@@ -138,6 +150,9 @@ class MpcNode(CascadeNode):
             return
         active = self._tracker.active
         loss = self._tracker.measure(*measured)
+        if self._tracker.refusals > self._seed_refusals:
+            self._seed_refusals = self._tracker.refusals
+            self._refuse_path(f'at the re-seed on the measured TCP pose: {self._tracker.refusal}')
         if loss != Loss.NONE:
             what = ('measured TCP pose stamped before the last one refused'
                     if loss == Loss.STAMP_BACKWARDS else
@@ -226,27 +241,45 @@ class MpcNode(CascadeNode):
             self.get_logger().info('path planned before this node started ignored')
             return
         if message.header.frame_id != self.values['base_frame']:
-            self.get_logger().error(f'path in frame {message.header.frame_id!r} refused')
+            self._refuse_path(f'path in frame {message.header.frame_id!r}, not '
+                              f'{self.values["base_frame"]!r}')
             return
         if self._tracker.suspended:
             names = sorted(loss.name for loss in self._tracker.suspended)
-            self.get_logger().error(f'path refused: the arm state is not trusted ({names})')
+            self._refuse_path(f'the arm state is not trusted ({names})')
             return
         try:
             poses = make_poses(*pose_array_arrays(message), name='path pose')
         except KeypointError as error:
-            self.get_logger().error(f'path refused: {error}')
+            self._refuse_path(str(error))
             return
         if len(poses) == 0:
-            self.get_logger().error('empty path refused')
+            self._refuse_path('empty path')
             return
         path = path_from_poses(poses, self._config.period)
         # Ticks already due are stepped first, without the new path: a late callback must not
         # start the motion in the past, ahead of the arm, which held still meanwhile.
         self._on_timer()
-        self._tracker.set_path(path)
+        try:
+            gap = self._tracker.set_path(path)   # spliced onto the desired pose of now
+        except StartGapError as error:
+            self._refuse_path(str(error))
+            return
         self._path_stamp = stamp_ns(message.header.stamp)
-        self.get_logger().info(f'new path: {len(poses)} samples')
+        if gap is not None:
+            self._gap_values = {'start_gap_m': f'{gap.position:.6f}',
+                                'start_gap_rad': f'{gap.angle:.6f}'}
+        where = 'spliced at the seed' if gap is None else f'start gap {gap}, spliced'
+        self.get_logger().info(f'new path: {len(poses)} samples, {where}')
+
+    def _refuse_path(self, why: str) -> None:
+        """Log and publish (ERROR ``PATH_REFUSED``) a path refused: the motion goes on."""
+        self.path_refusals += 1
+        self.get_logger().error(f'path refused, current motion unchanged: {why}')
+        array = status_array('mpc', ERROR, 'PATH_REFUSED',
+                             {'detail': why, 'path_refusals': self.path_refusals},
+                             self.get_clock().now().to_msg())
+        self.report_status(self._status_pub, array)
 
     # ------------------------------------------------------------------------- steps
     def _on_timer(self) -> None:
@@ -298,7 +331,8 @@ class MpcNode(CascadeNode):
                   'path_tick': self._tracker.path_index,
                   'path_stamp': self._path_stamp if self._tracker.tracking else 0,
                   'losses': self._tracker.losses,
-                  'last_loss': self._tracker.loss.name}
+                  'last_loss': self._tracker.loss.name,
+                  'path_refusals': self.path_refusals, **self._gap_values}
         array = status_array('mpc', OK if result.status == MpcStatus.SOLVED else WARN,
                              result.status.name, values, stamp)
         self.report_status(self._status_pub, array)

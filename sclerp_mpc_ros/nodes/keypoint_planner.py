@@ -8,7 +8,15 @@ nominal speeds), or a timed request, a ``trajectory_msgs/MultiDOFJointTrajectory
 
 The path starts at the current desired pose of the MPC (/sclerp/desired_pose, 111 Hz), so
 that a request during a motion replans from where the reference is; the MPC publishes it from
-the moment it has seeded itself on the measured TCP pose. Each request is planned for the arm
+the moment it has seeded itself on the measured TCP pose. Planning takes time (50 ms to
+seconds), during which the arm moves on: after planning the newest desired pose is taken
+again, and if it moved farther than ``replan_fraction`` of ``max_start_gap`` from the start
+used, the request is planned again from it, at most ``max_replans`` times
+(:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`). A start that then moved farther than
+``max_start_gap`` is refused (the MPC would refuse the path: the client hears it here, with
+the request's stamp); a nearer one is published, and the MPC splices the path onto its
+desired pose. The answer says how far the start moved and how many re-plans it took.
+Each request is planned for the arm
 (:func:`~sclerp_mpc_ros.core.planning.plan_request`): from the measured joint state
 (/joint_states; it and the desired pose at most ``INPUT_MAX_AGE`` old) the path is followed
 through the arm's kinematics with the controller's redundancy resolution, and timed inside
@@ -34,16 +42,20 @@ The same requests come as goals of the FollowKeypoints action server /sclerp/fol
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Path
+import numpy as np
 import rclpy
 from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import durations_from_times, Keypoint, KeypointError
 from sclerp_mpc_ros.core.keypoints import make_keypoint
-from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs
+from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs, replan_policy
 from sclerp_mpc_ros.core.planning import Plan, plan_request, PlannerStatus
+from sclerp_mpc_ros.core.splice import start_gap, StartGap, StartGapError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
@@ -61,6 +73,17 @@ READINESS_PERIOD = 0.1
 """Period [s] at which the planner looks for its first joint state and desired pose."""
 INPUT_MAX_AGE = 0.5
 """Oldest joint state or desired pose [s] a request is planned from."""
+
+
+@dataclass(frozen=True)
+class Planning:
+    """How a request was planned: how far the start ``moved``, ``replans``, ``seconds``."""
+
+    moved: StartGap
+    """The newest desired pose relative to the path's first pose, after the last plan."""
+    replans: int
+    seconds: float
+    """Wall time from the first plan's start to the last one's end [s]."""
 
 
 def timed_targets(message: MultiDOFJointTrajectory) -> list[tuple]:
@@ -102,6 +125,7 @@ class KeypointPlannerNode(CascadeNode):
                          dynamic=frozenset({'nominal_linear_speed', 'nominal_angular_speed'}),
                          **kwargs)
         self._config, controller_config, self._mpc_config = planning_configs(self.values)
+        self._replan = replan_policy(self.values)
         self._controller = KinematicController(arm_kinematics(self.values, self.get_name()),
                                                controller_config)
         self._desired_pose: PoseStamped | None = None
@@ -163,16 +187,12 @@ class KeypointPlannerNode(CascadeNode):
             self._readiness.cancel()
             self._publish_status(OK, PlannerStatus.READY, 'desired pose and joint state received')
 
-    def plan(self, frame_id: str, targets: list[tuple]) -> tuple[Plan, list[Keypoint]]:
+    def _newest_inputs(self) -> tuple[np.ndarray, np.ndarray]:
         """
-        Validate a request and plan it for the arm; the plan and the keypoints, or KeypointError.
+        Take the newest inputs: the joint state ``q0`` (7,) [rad] and the desired pose (8,).
 
-        ``targets``: ``(position [m], quaternion xyzw, duration [s] or None)`` per keypoint in
-        ``frame_id`` (:func:`request_targets`); no duration: timed by the nominal speeds.
+        Raises KeypointError when one is missing, older than ``INPUT_MAX_AGE`` or unusable.
         """
-        base_frame = self.values['base_frame']
-        if frame_id != base_frame:
-            raise KeypointError(f'frame_id {frame_id!r} is not the base frame {base_frame!r}')
         self._take_inputs()
         now = self.get_clock().now().nanoseconds
         for sample, topic, what in ((self._desired_pose, topics.DESIRED_POSE, 'the mpc'),
@@ -189,7 +209,23 @@ class KeypointPlannerNode(CascadeNode):
                               self._controller.kinematics.joint_names)
         except ValueError as error:
             raise KeypointError(f'joint state unusable: {error}') from None
-        start = pose_to_dq(self._desired_pose.pose)
+        return q0, pose_to_dq(self._desired_pose.pose)
+
+    def plan(self, frame_id: str, targets: list[tuple]
+             ) -> tuple[Plan, list[Keypoint], Planning]:
+        """
+        Validate a request and plan it for the arm; the plan, the keypoints, how it went.
+
+        ``targets``: ``(position [m], quaternion xyzw, duration [s] or None)`` per keypoint in
+        ``frame_id`` (:func:`request_targets`); no duration: timed by the nominal speeds.
+        Planned from the newest desired pose, and again from the newest after each plan while
+        it moved too far meanwhile (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`);
+        KeypointError for a refused request, a start still too stale included.
+        """
+        base_frame = self.values['base_frame']
+        if frame_id != base_frame:
+            raise KeypointError(f'frame_id {frame_id!r} is not the base frame {base_frame!r}')
+        q0, start = self._newest_inputs()
         keypoints = []
         for index, (position, quaternion, duration) in enumerate(targets):
             keypoint, warning = make_keypoint(position, quaternion, duration,
@@ -197,9 +233,24 @@ class KeypointPlannerNode(CascadeNode):
             if warning:
                 self.get_logger().warning(warning)
             keypoints.append(keypoint)
-        plan = plan_request(q0, keypoints, self._config, self._controller, self._mpc_config,
-                            start=start)
-        return plan, keypoints
+        began, replans = time.monotonic(), 0
+        while True:
+            plan = plan_request(q0, keypoints, self._config, self._controller,
+                                self._mpc_config, start=start)
+            newest_q0, newest = self._newest_inputs()
+            moved = start_gap(newest, start)
+            if not self._replan.replan(moved, replans):
+                break
+            replans += 1
+            self.get_logger().info(f'the desired pose moved {moved} while planning: '
+                                   f're-plan {replans} from the newest one')
+            q0, start = newest_q0, newest
+        planning = Planning(moved, replans, time.monotonic() - began)
+        try:
+            self._replan.check(moved, replans, planning.seconds)
+        except StartGapError as error:
+            raise KeypointError(str(error)) from None
+        return plan, keypoints, planning
 
     def _on_keypoints(self, message: PoseArray | MultiDOFJointTrajectory) -> None:
         """Plan a topic request (PoseArray or timed) once per stamp and answer it."""
@@ -228,7 +279,7 @@ class KeypointPlannerNode(CascadeNode):
         self.requests += 1
         self.get_logger().info(f'request of {count} keypoints received')
         try:
-            plan, keypoints = self.plan(header.frame_id, targets())
+            plan, keypoints, planning = self.plan(header.frame_id, targets())
         except KeypointError as error:
             self.rejections += 1
             self.get_logger().error(f'keypoints refused, current motion unchanged: {error}')
@@ -249,11 +300,16 @@ class KeypointPlannerNode(CascadeNode):
         self._path_view.publish(path_message(path.poses, path.times, frame, now.nanoseconds))
         self._markers.publish(keypoint_markers([fill_pose(Pose(), k.pose) for k in keypoints],
                                                frame, now.nanoseconds))
+        moved = planning.moved
         self.get_logger().info(
-            f'path of {count} keypoints: {len(path.times)} samples, {path.duration:.3f} s')
+            f'path of {count} keypoints: {len(path.times)} samples, {path.duration:.3f} s; '
+            f'planned in {planning.seconds:.3f} s with {planning.replans} re-plans, the '
+            f'desired pose moved {moved} meanwhile')
         self._last_answer = self._publish_status(
             WARN if plan.warnings else OK, PlannerStatus.PLANNED, '; '.join(plan.warnings),
-            request, duration=f'{path.duration:.3f}')
+            request, duration=f'{path.duration:.3f}', replans=planning.replans,
+            planning_s=f'{planning.seconds:.3f}', start_moved_m=f'{moved.position:.6f}',
+            start_moved_rad=f'{moved.angle:.6f}')
         # the path ends on the last keypoint (an empty request: where the motion is)
         return Planned(path.poses[-1], len(path.times), now.nanoseconds)
 

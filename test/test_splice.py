@@ -29,13 +29,13 @@ def moved(x, offset, axis=(0.0, 0.0, 1.0), angle=0.0):
 
 
 def smooth_path(start, goal, duration):
-    """ScLERP from ``start`` to ``goal`` timed by a smoothstep: at rest at both ends."""
+    """Return the ScLERP from ``start`` to ``goal`` timed by a smoothstep (at rest at ends)."""
     u = np.linspace(0.0, 1.0, int(round(duration / PERIOD)) + 1)
     return path_from_poses(sm.sclerp(start, goal, u * u * (3.0 - 2.0 * u)), PERIOD)
 
 
 def oracle_weights(poses, gap, config):
-    """The weights of docs/math.md, written from Pinocchio's log3 (not the core's maps)."""
+    """Return the weights of docs/math.md, from Pinocchio's log3 (not the core's maps)."""
     transforms = [dq.to_se3(x) for x in poses]
     ell = [0.0]
     for before, after in zip(transforms[:-1], transforms[1:]):
@@ -160,6 +160,8 @@ def test_antipodal_one_sample_and_zero_gaps():
 
 def test_a_path_planned_from_a_stale_pose_does_not_run_the_desired_pose_back():
     """
+    A path planned from a stale desired pose does not run the desired pose back.
+
     The MPC's desired pose along A -> B; a request beyond B planned from where it was 8 ticks
     before the path is set (planning time): its progress toward the new goal never reverses
     by more than the braking from the old motion. Without the splice it runs back the gap.

@@ -198,8 +198,10 @@ def test_a_path_planned_from_a_stale_pose_does_not_run_the_desired_pose_back():
 def test_the_replan_policy():
     policy = ReplanPolicy(max_position=0.05, max_angle=0.2, fraction=0.5, max_replans=2)
     assert not policy.replan(StartGap(0.025, 0.1), 0)          # within half: no re-plan
-    assert policy.replan(StartGap(0.026, 0.0), 0) and policy.replan(StartGap(0.0, 0.11), 1)
+    assert policy.replan(StartGap(0.026, 0.0), 0) and policy.replan(StartGap(0.0, 0.11), 0)
     assert not policy.replan(StartGap(0.04, 0.0), 2)            # at most 2
+    assert policy.replan(StartGap(0.028, 0.0), 1, StartGap(0.06, 0.0))   # halved: again
+    assert not policy.replan(StartGap(0.04, 0.0), 1, StartGap(0.06, 0.0))   # steady: no
     policy.check(StartGap(0.05, 0.2), 2, 0.1)                   # the MPC splices it
     with pytest.raises(StartGapError, match=r'moved 60\.0 mm.*2 re-plans, 1\.500 s'):
         policy.check(StartGap(0.06, 0.0), 2, 1.5)

@@ -55,6 +55,10 @@ class StartGap:
         """Whether both parts are at most ``position`` [m] and ``angle`` [rad]."""
         return self.position <= position and self.angle <= angle
 
+    def units(self, position: float, angle: float) -> float:
+        """Return the gap in units of ``position`` [m] and ``angle`` [rad], the larger part."""
+        return max(self.position / position, self.angle / angle)
+
     def __str__(self) -> str:
         """Return the gap as ``12.3 mm, 0.0456 rad``."""
         return f'{self.position * 1e3:.1f} mm, {self.angle:.4f} rad'
@@ -128,7 +132,7 @@ def splice_weights(poses: np.ndarray, gap: StartGap, config: SpliceConfig) -> np
     ell = progress(poses, config)
     if ell[-1] <= 0.0:
         return np.ones(len(ell))
-    units = max(gap.position / config.max_position, gap.angle / config.max_angle)
+    units = gap.units(config.max_position, config.max_angle)
     end = min(config.blend * units, ell[-1])
     if end <= 0.0:   # no gap: nothing to fade (1 where the path has not moved yet)
         return (ell <= 0.0).astype(float)
@@ -177,9 +181,10 @@ class ReplanPolicy:
 
     After each plan the planner takes the newest desired pose: if it moved farther than
     ``fraction`` of ``max_position`` or of ``max_angle`` (the MPC's ``max_start_gap``) from
-    the start used, and fewer than ``max_replans`` re-plans were made, it re-plans from it.
-    After the last one, a start that moved more than ``max_start_gap`` is refused (the MPC
-    would refuse the path).
+    the start used, and fewer than ``max_replans`` re-plans were made, it re-plans from it;
+    not again after a re-plan that did not halve the movement (a steady motion: a re-plan
+    takes as long as the plan, and leaves the same gap). After the last plan, a start that
+    moved more than ``max_start_gap`` is refused (the MPC would refuse the path).
     """
 
     max_position: float = 0.05
@@ -198,10 +203,17 @@ class ReplanPolicy:
             raise ValueError(f'ReplanPolicy.max_replans must be an integer >= 0, got '
                              f'{self.max_replans!r}')
 
-    def replan(self, moved: StartGap, replans: int) -> bool:
-        """Whether to plan again after ``replans`` re-plans, the start having ``moved``."""
-        return replans < self.max_replans and not moved.within(
-            self.fraction * self.max_position, self.fraction * self.max_angle)
+    def replan(self, moved: StartGap, replans: int, before: StartGap | None = None) -> bool:
+        """
+        Whether to plan again after ``replans`` re-plans, the start having ``moved``.
+
+        ``before``: how far it moved during the plan before (None after the first plan).
+        """
+        if replans >= self.max_replans or moved.units(self.max_position, self.max_angle) \
+                <= self.fraction:
+            return False
+        return before is None or moved.units(self.max_position, self.max_angle) <= \
+            0.5 * before.units(self.max_position, self.max_angle)
 
     def check(self, moved: StartGap, replans: int, seconds: float) -> None:
         """Raise :class:`StartGapError` if the start ``moved`` beyond ``max_start_gap``."""

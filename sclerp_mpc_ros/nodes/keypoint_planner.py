@@ -11,7 +11,8 @@ that a request during a motion replans from where the reference is; the MPC publ
 the moment it has seeded itself on the measured TCP pose. Planning takes time (50 ms to
 seconds), during which the arm moves on: after planning the newest desired pose is taken
 again, and if it moved farther than ``replan_fraction`` of ``max_start_gap`` from the start
-used, the request is planned again from it, at most ``max_replans`` times
+used, the request is planned again from it, at most ``max_replans`` times, and not again
+after a re-plan that did not halve the movement
 (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`). A start that then moved farther than
 ``max_start_gap`` is refused (the MPC would refuse the path: the client hears it here, with
 the request's stamp); a nearer one is published, and the MPC splices the path onto its
@@ -233,18 +234,18 @@ class KeypointPlannerNode(CascadeNode):
             if warning:
                 self.get_logger().warning(warning)
             keypoints.append(keypoint)
-        began, replans = time.monotonic(), 0
+        began, replans, before = time.monotonic(), 0, None
         while True:
             plan = plan_request(q0, keypoints, self._config, self._controller,
                                 self._mpc_config, start=start)
             newest_q0, newest = self._newest_inputs()
             moved = start_gap(newest, start)
-            if not self._replan.replan(moved, replans):
+            if not self._replan.replan(moved, replans, before):
                 break
             replans += 1
             self.get_logger().info(f'the desired pose moved {moved} while planning: '
                                    f're-plan {replans} from the newest one')
-            q0, start = newest_q0, newest
+            q0, start, before = newest_q0, newest, moved
         planning = Planning(moved, replans, time.monotonic() - began)
         try:
             self._replan.check(moved, replans, planning.seconds)

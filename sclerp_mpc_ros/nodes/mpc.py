@@ -93,7 +93,6 @@ class MpcNode(CascadeNode):
         self._tracker = MpcTracker(TwistMpc(self._config), watch_config(self.values),
                                    splice_config(self.values))
         self.path_refusals = 0
-        self._gap_values = {'start_gap_m': '', 'start_gap_rad': ''}   # of the path tracked
         self._seed_refusals = 0   # the tracker's refusals (at a re-seed) reported so far
         self._period_ns = int(round(self._config.period * 1e9))
         self._segment: MotionSegment | None = None
@@ -266,9 +265,6 @@ class MpcNode(CascadeNode):
             self._refuse_path(str(error))
             return
         self._path_stamp = stamp_ns(message.header.stamp)
-        if gap is not None:
-            self._gap_values = {'start_gap_m': f'{gap.position:.6f}',
-                                'start_gap_rad': f'{gap.angle:.6f}'}
         where = 'spliced at the seed' if gap is None else f'start gap {gap}, spliced'
         self.get_logger().info(f'new path: {len(poses)} samples, {where}')
 
@@ -332,7 +328,11 @@ class MpcNode(CascadeNode):
                   'path_stamp': self._path_stamp if self._tracker.tracking else 0,
                   'losses': self._tracker.losses,
                   'last_loss': self._tracker.loss.name,
-                  'path_refusals': self.path_refusals, **self._gap_values}
+                  'path_refusals': self.path_refusals}
+        gap = self._tracker.gap if self._tracker.tracking else None
+        if gap is not None:   # the start gap the path tracked was spliced over
+            values['start_gap_m'] = f'{gap.position:.6f}'
+            values['start_gap_rad'] = f'{gap.angle:.6f}'
         array = status_array('mpc', OK if result.status == MpcStatus.SOLVED else WARN,
                              result.status.name, values, stamp)
         self.report_status(self._status_pub, array)

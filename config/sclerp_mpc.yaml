@@ -27,7 +27,7 @@ keypoint_planner:
     replan_fraction: 0.5  # after planning, a desired pose that moved farther than this fraction of max_start_gap from the start used is planned from again
     max_replans: 2  # most re-plans of one request from a newer desired pose (0: none); a start still farther than max_start_gap after them is refused
     # copies of the mpc's bounds and of the controller's robot model, joint limits and redundancy parameters: must be equal
-    max_start_gap: [0.05, 0.2]
+    max_start_gap: [0.1, 0.4]
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]
     jerk_limit: [3752.7767, 3752.7767, 3752.7767, 7216.8783, 7216.8783, 7216.8783]
@@ -63,7 +63,7 @@ mpc:
     arm_tolerance: [0.005, 0.02]  # [position m, angle rad]: the TCP at rest farther than this from a desired pose at rest for 0.5 s aborts the path and re-seeds the desired pose on the TCP (TRACKING_LOST)
     arm_lag_tolerance: [0.1, 0.5]  # [position m, angle rad]: the same for the TCP farther than this from the moving desired pose for 3 samples
     arm_timeout: 1.0  # no measured TCP pose for this long [s] aborts the path and stops the steps until one comes (ARM_SILENT)
-    max_start_gap: [0.05, 0.2]  # [position m, angle rad]: a new path whose first pose is farther than this from the mpc's desired pose (planned from a stale one) is refused; nearer, it is spliced onto it
+    max_start_gap: [0.1, 0.4]  # [position m, angle rad]: a new path whose first pose is farther than this from the mpc's desired pose (planned from a stale one) is refused; nearer, it is spliced onto it
     start_blend: 3.0  # a spliced path joins the planned one after this many start gaps of progress (in units of max_start_gap; >= 2: it never runs back)
     use_sim_time: false  # take the time from /clock (declared by rclpy itself)
 

@@ -41,7 +41,9 @@ control. The multi-process test (test_nodes_multiprocess) runs the real rates.
 SLOW = {FakePandaNode: [Parameter('period', value=CONTROL_PERIOD)],
         KinematicControllerNode: [Parameter('period', value=CONTROL_PERIOD),
                                   Parameter('joint_jump_tolerance', value=0.05)],
-        MpcNode: [Parameter('arm_lag_tolerance', value=[1.0, 3.0])]}
+        MpcNode: [Parameter('arm_lag_tolerance', value=[1.0, 3.0]),
+                  Parameter('max_start_gap', value=[0.5, 1.0])],
+        KeypointPlannerNode: [Parameter('max_start_gap', value=[0.5, 1.0])]}
 """
 The reduced rate of the arm and the controller, and an MPC that lets the arm lag its desired
 pose by up to 1 m, 3 rad (default 0.1 m, 0.5 rad): in this one-process cascade the
@@ -53,6 +55,11 @@ this one process lets the controller's shaper run on while the arm holds its vel
 command that comes after is a velocity step, and the next state 0.02 rad off what the last
 one's velocity predicts was seen once in 30 runs on a loaded machine (POSITION_JUMP). The
 check itself is tested in test_supervisor.
+And a new path may start up to 0.5 m, 1 rad from the MPC's desired pose (default 0.1 m,
+0.4 rad; the planner's copy alike): here a path reached the MPC 375 ms after the planner
+published it, its start then 179 mm behind a fast motion (the MPC splices it onto its desired
+pose, docs/safety.md case 22). The default is tested with the nodes as processes
+(test_stale_start).
 """
 
 

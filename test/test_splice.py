@@ -109,8 +109,8 @@ def test_pose_continuous_at_adoption_and_the_twist_change_bounded_by_the_blend()
 
 def test_a_gap_beyond_max_start_gap_is_refused_and_the_motion_goes_on():
     path = smooth_path(START, moved(START, [0.2, 0.0, 0.0]), 1.0)
-    for far in (moved(path.poses[0], [0.051, 0.0, 0.0]),
-                moved(path.poses[0], [0.0, 0.0, 0.0], (0.0, 1.0, 0.0), 0.21)):
+    for far in (moved(path.poses[0], [CONFIG.max_position + 1e-3, 0.0, 0.0]),
+                moved(path.poses[0], [0.0, 0.0, 0.0], (0.0, 1.0, 0.0), CONFIG.max_angle + 0.01)):
         with pytest.raises(StartGapError, match='more than max_start_gap'):
             splice_path(path, far, CONFIG)
     config = params.mpc_config(params.load_parameters()['mpc'])

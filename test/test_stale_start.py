@@ -153,22 +153,23 @@ def on(probe, goal, tolerance=1e-3):
     return np.linalg.norm(position(probe.last_ee()) - position(goal)) < tolerance
 
 
-@pytest.mark.parametrize('max_replans, delay', [(2, 1.0), (0, 0.3)],
+@pytest.mark.parametrize('max_replans, delay, at', [(2, 1.0, 0.1), (0, 0.3, 0.16)],
                          ids=['the planner re-plans', 'the mpc splices'])
-def test_a_request_during_a_motion_never_heads_back(ros_popen, tmp_path, max_replans, delay):
+def test_a_request_during_a_motion_never_heads_back(ros_popen, tmp_path, max_replans, delay,
+                                                    at):
     """
     A request during a motion never heads back.
 
-    A late plan, sent 40 mm before the end of the first path (so that the start moves 18 to
-    40 mm, however long the plan takes on a loaded machine): the planner re-plans from the
-    newest desired pose (max_replans 2, 1 s late), or publishes the path planned from the
-    stale one (max_replans 0, 0.3 s late) and the MPC splices it onto its desired pose. The
-    TCP's progress toward the new goal never falls by more than BACK_TOLERANCE; without the
-    re-plan and the splice it falls by the gap.
+    A late plan: sent 100 mm before the end of the first path, 1 s late, the start moves
+    60-100 mm (beyond half of max_start_gap) and the planner re-plans from the newest desired
+    pose (max_replans 2); sent 40 mm before the end, 0.3 s late, it moves 18-40 mm however
+    long the plan takes on a loaded machine, and the MPC splices the path planned from the
+    stale pose onto its desired pose (max_replans 0). The TCP's progress toward the new goal
+    never falls by more than BACK_TOLERANCE; without the splice it falls by the gap.
     """
     probe = start_cascade(ros_popen, tmp_path, max_replans, delay)
     try:
-        (code, values), sent, goal, _ = second_request_while_moving(probe, 0.16)
+        (code, values), sent, goal, _ = second_request_while_moving(probe, at)
         assert code == 'PLANNED', values
         assert wait_for(lambda: on(probe, goal), 30.0 * PATIENCE), 'the goal was not reached'
         poses = probe.poses_since(sent)
@@ -182,7 +183,7 @@ def test_a_request_during_a_motion_never_heads_back(ros_popen, tmp_path, max_rep
               f'the MPC spliced a start gap of {gap * 1e3:.2f} mm; the TCP fell back '
               f'{back * 1e3:.2f} mm')
         if max_replans:
-            assert int(values['replans']) >= 1 and moved < 0.025
+            assert int(values['replans']) >= 1 and moved < 0.1
         else:
             assert values['replans'] == '0' and 0.01 < gap < 0.05
         assert mpc['path_refusals'] == '0' and back < BACK_TOLERANCE
@@ -194,16 +195,16 @@ def test_a_start_too_stale_is_refused_by_the_planner_and_the_mpc(ros_popen, tmp_
     """
     A start too stale is refused by the planner, and by the MPC.
 
-    Planned 1.5 s late with no re-plan, sent 20 mm on the first path: the start moved more
-    than max_start_gap (at least 90 mm) meanwhile: REFUSED,
+    Planned 2.5 s late with no re-plan, sent 20 mm on the first path: the start moved more
+    than max_start_gap (at least 150 mm) meanwhile: REFUSED,
     the first motion goes on to its goal. At rest, a path past the planner whose first pose
     is 0.1 m from the desired pose: the MPC refuses it (PATH_REFUSED) and nothing moves.
     """
-    probe = start_cascade(ros_popen, tmp_path, 0, 1.5)
+    probe = start_cascade(ros_popen, tmp_path, 0, 2.5)
     try:
         (code, values), _, _, first = second_request_while_moving(probe, 0.02)
         assert code == 'REFUSED' and 'more than max_start_gap' in values['detail'], values
-        print(f'\nplanned 1.5 s late: {values["detail"]}')
+        print(f'\nplanned 2.5 s late: {values["detail"]}')
         assert wait_for(lambda: on(probe, first), 30.0 * PATIENCE), 'the first goal was lost'
         time.sleep(0.5)
         here, asked = probe.last_ee(), time.monotonic()

@@ -204,7 +204,7 @@ JOINT_LIMIT_NAMES = tuple(spec.name for spec in _JOINT_LIMITS)
 """The names of the joint-limit parameters, in the order of :class:`JointLimits`' fields."""
 
 _MAX_START_GAP = ParameterSpec(
-    'max_start_gap', [0.05, 0.2],
+    'max_start_gap', [0.1, 0.4],
     '[position m, angle rad]: a new path whose first pose is farther than this from the '
     "mpc's desired pose (planned from a stale one) is refused; nearer, it is spliced onto it",
     0.0, 1.0, 2, exclusive_minimum=True)

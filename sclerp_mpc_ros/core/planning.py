@@ -29,6 +29,7 @@ from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.feasibility import check_joint_path, InfeasiblePathError
 from sclerp_mpc_ros.core.feasibility import joint_path, JointPath
 from sclerp_mpc_ros.core.keypoints import Keypoint, KeypointError
+from sclerp_mpc_ros.core.metrics import pose_errors
 from sclerp_mpc_ros.core.mpc import MpcConfig
 from sclerp_mpc_ros.core.sclerp import path_from_poses, PlannerConfig, SampledPath
 from sclerp_mpc_ros.core.screw_path import build_path, GeometricPath, PathSettings
@@ -218,6 +219,26 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
                 long_way=frozenset(seg.keypoint for seg in geometry.segments if seg.long_way))
 
 
+def joint_state_at(start: np.ndarray, q0, controller: KinematicController,
+                   config: PlannerConfig) -> np.ndarray:
+    """
+    Return the joint state (7,) [rad] at the pose ``start`` (8,), reached from ``q0``.
+
+    The arm follows the screw from ``fk(q0)`` to ``start`` with the controller's redundancy
+    resolution (:func:`~sclerp_mpc_ros.core.feasibility.joint_path`): the joint path of a
+    request planned from ``start`` then starts where the arm will be there, not at ``q0``
+    (a joint state measured behind the desired pose, the arm lagging it in a motion).
+    ``q0`` itself when it is already there (1 µm, 1 µrad).
+    """
+    q0 = np.asarray(q0, dtype=float)
+    here = controller.kinematics.fk(q0)
+    position, angle = pose_errors(start, here)
+    if position <= 1e-6 and angle <= 1e-6:
+        return q0
+    approach = build_path(here, [Keypoint(start)], _settings(config))
+    return joint_path(approach, q0, controller).q[-1]
+
+
 def plan_for_cascade(values: dict, keypoints: Sequence[Keypoint], q0,
                      start: np.ndarray | None = None) -> Plan:
     """
@@ -233,7 +254,6 @@ def plan_for_cascade(values: dict, keypoints: Sequence[Keypoint], q0,
     config = params.planner_config(values['keypoint_planner'])
     q0 = np.asarray(q0, dtype=float)
     if start is not None:
-        approach = build_path(controller.kinematics.fk(q0), [Keypoint(start)], _settings(config))
-        q0 = joint_path(approach, q0, controller).q[-1]
+        q0 = joint_state_at(start, q0, controller, config)
     return plan_request(q0, keypoints, config, controller, params.mpc_config(values['mpc']),
                         start=start)

@@ -86,8 +86,8 @@ class SpliceConfig:
     (>= 2: the spliced path never runs back along the planned one).
     """
 
-    max_position: float = 0.05
-    max_angle: float = 0.2
+    max_position: float = 0.1
+    max_angle: float = 0.4
     blend: float = 3.0
 
     def __post_init__(self) -> None:
@@ -187,8 +187,8 @@ class ReplanPolicy:
     moved more than ``max_start_gap`` is refused (the MPC would refuse the path).
     """
 
-    max_position: float = 0.05
-    max_angle: float = 0.2
+    max_position: float = 0.1
+    max_angle: float = 0.4
     fraction: float = 0.5
     max_replans: int = 2
 

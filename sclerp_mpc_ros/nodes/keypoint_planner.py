@@ -55,7 +55,7 @@ from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import durations_from_times, Keypoint, KeypointError
 from sclerp_mpc_ros.core.keypoints import make_keypoint
 from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs, replan_policy
-from sclerp_mpc_ros.core.planning import Plan, plan_request, PlannerStatus
+from sclerp_mpc_ros.core.planning import joint_state_at, Plan, plan_request, PlannerStatus
 from sclerp_mpc_ros.core.splice import start_gap, StartGap, StartGapError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
@@ -219,9 +219,11 @@ class KeypointPlannerNode(CascadeNode):
 
         ``targets``: ``(position [m], quaternion xyzw, duration [s] or None)`` per keypoint in
         ``frame_id`` (:func:`request_targets`); no duration: timed by the nominal speeds.
-        Planned from the newest desired pose, and again from the newest after each plan while
-        it moved too far meanwhile (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`);
-        KeypointError for a refused request, a start still too stale included.
+        Planned from the newest desired pose (the joint path from the joint state the arm
+        will have there, :func:`~sclerp_mpc_ros.core.planning.joint_state_at`), and again from
+        the newest after each plan while it moved too far meanwhile
+        (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`); KeypointError for a refused
+        request, a start still too stale included.
         """
         base_frame = self.values['base_frame']
         if frame_id != base_frame:
@@ -236,16 +238,17 @@ class KeypointPlannerNode(CascadeNode):
             keypoints.append(keypoint)
         began, replans, before = time.monotonic(), 0, None
         while True:
-            plan = plan_request(q0, keypoints, self._config, self._controller,
+            q_start = joint_state_at(start, q0, self._controller, self._config)
+            plan = plan_request(q_start, keypoints, self._config, self._controller,
                                 self._mpc_config, start=start)
-            newest_q0, newest = self._newest_inputs()
-            moved = start_gap(newest, start)
+            self._take_inputs()   # the newest desired pose, however old (a starved process)
+            moved = start_gap(pose_to_dq(self._desired_pose.pose), start)
             if not self._replan.replan(moved, replans, before):
                 break
             replans += 1
             self.get_logger().info(f'the desired pose moved {moved} while planning: '
                                    f're-plan {replans} from the newest one')
-            q0, start, before = newest_q0, newest, moved
+            (q0, start), before = self._newest_inputs(), moved
         planning = Planning(moved, replans, time.monotonic() - began)
         try:
             self._replan.check(moved, replans, planning.seconds)

@@ -58,7 +58,7 @@ check itself is tested in test_supervisor.
 And a new path may start up to 0.5 m, 1 rad from the MPC's desired pose (default 0.1 m,
 0.4 rad; the planner's copy alike): here a path reached the MPC 375 ms after the planner
 published it, its start then 179 mm behind a fast motion (the MPC splices it onto its desired
-pose, docs/safety.md case 22). The default is tested with the nodes as processes
+pose, docs/safety.md case 23). The default is tested with the nodes as processes
 (test_stale_start).
 """
 

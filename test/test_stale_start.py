@@ -1,7 +1,7 @@
 """
 A request during a motion is adopted from the MPC's then-current desired pose, over DDS.
 
-docs/safety.md case 22. The four nodes as processes (test/conftest.py ``ros_popen``), the
+docs/safety.md case 23. The four nodes as processes (test/conftest.py ``ros_popen``), the
 planner as test/slow_planner.py: the node itself, its ``plan_request`` made to sleep first
 for the plans the test queues, as a large request or a loaded machine makes a plan late,
 while the arm moves on along the first path. In one process (test/ros_cascade.py) a plan

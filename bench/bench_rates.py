@@ -25,6 +25,8 @@ from sclerp_mpc_ros.tools.demo import run_demo
 
 WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
+STATUS_LATENCY_TARGET = 0.020
+"""Every status change on the wire within this [s] (issue 11)."""
 NOMINAL = {topics.JOINT_STATES: 1000.0, topics.TWIST: 1.0 / 0.009,
            topics.JOINT_VELOCITY_COMMAND: 1000.0}
 
@@ -62,7 +64,8 @@ def _demo_figures() -> dict:
         status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
         try:
             data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS,
-                                                       topics.FAKE_PANDA_STATUS])
+                                                       topics.FAKE_PANDA_STATUS,
+                                                       topics.PLANNER_STATUS])
         except BagError as error:
             return {'status': status, 'failed': f'demo exit {status}, {error}'}
         if any(data.topic(name) is None or len(data.topic(name)) < 2 for name in NOMINAL):
@@ -75,7 +78,8 @@ def _demo_figures() -> dict:
                'late_violations': _largest(data, 'violations_after_late_ticks'),
                'late_ticks': _largest(data, 'late_ticks'),
                'held': _largest(data, 'missed_commands'),
-               'answered': _answered(data)}
+               'answered': _answered(data),
+               'status_latency': bag.status_change_latencies(data)}
         for name, nominal in NOMINAL.items():
             receive = data.topic(name).receive_ns * 1e-9
             steady = receive >= receive[0] + WARM_UP   # the processes' start-up excluded
@@ -105,13 +109,14 @@ def run(report: list[str]) -> None:
                'bringup.cpu_plan).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']
-    in_process, loop = [], []
+    in_process, loop, statuses = [], [], []
     for executor in ('events', 'events', 'events', 'single'):
         figures = measure(executor)
         if 'failed' in figures:   # reported, not hidden: the run did not complete
             report.append(f'| {executor} | (run failed: {figures["failed"]}) | | | | | |')
             loop.append(f'| {executor} | (run failed) | | | | | | | |')
             in_process.append(f'| {executor} | (run failed) | | | | |')
+            statuses.append(f'| {executor} | (run failed) | | | |')
             continue
         for name, nominal in NOMINAL.items():
             f = figures[name]
@@ -128,6 +133,7 @@ def run(report: list[str]) -> None:
             f'| {executor} | {np.nanpercentile(step, 50):.0f} | {np.nanmax(step):.0f} | '
             f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
             f'{np.max(solve):.0f} |')
+        statuses.append(_status_row(executor, figures['status_latency']))
     report += ['', 'Inside the running processes (from /sclerp/mpc_status in the same bags): the '
                "controller's wall time per joint state (median of its 100 ms windows, and the "
                'largest median) and the MPC solve time, in µs. Compare the controller with the '
@@ -146,7 +152,24 @@ def run(report: list[str]) -> None:
                '', '| executor | answered | command p99 [ms] | gaps > 5 ms | held by the arm | '
                'arm violations | of which at missed or late commands | late ticks of the arm | '
                'violations after them |',
-               '|---|---|---|---|---|---|---|---|---|', *loop, '']
+               '|---|---|---|---|---|---|---|---|---|', *loop, '',
+               'Status changes on the wire in the same bags: per node, the changes of its status '
+               'code the recorder saw and their latency, receive time minus the `changed_ns` '
+               'the status carries (when the node decided it; a change held back by the '
+               "controller's 10 ms rate limit or lost on the way counts with the delay). Target: "
+               f'every change within {1e3 * STATUS_LATENCY_TARGET:.0f} ms.', '',
+               '| executor | changes (per node) | p50 [ms] | max [ms] | over the target |',
+               '|---|---|---|---|---|', *statuses, '']
+
+
+def _status_row(executor: str, latencies: dict[str, np.ndarray]) -> str:
+    """Return a status-latency row: changes per node, p50 and max of all, late ones."""
+    counts = ', '.join(f'{name} {len(values)}' for name, values in sorted(latencies.items()))
+    every = np.concatenate([np.zeros(0), *latencies.values()]) * 1e3
+    if not every.size:
+        return f'| {executor} | none seen | | | |'
+    return (f'| {executor} | {counts} | {np.percentile(every, 50):.1f} | {every.max():.1f} | '
+            f'{int(np.sum(every > 1e3 * STATUS_LATENCY_TARGET))} |')
 
 
 if __name__ == '__main__':

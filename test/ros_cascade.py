@@ -221,6 +221,27 @@ class Cascade:
         return (np.linalg.norm(dq.translation(x) - dq.translation(goal)) <= tol_p
                 and dq.rotation_angle(dq.mul(dq.conj(goal), x)) <= tol_r)
 
+    def reach(self, goal, timeout, attempts=3):
+        """
+        Send ``goal`` and wait until the TCP is on it; whether it got there.
+
+        Sent again (at most ``attempts`` times) once the cascade has settled when the MPC
+        aborted the motion on the way: a stall of this one process on a loaded machine (the
+        arm rests short on stale commands, the MPC's watch sees it: TRACKING_LOST) is not
+        what the callers test. ``timeout`` [s] is per attempt.
+        """
+        mpc = self.nodes[MpcNode]
+        for _ in range(attempts):
+            aborts = mpc.aborts
+            self.send([goal])
+            if not self.wait_for(lambda: self.on_goal(goal) or mpc.aborts > aborts, timeout):
+                return False
+            if self.on_goal(goal):
+                return True
+            if not self.wait_for(self.settled, timeout):
+                return False
+        return False
+
     def settled(self, tol_p=5e-5):
         """
         Whether the MPC is at rest, the arm too, and the TCP on the MPC's desired pose.

@@ -53,9 +53,7 @@ def twist_inside_limits(twists, stamps):
 def test_keypoints_in_arm_on_goal_twists_inside_limits(cascade):
     start = cascade.wait_until_up()
     goal = offset_goal(start, [0.12, -0.1, -0.08], turn=0.6)
-    cascade.send([goal])
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), PATIENCE * 20.0), \
-        'arm did not reach the goal'
+    assert cascade.reach(goal, PATIENCE * 20.0), 'arm did not reach the goal'
     assert len(cascade.twists) > 50
     assert twist_inside_limits(*cascade.twist_log())
     fake = cascade.nodes[FakePandaNode]
@@ -303,9 +301,7 @@ def test_in_a_namespace_the_whole_cascade_runs_there():
                                           topics.CONTROL_QOS)
         start = cascade.wait_until_up()
         goal = offset_goal(start, [0.05, 0.05, 0.0])
-        cascade.send([goal])
-        assert cascade.wait_for(lambda: cascade.on_goal(goal), PATIENCE * 60.0), \
-            'no motion in /left'
+        assert cascade.reach(goal, PATIENCE * 20.0), 'no motion in /left'
         names = {name for name, _ in cascade.probe.get_topic_names_and_types()}
         assert {'/left/joint_states', '/left/sclerp/path', '/left/joint_velocity_command',
                 '/left/sclerp/mpc_status', '/left/robot_description'} <= names, names

@@ -71,6 +71,25 @@ def test_bag_holds_every_topic_and_no_stream_twice(demo_run):
     assert len(data.topic(topics.JOINT_STATES)) > 1000 and len(data.topic(topics.PATH)) >= 1
 
 
+def test_every_status_says_when_its_code_changed(demo_run):
+    _, out = demo_run
+    data = bag.read_bag(out / 'bag', [topics.MPC_STATUS, topics.PLANNER_STATUS,
+                                      topics.FAKE_PANDA_STATUS])
+    changed: dict[str, list[int]] = {}
+    for name in (topics.MPC_STATUS, topics.PLANNER_STATUS, topics.FAKE_PANDA_STATUS):
+        topic = data.topic(name)
+        for stamp, message in zip(topic.stamp_ns, topic.diagnostics):
+            for node, values in message.items():
+                assert int(values[bag.STATUS_CHANGED_KEY]) <= stamp, (node, values)
+                changed.setdefault(node, []).append(int(values[bag.STATUS_CHANGED_KEY]))
+    assert set(changed) == {'mpc', 'kinematic_controller', 'keypoint_planner', 'fake_panda'}
+    assert all(np.all(np.diff(times) >= 0) for times in changed.values())
+    # the request's answer at least (READY -> PLANNED) was a change the recorder saw
+    latencies = bag.status_change_latencies(data)
+    assert latencies['keypoint_planner'].size >= 1
+    assert all(np.all(values > 0.0) for values in latencies.values())
+
+
 def test_sigint_leaves_a_zero_command_last(demo_run):
     _, out = demo_run
     commands = bag.read_bag(out / 'bag', [topics.JOINT_VELOCITY_COMMAND]).topic(

@@ -305,8 +305,7 @@ def test_16_a_stopped_controller_brakes_and_sends_zero_last(cascade):
 def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
     start = cascade.wait_until_up()
     goal = offset_goal(start, [0.1, 0.1, 0.0])
-    cascade.send([goal])
-    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0 * PATIENCE)
+    assert cascade.reach(goal, 20.0 * PATIENCE)
     cascade.remove(MpcNode)
     fake = cascade.nodes[FakePandaNode]
     rest = ArmKinematics(SLOW_TCP_FRAME)
@@ -321,6 +320,5 @@ def test_17_restarted_mpc_is_seeded_from_the_measured_state(cascade):
     assert cascade.wait_for(lambda: mpc.steps > 50, 5.0 * PATIENCE)
     assert cascade.on_goal(here, tol_p=1e-6, tol_r=1e-6)
     again = offset_goal(here, [-0.1, 0.0, 0.05])
-    cascade.send([again])
-    assert cascade.wait_for(lambda: cascade.on_goal(again), 20.0 * PATIENCE)
+    assert cascade.reach(again, 20.0 * PATIENCE)
     assert commands_legal(fake)

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -28,10 +28,12 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
 
 from sclerp_mpc_ros.core.parameter_schema import ParameterError, SCHEMA
 from sclerp_mpc_ros.core.params import validate_node
 from sclerp_mpc_ros.nodes import topics
+from sclerp_mpc_ros.nodes.diagnostics import CHANGED_KEY
 
 EXIT_BAD_PARAMETERS = 2
 LINGER = 0.1
@@ -77,13 +79,28 @@ class CascadeNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.diagnostic = DiagnosticStatus(level=DiagnosticStatus.OK, message='STARTING')
         """The node's latest status (:meth:`report_status`), for /diagnostics."""
+        self._status_changed_ns = 0
         self._diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                   topics.EVENT_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
-    def report_status(self, publisher, array: DiagnosticArray) -> None:
-        """Publish the node's status ``array`` and keep it for /diagnostics."""
-        self.diagnostic = array.status[0]
+    def report_status(self, publisher, array: DiagnosticArray,
+                      changed_ns: int | None = None) -> None:
+        """
+        Publish the node's status ``array`` and keep it for /diagnostics.
+
+        The status gains the value ``changed_ns``: when its code (``message``) last changed,
+        node clock [ns]. That is ``changed_ns`` if the caller knows it (a change published
+        later than it happened), else this message's stamp when its code differs from the
+        last one's, else the last change's time. A subscriber's receive time minus it is the
+        change's latency on the wire (docs/benchmarks.md).
+        """
+        status = array.status[0]
+        if status.message != self.diagnostic.message:
+            self._status_changed_ns = (changed_ns if changed_ns is not None else
+                                       Time.from_msg(array.header.stamp).nanoseconds)
+        status.values.append(KeyValue(key=CHANGED_KEY, value=str(self._status_changed_ns)))
+        self.diagnostic = status
         publisher.publish(array)
 
     def _publish_diagnostics(self) -> None:

@@ -9,6 +9,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
+CHANGED_KEY = 'changed_ns'
+"""Value of every node's status: when its code (``message``) last changed, node clock [ns]
+(``nodes.base.CascadeNode.report_status``)."""
 
 
 def status_array(name: str, level: bytes, message: str, values: Mapping[str, object],

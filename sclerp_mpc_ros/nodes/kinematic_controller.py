@@ -114,6 +114,7 @@ class KinematicControllerNode(CascadeNode):
         self._step_times: list[float] = []
         self._status_sent = 0.0
         self._status_dirty = False
+        self._status_changed_ns: int | None = None   # [ns] when the status to send changed
         self._states = JointStateDecoder(names)
         self._commands = JointStateEncoder(names, ('velocity',))
         self._pose = PoseStamped()
@@ -142,6 +143,10 @@ class KinematicControllerNode(CascadeNode):
         self._ramp_timer.cancel()
         self.create_timer(self._supervisor.state_timeout / 2, self._watchdog)
         self.create_timer(STATUS_PERIOD, self._on_status_timer)
+        # one shot: sends a change held back by STATUS_MIN_INTERVAL without waiting for the
+        # next call of _set_status (with no joint states, the next one may be 100 ms away)
+        self._status_flush = self.create_timer(STATUS_MIN_INTERVAL, self._flush_status)
+        self._status_flush.cancel()
 
     def on_parameters_changed(self) -> None:
         """Apply a new gain or feed-forward switch: same shaper state, no jump in the command."""
@@ -320,13 +325,28 @@ class KinematicControllerNode(CascadeNode):
         return status_name(*self._status)
 
     def _set_status(self, status: tuple[Mode, ControllerStatus | None]) -> None:
-        """Publish a change at once, or as soon as STATUS_MIN_INTERVAL allows (none lost)."""
+        """
+        Publish a change at once, or STATUS_MIN_INTERVAL after the last status (none lost).
+
+        The change's time goes with it (``changed_ns``, nodes.base); a held-back change is
+        sent by the one-shot flush timer if no later call sends it first.
+        """
         if status != self._status:
             if self._status_dirty:
                 self._publish_status()   # the previous change, not published yet
             self._status = status
             self._status_dirty = True
-        if self._status_dirty and time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
+            self._status_changed_ns = self.get_clock().now().nanoseconds
+        if not self._status_dirty:
+            return
+        if time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
+            self._publish_status()
+        elif self._status_flush.is_canceled():
+            self._status_flush.reset()
+
+    def _flush_status(self) -> None:
+        self._status_flush.cancel()
+        if self._status_dirty:
             self._publish_status()
 
     def _count_publishers(self) -> None:
@@ -365,7 +385,7 @@ class KinematicControllerNode(CascadeNode):
         self._status_dirty = False
         array = status_array('kinematic_controller', level, self.status, values,
                              self.get_clock().now().to_msg())
-        self.report_status(self._status_pub, array)
+        self.report_status(self._status_pub, array, self._status_changed_ns)
 
 
 def main(args: list[str] | None = None) -> int:

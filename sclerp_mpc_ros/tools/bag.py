@@ -271,6 +271,41 @@ AGGREGATE_DIAGNOSTICS = '/diagnostics'
 """The standard diagnostics topic (nodes.topics.DIAGNOSTICS; this module imports no rclpy)."""
 
 
+STATUS_CHANGED_KEY = 'changed_ns'
+"""Status value: when the status code last changed [ns] (nodes.diagnostics.CHANGED_KEY)."""
+
+
+def _status_topics(data: Bag) -> Iterable[Topic]:
+    """Yield the nodes' own status topics (``/diagnostics``, which repeats them, left out)."""
+    return (topic for topic in data.topics.values()
+            if topic.msgtype == 'diagnostic_msgs/msg/DiagnosticArray'
+            and topic.name != AGGREGATE_DIAGNOSTICS)
+
+
+def status_change_latencies(data: Bag) -> dict[str, np.ndarray]:
+    """
+    Latency [s] of each status change on the wire, per status name (node).
+
+    A status whose ``changed_ns`` differs from the one before of the same name carries a
+    change; its latency is the recorder's receive time minus ``changed_ns``, so it includes
+    the time a node held the change back and any lost message (the change comes with the
+    next). The first status of a name is left out: the recorder did not see what came before.
+    """
+    changes: dict[str, list[float]] = {}
+    last: dict[str, str] = {}
+    for topic in _status_topics(data):
+        for receive, message in zip(topic.receive_ns, topic.diagnostics):
+            for name, status in message.items():
+                changed = status.get(STATUS_CHANGED_KEY)
+                if changed is None:
+                    continue
+                seen = changes.setdefault(name, [])
+                if name in last and changed != last[name]:
+                    seen.append((int(receive) - int(changed)) * 1e-9)
+                last[name] = changed
+    return {name: np.asarray(values, dtype=float) for name, values in changes.items()}
+
+
 def diagnostic_values(data: Bag, key: str, since_ns: int = 0) -> np.ndarray:
     """
     Collect the numeric values of ``key`` in the bag's (decoded) DiagnosticArray messages.
@@ -279,10 +314,7 @@ def diagnostic_values(data: Bag, key: str, since_ns: int = 0) -> np.ndarray:
     ``/diagnostics`` repeats the nodes' own statuses once a second and is left out.
     """
     values = []
-    for topic in data.topics.values():
-        if (topic.msgtype != 'diagnostic_msgs/msg/DiagnosticArray'
-                or topic.name == AGGREGATE_DIAGNOSTICS):
-            continue
+    for topic in _status_topics(data):
         for receive, message in zip(topic.receive_ns, topic.diagnostics):
             if receive < since_ns:
                 continue

@@ -5,7 +5,8 @@ For each executor of the node processes (``SCLERP_MPC_EXECUTOR``: events, single
 runs ``sclerp-mpc demo`` (bringup + recorder + the default keypoints + stop) and reads the bag:
 the rate of /joint_states (1 kHz nominal) and /sclerp/twist (111.1 Hz nominal) over the
 recording, and the p50/p99/max of the receive-time period. The recorder runs as a fifth
-process, as in every recorded run.
+process, as in every recorded run; a status probe in the bench process witnesses the status
+latency (:class:`StatusProbe`).
 """
 from __future__ import annotations
 
@@ -13,15 +14,19 @@ import os
 from pathlib import Path
 import sys
 import tempfile
+import threading
+import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-
+from rclpy.executors import SingleThreadedExecutor
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.tools import bag
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
+from sclerp_mpc_ros.tools.ros_node import tool_node
 
 WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
@@ -57,10 +62,55 @@ def measure(executor: str) -> dict:
         os.environ.pop(EXECUTOR_VARIABLE, None)
 
 
+class StatusProbe:
+    """
+    An independent subscriber of the status topics in this (otherwise idle) bench process.
+
+    It keeps ``(receive time [ns], {status name: {key: value}})`` per message, the input of
+    ``bag.change_latencies``, and the header stamps: a second witness of the status latency
+    besides the recorder, which takes the 1 kHz streams too and lags under load.
+    """
+
+    TOPICS = (topics.MPC_STATUS, topics.PLANNER_STATUS, topics.FAKE_PANDA_STATUS)
+
+    def __init__(self) -> None:
+        self.received: list[tuple[int, dict]] = []
+        self.sent_ns: list[int] = []   # header stamps [ns]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._ready = threading.Event()
+
+    def __enter__(self) -> 'StatusProbe':
+        self._thread.start()
+        self._ready.wait(10.0)
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self._stop.set()
+        self._thread.join(10.0)
+
+    def _take(self, message: DiagnosticArray) -> None:
+        self.received.append((time.time_ns(), {s.name: {kv.key: kv.value for kv in s.values}
+                                               for s in message.status}))
+        self.sent_ns.append(message.header.stamp.sec * 10**9 + message.header.stamp.nanosec)
+
+    def _spin(self) -> None:
+        with tool_node('bench_status_probe') as node:
+            for name in self.TOPICS:
+                node.create_subscription(DiagnosticArray, name, self._take,
+                                         topics.TOPIC_TYPES[name][1])
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+            self._ready.set()
+            while not self._stop.is_set():
+                executor.spin_once(timeout_sec=0.1)
+            executor.shutdown()
+
+
 def _demo_figures() -> dict:
     """One demo run and the figures of its bag (the ``failed`` reason if it has none)."""
     keypoints = params.default_config_path().parent / 'keypoints_default.yaml'
-    with tempfile.TemporaryDirectory() as folder:
+    with tempfile.TemporaryDirectory() as folder, StatusProbe() as probe:
         status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
         try:
             data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS,
@@ -79,7 +129,10 @@ def _demo_figures() -> dict:
                'late_ticks': _largest(data, 'late_ticks'),
                'held': _largest(data, 'missed_commands'),
                'answered': _answered(data),
-               'status_latency': bag.status_change_latencies(data)}
+               'status_latency': bag.status_change_latencies(data),
+               'probe_latency': bag.change_latencies(probe.received),
+               'send_latency': bag.change_latencies(zip(probe.sent_ns, (
+                   message for _, message in probe.received)))}
         for name, nominal in NOMINAL.items():
             receive = data.topic(name).receive_ns * 1e-9
             steady = receive >= receive[0] + WARM_UP   # the processes' start-up excluded
@@ -116,7 +169,7 @@ def run(report: list[str]) -> None:
             report.append(f'| {executor} | (run failed: {figures["failed"]}) | | | | | |')
             loop.append(f'| {executor} | (run failed) | | | | | | | |')
             in_process.append(f'| {executor} | (run failed) | | | | |')
-            statuses.append(f'| {executor} | (run failed) | | | |')
+            statuses.append(f'| {executor} | (run failed) | | | | | | |')
             continue
         for name, nominal in NOMINAL.items():
             f = figures[name]
@@ -133,7 +186,7 @@ def run(report: list[str]) -> None:
             f'| {executor} | {np.nanpercentile(step, 50):.0f} | {np.nanmax(step):.0f} | '
             f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
             f'{np.max(solve):.0f} |')
-        statuses.append(_status_row(executor, figures['status_latency']))
+        statuses.append(_status_row(executor, figures))
     report += ['', 'Inside the running processes (from /sclerp/mpc_status in the same bags): the '
                "controller's wall time per joint state (median of its 100 ms windows, and the "
                'largest median) and the MPC solve time, in µs. Compare the controller with the '
@@ -153,23 +206,35 @@ def run(report: list[str]) -> None:
                'arm violations | of which at missed or late commands | late ticks of the arm | '
                'violations after them |',
                '|---|---|---|---|---|---|---|---|---|', *loop, '',
-               'Status changes on the wire in the same bags: per node, the changes of its status '
-               'code the recorder saw and their latency, receive time minus the `changed_ns` '
-               'the status carries (when the node decided it; a change held back by the '
-               "controller's 10 ms rate limit or lost on the way counts with the delay). Target: "
-               f'every change within {1e3 * STATUS_LATENCY_TARGET:.0f} ms.', '',
-               '| executor | changes (per node) | p50 [ms] | max [ms] | over the target |',
-               '|---|---|---|---|---|', *statuses, '']
+               'Status changes in the same runs: per node, the changes of its status code '
+               "seen, and their latency: the status's `changed_ns` (when the node decided the "
+               'change) to the header stamp (when it was sent: what a node holds back, e.g. '
+               "the controller's 10 ms rate limit), and to the receive time at a subscriber "
+               "(with what was lost on the way and the subscriber's own lag): an independent "
+               'probe in the bench process that takes only the statuses, and the recorder. '
+               f'Target: every change on the wire within {1e3 * STATUS_LATENCY_TARGET:.0f} ms.',
+               '', '| executor | changes seen by the probe | sent: max [ms] | probe: p50 [ms] | '
+               'probe: max [ms] | probe: over the target | recorder: p50 [ms] | '
+               'recorder: max [ms] |', '|---|---|---|---|---|---|---|---|', *statuses, '']
 
 
-def _status_row(executor: str, latencies: dict[str, np.ndarray]) -> str:
-    """Return a status-latency row: changes per node, p50 and max of all, late ones."""
-    counts = ', '.join(f'{name} {len(values)}' for name, values in sorted(latencies.items()))
-    every = np.concatenate([np.zeros(0), *latencies.values()]) * 1e3
-    if not every.size:
-        return f'| {executor} | none seen | | | |'
-    return (f'| {executor} | {counts} | {np.percentile(every, 50):.1f} | {every.max():.1f} | '
-            f'{int(np.sum(every > 1e3 * STATUS_LATENCY_TARGET))} |')
+def _every_ms(latencies: dict[str, np.ndarray]) -> np.ndarray:
+    return np.concatenate([np.zeros(0), *latencies.values()]) * 1e3
+
+
+def _status_row(executor: str, figures: dict) -> str:
+    """Return a status-latency row of one run."""
+    probe, recorder = _every_ms(figures['probe_latency']), _every_ms(figures['status_latency'])
+    sent = _every_ms(figures['send_latency'])
+    counts = ', '.join(f'{name} {len(values)}'
+                       for name, values in sorted(figures['probe_latency'].items()))
+    if not probe.size:
+        return f'| {executor} | none seen | | | | | | |'
+    late = int(np.sum(probe > 1e3 * STATUS_LATENCY_TARGET))
+    return (f'| {executor} | {counts} | {sent.max() if sent.size else float("nan"):.1f} | '
+            f'{np.percentile(probe, 50):.1f} | {probe.max():.1f} | {late} | '
+            f'{np.percentile(recorder, 50) if recorder.size else float("nan"):.1f} | '
+            f'{recorder.max() if recorder.size else float("nan"):.1f} |')
 
 
 if __name__ == '__main__':

@@ -283,26 +283,34 @@ def _status_topics(data: Bag) -> Iterable[Topic]:
 
 
 def status_change_latencies(data: Bag) -> dict[str, np.ndarray]:
+    """:func:`change_latencies` of the statuses in a bag, at the recorder's receive times."""
+    return change_latencies((receive, message) for topic in _status_topics(data)
+                            for receive, message in zip(topic.receive_ns, topic.diagnostics))
+
+
+def change_latencies(received: Iterable[tuple[int, Mapping[str, Mapping[str, str]]]]
+                     ) -> dict[str, np.ndarray]:
     """
     Latency [s] of each status change on the wire, per status name (node).
 
-    A status whose ``changed_ns`` differs from the one before of the same name carries a
-    change; its latency is the recorder's receive time minus ``changed_ns``, so it includes
-    the time a node held the change back and any lost message (the change comes with the
-    next). The first status of a name is left out: the recorder did not see what came before.
+    ``received``: ``(receive time [ns], {status name: {key: value}})`` per message, in the
+    order a subscriber took them. A status whose ``changed_ns`` differs from the one before of
+    the same name carries a change; its latency is the receive time minus ``changed_ns``, so
+    it includes the time a node held the change back, any lost message (the change comes with
+    the next) and the subscriber's own lag. The first status of a name is left out: the
+    subscriber did not see what came before.
     """
     changes: dict[str, list[float]] = {}
     last: dict[str, str] = {}
-    for topic in _status_topics(data):
-        for receive, message in zip(topic.receive_ns, topic.diagnostics):
-            for name, status in message.items():
-                changed = status.get(STATUS_CHANGED_KEY)
-                if changed is None:
-                    continue
-                seen = changes.setdefault(name, [])
-                if name in last and changed != last[name]:
-                    seen.append((int(receive) - int(changed)) * 1e-9)
-                last[name] = changed
+    for receive, message in received:
+        for name, status in message.items():
+            changed = status.get(STATUS_CHANGED_KEY)
+            if changed is None:
+                continue
+            seen = changes.setdefault(name, [])
+            if name in last and changed != last[name]:
+                seen.append((int(receive) - int(changed)) * 1e-9)
+            last[name] = changed
     return {name: np.asarray(values, dtype=float) for name, values in changes.items()}
 
 

@@ -41,6 +41,12 @@ def _largest(data, key: str) -> int:
     return int(values.max()) if values.size else 0
 
 
+def _last(data, key: str) -> str:
+    """Return the last recorded value of ``key`` (a counter over the whole run), or ``-``."""
+    values = bag.diagnostic_values(data, key)
+    return f'{values[-1]:.0f}' if values.size else '-'
+
+
 def _answered(data) -> dict:
     """Share of joint states (after the warm-up) answered by a command with their stamp."""
     states = data.topic(topics.JOINT_STATES)
@@ -128,6 +134,9 @@ def _demo_figures() -> dict:
                'late_violations': _largest(data, 'violations_after_late_ticks'),
                'late_ticks': _largest(data, 'late_ticks'),
                'held': _largest(data, 'missed_commands'),
+               'arm_p99': _last(data, 'command_period_p99_ms'),
+               'arm_longest': _last(data, 'command_period_max_ms'),
+               'arm_gaps': _last(data, 'command_gaps_over_5ms'),
                'answered': _answered(data),
                'status_latency': bag.status_change_latencies(data),
                'probe_latency': bag.change_latencies(probe.received),
@@ -167,7 +176,7 @@ def run(report: list[str]) -> None:
         figures = measure(executor)
         if 'failed' in figures:   # reported, not hidden: the run did not complete
             report.append(f'| {executor} | (run failed: {figures["failed"]}) | | | | | |')
-            loop.append(f'| {executor} | (run failed) | | | | | | | |')
+            loop.append(f'| {executor} | (run failed) | | | | | | | | | | |')
             in_process.append(f'| {executor} | (run failed) | | | | |')
             statuses.append(f'| {executor} | (run failed) | | | | | | |')
             continue
@@ -179,7 +188,8 @@ def run(report: list[str]) -> None:
         step, solve = figures['step_us'], figures['solve_us']
         loop.append(f'| {executor} | {100.0 * figures["answered"]["share"]:.2f} % | '
                     f'{figures[topics.JOINT_VELOCITY_COMMAND]["p99"]:.2f} | '
-                    f'{figures["answered"]["gaps"]} | {figures["held"]} | '
+                    f'{figures["answered"]["gaps"]} | {figures["arm_p99"]} | '
+                    f'{figures["arm_longest"]} | {figures["arm_gaps"]} | {figures["held"]} | '
                     f'{figures["violations"]} | {figures["missed_violations"]} | '
                     f'{figures["late_ticks"]} | {figures["late_violations"]} |')
         in_process.append(
@@ -196,16 +206,19 @@ def run(report: list[str]) -> None:
                'MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|', *in_process, '',
                'The 1 kHz loop in the same bags: joint states answered by a command with their '
                'stamp (as recorded: a recorder that drops commands lowers it), the command '
-               'receive period p99 and the gaps over 5 ms (at the recorder), the ticks the arm '
+               'receive period p99 and the gaps over 5 ms at the recorder (its own lag '
+               'included) and at the arm (the spans between commands in periods of its own '
+               'clock, from /fake_panda/status: what a real arm would see), the ticks the arm '
                'held for want of a new command (its own count), and the ticks over a joint '
                'limit as the strict arm counts them (every tick, against the velocity applied '
                'before), of which at a missed or late command or in the two ticks after one; '
                "the ticks the arm's own timer came late for (the fake arm's scheduling: it "
                'bridges them as lost commands) and the violations in them and the 3 ticks after.',
-               '', '| executor | answered | command p99 [ms] | gaps > 5 ms | held by the arm | '
+               '', '| executor | answered | recorder: command p99 [ms] | recorder: gaps > 5 ms | '
+               'arm: command p99 [ms] | arm: longest [ms] | arm: gaps > 5 ms | held by the arm | '
                'arm violations | of which at missed or late commands | late ticks of the arm | '
                'violations after them |',
-               '|---|---|---|---|---|---|---|---|---|', *loop, '',
+               '|---|---|---|---|---|---|---|---|---|---|---|---|', *loop, '',
                'Status changes in the same runs: per node, the changes of its status code '
                "seen, and their latency: the status's `changed_ns` (when the node decided the "
                'change) to the header stamp (when it was sent: what a node holds back, e.g. '

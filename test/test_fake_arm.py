@@ -212,3 +212,32 @@ def test_violations_of_a_late_or_missed_command_are_told_apart():
     before = arm.total_violations
     arm.step(5.0 * DT * JOINT1, lag=1)            # late, and a jump
     assert arm.missed_command_violations == arm.total_violations - 2 > before - 2
+
+
+def test_command_periods_count_the_spans_between_commands_on_the_arms_clock():
+    arm = FakePanda()
+    assert arm.command_periods().count == 0
+    for _ in range(3):
+        arm.hold()                      # before the first command: start-up, not a gap
+    zero = np.zeros(7)
+    arm.step(zero)
+    # 200 commands on time, then 2 lost (a 3-period span), one late, 6 lost (a 7 ms gap)
+    for _ in range(200):
+        arm.step(zero)
+    for _ in range(2):
+        arm.hold()
+    arm.step(zero, lag=2)
+    for _ in range(6):
+        arm.hold()
+    arm.step(zero)
+    arm.step(np.full(7, np.nan))        # refused: not a command that came
+    arm.hold()
+    arm.step(zero)
+    periods = arm.command_periods()
+    assert periods.count == 203
+    spans = [1] * 200 + [3, 7, 3]
+    assert periods.p99 == pytest.approx(np.sort(spans)[int(np.ceil(0.99 * 203)) - 1] * 1e-3)
+    assert periods.longest == pytest.approx(7e-3)
+    assert periods.over_5ms == 1
+    arm.reset()
+    assert arm.command_periods().count == 0

@@ -44,6 +44,27 @@ _CHECK_ORDER = (ReflexReason.NON_FINITE_COMMAND, ReflexReason.VELOCITY,
                 ReflexReason.ACCELERATION, ReflexReason.JERK, ReflexReason.POSITION)
 
 
+SPAN_BINS = 1000
+"""Spans between two commands are counted per period up to this many (longer: the last bin)."""
+GAP_THRESHOLD = 0.005
+"""A span between two commands longer than this [s] is a gap (issue 9's target: none)."""
+
+
+@dataclass(frozen=True)
+class CommandPeriods:
+    """
+    The command stream at the arm: spans between commands (:meth:`FakePanda.command_periods`).
+
+    ``count`` spans; ``p99`` and ``longest`` [s] (NaN without spans); ``over_5ms``: spans
+    longer than :data:`GAP_THRESHOLD`. Whole periods of the arm's clock.
+    """
+
+    count: int
+    p99: float
+    longest: float
+    over_5ms: int
+
+
 @dataclass(frozen=True)
 class FakeArmConfig:
     """
@@ -156,6 +177,32 @@ class FakePanda:
         """
         return self._missed_command_violations
 
+    def command_periods(self) -> CommandPeriods:
+        """
+        Return the periods between the commands as the arm's clock saw them come.
+
+        A command comes at the period of the ``step`` that brings it (on time or late; not a
+        non-finite one, nor one after a reflex); the span to the one before is counted in
+        whole periods, so on time every span is one period. The first command of a reset
+        has no span (the start-up is not a gap).
+        """
+        spans = np.flatnonzero(self._spans)
+        counts = self._spans[spans]
+        if not counts.size:
+            return CommandPeriods(0, float('nan'), float('nan'), 0)
+        dt = self._config.period
+        rank = np.searchsorted(np.cumsum(counts), 0.99 * counts.sum())
+        return CommandPeriods(count=int(counts.sum()), p99=float(spans[rank] * dt),
+                              longest=float(self._longest_span * dt),
+                              over_5ms=int(counts[spans * dt > GAP_THRESHOLD + 1e-9].sum()))
+
+    def _command_came(self) -> None:
+        if self._last_command_step is not None:
+            span = self._steps - self._last_command_step
+            self._spans[min(span, SPAN_BINS - 1)] += 1
+            self._longest_span = max(self._longest_span, span)
+        self._last_command_step = self._steps
+
     @property
     def reflex(self) -> ReflexReason:
         """Reason of the stop, ``NONE`` while running."""
@@ -200,6 +247,9 @@ class FakePanda:
         self._on_time = 2   # how many of the last two periods had a command on time
         self._reflex = ReflexReason.NONE
         self._steps = 0
+        self._last_command_step: int | None = None   # the step the last command came in
+        self._spans = np.zeros(SPAN_BINS, dtype=np.int64)   # periods between two commands
+        self._longest_span = 0
 
     # ------------------------------------------------------------------- step
     def step(self, velocity_command, lag: int = 0) -> None:
@@ -237,6 +287,7 @@ class FakePanda:
         lag = int(lag)
         if lag < 0:
             raise ValueError(f'lag must be >= 0 periods, got {lag}')
+        self._command_came()
         last, _, last_due = self._signal
         due = self._steps - lag
         if last_due == 0:            # the first command: the signal starts from rest

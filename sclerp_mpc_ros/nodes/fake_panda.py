@@ -12,7 +12,9 @@ without a new command is bridged with the command signal's last acceleration, th
 Control Interface's model of a lost packet (core.fake_arm). Every tick is checked against
 the joint limits like the real arm: against the velocity applied at the tick before, over
 one period. A command older than ``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest
-inside its limits instead of integrating it forever.
+inside its limits instead of integrating it forever. The status carries the command stream as
+the arm saw it come, in periods of its own clock (``FakePanda.command_periods``: p99 and
+longest span between two commands, spans over 5 ms).
 """
 from __future__ import annotations
 
@@ -146,7 +148,11 @@ class FakePandaNode(CascadeNode):
                    'RAMPING_TO_REST' if self._ramping and self._last_command_time is not None
                    else 'OK')
         level = ERROR if self.arm.stopped else WARN if violations or self._ramping else OK
+        periods = self.arm.command_periods()
         values = {'joint_limit_violations': violations, 'missed_commands': self.missed_commands,
+                  'command_period_p99_ms': f'{periods.p99 * 1e3:.0f}',
+                  'command_period_max_ms': f'{periods.longest * 1e3:.0f}',
+                  'command_gaps_over_5ms': periods.over_5ms,
                   'violations_at_missed_commands': self.arm.missed_command_violations,
                   'rejected_commands': self.rejected_commands,
                   'late_ticks': self.late_ticks,

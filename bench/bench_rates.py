@@ -30,6 +30,8 @@ from sclerp_mpc_ros.tools.ros_node import tool_node
 
 WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
+PROBE_NICE = -10
+"""Niceness of the status probe's thread and of the DDS threads it starts (the MPC's)."""
 STATUS_LATENCY_TARGET = 0.020
 """Every status change on the wire within this [s] (issue 11)."""
 NOMINAL = {topics.JOINT_STATES: 1000.0, topics.TWIST: 1.0 / 0.009,
@@ -74,7 +76,9 @@ class StatusProbe:
 
     It keeps ``(receive time [ns], {status name: {key: value}})`` per message, the input of
     ``bag.change_latencies``, and the header stamps: a second witness of the status latency
-    besides the recorder, which takes the 1 kHz streams too and lags under load.
+    besides the recorder, which takes the 1 kHz streams too and lags under load. It runs at
+    the MPC's niceness (:data:`PROBE_NICE`): a monitor that the planner and the recorder do
+    not hold up.
     """
 
     TOPICS = (topics.MPC_STATUS, topics.PLANNER_STATUS, topics.FAKE_PANDA_STATUS)
@@ -101,6 +105,10 @@ class StatusProbe:
         self.sent_ns.append(message.header.stamp.sec * 10**9 + message.header.stamp.nanosec)
 
     def _spin(self) -> None:
+        try:   # this thread only (Linux nice is per thread), and the DDS threads it starts
+            os.setpriority(os.PRIO_PROCESS, 0, PROBE_NICE)
+        except OSError:
+            pass   # not permitted: the probe runs at the normal priority
         with tool_node('bench_status_probe') as node:
             for name in self.TOPICS:
                 node.create_subscription(DiagnosticArray, name, self._take,

@@ -232,7 +232,8 @@ def run(report: list[str]) -> None:
                'change) to the header stamp (when it was sent: what a node holds back, e.g. '
                "the controller's 10 ms rate limit), and to the receive time at a subscriber "
                "(with what was lost on the way and the subscriber's own lag): an independent "
-               'probe in the bench process that takes only the statuses, and the recorder. '
+               f'probe in the bench process that takes only the statuses (nice {PROBE_NICE}, as '
+               'the MPC), and the recorder. '
                f'Target: every change on the wire within {1e3 * STATUS_LATENCY_TARGET:.0f} ms.',
                '', '| executor | changes seen by the probe | sent: max [ms] | probe: p50 [ms] | '
                'probe: max [ms] | probe: over the target | recorder: p50 [ms] | '

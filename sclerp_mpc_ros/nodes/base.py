@@ -34,6 +34,7 @@ from sclerp_mpc_ros.core.parameter_schema import ParameterError, SCHEMA
 from sclerp_mpc_ros.core.params import validate_node
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.diagnostics import CHANGED_KEY
+from sclerp_mpc_ros.nodes.garbage import freeze_start_up_objects
 
 EXIT_BAD_PARAMETERS = 2
 LINGER = 0.1
@@ -257,6 +258,7 @@ def run(node_class, args: list[str] | None = None) -> int:
             node.get_logger().warning(priority_refused)
         executor = make_executor()
         executor.add_node(node)
+        freeze_start_up_objects()
         stopping = False
         while rclpy.ok() and not node.finished:
             if stop.is_set() and not stopping:

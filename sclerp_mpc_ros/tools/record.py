@@ -239,6 +239,7 @@ def command_record(args) -> int:
 
 def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
     """Subscribe and spin until stopped; True if ROS failed."""
+    from sclerp_mpc_ros.nodes.garbage import freeze_start_up_objects
     from sclerp_mpc_ros.tools.ros_node import tool_node
     try:
         with tool_node('sclerp_recorder', args.namespace) as node:
@@ -254,6 +255,7 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
                                          subscriber_qos(qos), raw=True)
             executor = _executor(node.context)
             executor.add_node(node)
+            freeze_start_up_objects()
             print(f'recording {len(selected)} topics to {args.dir} '
                   f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
                   flush=True)

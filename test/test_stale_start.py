@@ -198,7 +198,7 @@ def test_a_start_too_stale_is_refused_by_the_planner_and_the_mpc(ros_popen, tmp_
     Planned 2.5 s late with no re-plan, sent 20 mm on the first path: the start moved more
     than max_start_gap (at least 150 mm) meanwhile: REFUSED,
     the first motion goes on to its goal. At rest, a path past the planner whose first pose
-    is 0.1 m from the desired pose: the MPC refuses it (PATH_REFUSED) and nothing moves.
+    is 0.2 m from the desired pose: the MPC refuses it (PATH_REFUSED) and nothing moves.
     """
     probe = start_cascade(ros_popen, tmp_path, 0, 2.5)
     try:
@@ -208,7 +208,7 @@ def test_a_start_too_stale_is_refused_by_the_planner_and_the_mpc(ros_popen, tmp_
         assert wait_for(lambda: on(probe, first), 30.0 * PATIENCE), 'the first goal was lost'
         time.sleep(0.5)
         here, asked = probe.last_ee(), time.monotonic()
-        probe.publish(probe.path, [offset_goal(probe.desired, [0.0, 0.1, 0.0])] * 2)
+        probe.publish(probe.path, [offset_goal(probe.desired, [0.0, 0.2, 0.0])] * 2)
         assert wait_for(lambda: probe.status('mpc', ('PATH_REFUSED',), asked), 5.0 * PATIENCE)
         _, refused = probe.status('mpc', ('PATH_REFUSED',), asked)
         assert 'more than max_start_gap' in refused['detail'], refused

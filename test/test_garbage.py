@@ -2,8 +2,8 @@
 import subprocess
 import sys
 
-SCRIPT = '''
-import gc, time
+SCRIPT = """
+import gc
 import numpy, sclerp_mpc_ros.core.kinematics   # a node's start-up: numpy, Pinocchio, ...
 from sclerp_mpc_ros.nodes.garbage import freeze_start_up_objects
 tracked = len(gc.get_objects())
@@ -17,7 +17,7 @@ later = []
 later.append(later)                            # a cycle made after: still collected
 del later
 assert gc.collect() >= 1
-'''
+"""
 
 
 def test_a_full_collection_walks_only_what_came_after_the_start_up():

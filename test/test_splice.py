@@ -10,7 +10,8 @@ from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.sclerp import path_from_poses
-from sclerp_mpc_ros.core.splice import ReplanPolicy, splice_path, SpliceConfig, start_gap
+from sclerp_mpc_ros.core.splice import extrapolated_start, ReplanPolicy, splice_path
+from sclerp_mpc_ros.core.splice import SpliceConfig, start_gap
 from sclerp_mpc_ros.core.splice import StartGap, StartGapError
 from sclerp_mpc_ros.core.tracker import MpcTracker
 from test_dual_quaternion import se3_close
@@ -219,3 +220,15 @@ def test_bad_splice_configs_are_refused(kwargs):
 def test_bad_replan_policies_are_refused(kwargs):
     with pytest.raises(ValueError):
         ReplanPolicy(**kwargs)
+
+
+def test_a_re_plan_starts_where_a_constant_twist_motion_will_be():
+    # x(t) = exp(t xi / 2) x0: one more plan of the same length ends at x(2 T), exactly
+    twist = np.array([0.2, -0.1, 0.05, 0.3, 0.2, -0.4])   # [m/s, rad/s]
+    xi = dq.twist_to_dq(twist, dq.translation(START))
+
+    def at(t):
+        return dq.mul(sm.exp(0.5 * t * xi), START)
+    predicted = extrapolated_start(at(0.3), at(0.55))
+    assert se3_close(dq.to_se3(predicted), dq.to_se3(at(0.8)), 1e-12)
+    np.testing.assert_allclose(extrapolated_start(START, START), START, atol=1e-15)  # at rest

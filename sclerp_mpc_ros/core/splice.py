@@ -23,8 +23,9 @@ path progresses (``max σ' = 15/8``): with ``k >= 2`` the spliced path never run
 the planned one. A path without progress (one sample, or at rest) becomes ``x_c`` held.
 
 Beyond ``max_start_gap`` the path is refused (:class:`StartGapError`): the current motion
-goes on. The planner re-plans from the newest desired pose when it moved by more than a
-fraction of that gap while planning (:class:`ReplanPolicy`).
+goes on. The planner re-plans when the desired pose moved by more than a fraction of that gap while
+planning (:class:`ReplanPolicy`), from where it will be after the re-plan
+(:func:`extrapolated_start`).
 """
 from __future__ import annotations
 
@@ -174,17 +175,31 @@ def splice_path(path: SampledPath, current: np.ndarray, config: SpliceConfig
     return spliced, gap
 
 
+def extrapolated_start(observed: np.ndarray, newest: np.ndarray) -> np.ndarray:
+    r"""
+    Return where the desired pose will be after one more plan: ``(x_n x_o^*) x_n`` (8,).
+
+    ``observed`` ``x_o`` is the desired pose when the last plan began, ``newest`` ``x_n`` the
+    one when it ended: a re-plan, which takes about as long, starts where the same base-frame
+    displacement ``x_n x_o^*`` once more takes ``x_n``. Exact for a motion of constant twist
+    (``x(t) = \exp(t \xi / 2) x_0``); for any other the MPC splices the rest
+    (:func:`splice_path`).
+    """
+    newest = np.asarray(newest, dtype=float)
+    return dq.mul(dq.mul(newest, dq.conj(np.asarray(observed, dtype=float))), newest)
+
+
 @dataclass(frozen=True)
 class ReplanPolicy:
     """
-    When the planner plans a request again, from the newest desired pose.
+    When the planner plans a request again (from :func:`extrapolated_start`).
 
     After each plan the planner takes the newest desired pose: if it moved farther than
     ``fraction`` of ``max_position`` or of ``max_angle`` (the MPC's ``max_start_gap``) from
-    the start used, and fewer than ``max_replans`` re-plans were made, it re-plans from it;
-    not again after a re-plan that did not halve the movement (a steady motion: a re-plan
-    takes as long as the plan, and leaves the same gap). After the last plan, a start that
-    moved more than ``max_start_gap`` is refused (the MPC would refuse the path).
+    the start used, and fewer than ``max_replans`` re-plans were made, it re-plans; not
+    again after a re-plan that did not halve the gap (it would not converge). After the
+    last plan, a start that moved more than ``max_start_gap`` is refused (the MPC would
+    refuse the path).
     """
 
     max_position: float = 0.1

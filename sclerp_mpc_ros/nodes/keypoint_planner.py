@@ -11,8 +11,10 @@ that a request during a motion replans from where the reference is; the MPC publ
 the moment it has seeded itself on the measured TCP pose. Planning takes time (50 ms to
 seconds), during which the arm moves on: after planning the newest desired pose is taken
 again, and if it moved farther than ``replan_fraction`` of ``max_start_gap`` from the start
-used, the request is planned again from it, at most ``max_replans`` times, and not again
-after a re-plan that did not halve the movement
+used, the request is planned again, from where the desired pose will be after the re-plan
+(the displacement during the last plan once more:
+:func:`~sclerp_mpc_ros.core.splice.extrapolated_start`), at most ``max_replans`` times, and
+not again after a re-plan that did not halve the gap
 (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`). A start that then moved farther than
 ``max_start_gap`` is refused (the MPC would refuse the path: the client hears it here, with
 the request's stamp); a nearer one is published, and the MPC splices the path onto its
@@ -56,7 +58,8 @@ from sclerp_mpc_ros.core.keypoints import durations_from_times, Keypoint, Keypoi
 from sclerp_mpc_ros.core.keypoints import make_keypoint
 from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs, replan_policy
 from sclerp_mpc_ros.core.planning import joint_state_at, Plan, plan_request, PlannerStatus
-from sclerp_mpc_ros.core.splice import start_gap, StartGap, StartGapError
+from sclerp_mpc_ros.core.splice import extrapolated_start, start_gap, StartGap
+from sclerp_mpc_ros.core.splice import StartGapError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
@@ -220,8 +223,8 @@ class KeypointPlannerNode(CascadeNode):
         ``targets``: ``(position [m], quaternion xyzw, duration [s] or None)`` per keypoint in
         ``frame_id`` (:func:`request_targets`); no duration: timed by the nominal speeds.
         Planned from the newest desired pose (the joint path from the joint state the arm
-        will have there, :func:`~sclerp_mpc_ros.core.planning.joint_state_at`), and again from
-        the newest after each plan while it moved too far meanwhile
+        will have there, :func:`~sclerp_mpc_ros.core.planning.joint_state_at`), and again,
+        from where it will be after the re-plan, while it moved too far meanwhile
         (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`); KeypointError for a refused
         request, a start still too stale included.
         """
@@ -237,6 +240,7 @@ class KeypointPlannerNode(CascadeNode):
                 self.get_logger().warning(warning)
             keypoints.append(keypoint)
         began, replans, before = time.monotonic(), 0, None
+        observed = start   # the desired pose when the plan began (start: where it begins)
         while True:
             q_start = joint_state_at(start, q0, self._controller, self._config)
             plan = plan_request(q_start, keypoints, self._config, self._controller,
@@ -246,9 +250,10 @@ class KeypointPlannerNode(CascadeNode):
             if not self._replan.replan(moved, replans, before):
                 break
             replans += 1
+            (q0, newest), before = self._newest_inputs(), moved
+            start, observed = extrapolated_start(observed, newest), newest
             self.get_logger().info(f'the desired pose moved {moved} while planning: '
-                                   f're-plan {replans} from the newest one')
-            (q0, start), before = self._newest_inputs(), moved
+                                   f're-plan {replans} from where it will be after it')
         planning = Planning(moved, replans, time.monotonic() - began)
         try:
             self._replan.check(moved, replans, planning.seconds)

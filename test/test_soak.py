@@ -48,10 +48,6 @@ def test_no_process_crashed_and_the_stack_stopped_cleanly(figures):
     assert set(figures['rss_mb']) == set(PROCESSES)  # every process sampled to the end
 
 
-@pytest.mark.xfail(reason='open defect (docs/safety.md): a path that replaces one in motion '
-                   'starts where the desired pose was when its planning began, and the MPC '
-                   'aborts it with TRACKING_LOST when the arm cannot follow the turn back',
-                   strict=False)
 def test_the_last_request_of_the_burst_wins(figures):
     (burst,) = figures['bursts']
     assert burst['planned'] + burst['refused'] + burst['unanswered'] == BURST_SIZE

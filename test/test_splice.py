@@ -10,7 +10,7 @@ from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.sclerp import path_from_poses
-from sclerp_mpc_ros.core.splice import extrapolated_start, ReplanPolicy, splice_path
+from sclerp_mpc_ros.core.splice import predicted_start, ReplanPolicy, splice_path
 from sclerp_mpc_ros.core.splice import SpliceConfig, start_gap
 from sclerp_mpc_ros.core.splice import StartGap, StartGapError
 from sclerp_mpc_ros.core.tracker import MpcTracker
@@ -223,12 +223,16 @@ def test_bad_replan_policies_are_refused(kwargs):
 
 
 def test_a_re_plan_starts_where_a_constant_twist_motion_will_be():
-    # x(t) = exp(t xi / 2) x0: one more plan of the same length ends at x(2 T), exactly
-    twist = np.array([0.2, -0.1, 0.05, 0.3, 0.2, -0.4])   # [m/s, rad/s]
+    # x(t) = exp(t xi / 2) x0 with xi the integration twist of [p_dot; omega] at the TCP:
+    # from x(0.55) with the twist there, 0.25 s on is x(0.8), exactly
+    twist = np.array([0.2, -0.1, 0.05, 0.3, 0.2, -0.4])   # [m/s, rad/s] at START's point
     xi = dq.twist_to_dq(twist, dq.translation(START))
 
     def at(t):
         return dq.mul(sm.exp(0.5 * t * xi), START)
-    predicted = extrapolated_start(at(0.3), at(0.55))
+    now = at(0.55)
+    twist_now = dq.dq_to_twist(xi, dq.translation(now))  # the same screw, at the TCP now
+    predicted = predicted_start(now, twist_now, 0.25)
     assert se3_close(dq.to_se3(predicted), dq.to_se3(at(0.8)), 1e-12)
-    np.testing.assert_allclose(extrapolated_start(START, START), START, atol=1e-15)  # at rest
+    # at rest (the old motion ended during the plan): the desired pose itself
+    np.testing.assert_allclose(predicted_start(now, np.zeros(6), 2.0), now, atol=1e-15)

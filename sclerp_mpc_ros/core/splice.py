@@ -25,7 +25,7 @@ the planned one. A path without progress (one sample, or at rest) becomes ``x_c`
 Beyond ``max_start_gap`` the path is refused (:class:`StartGapError`): the current motion
 goes on. The planner re-plans when the desired pose moved by more than a fraction of that gap while
 planning (:class:`ReplanPolicy`), from where it will be after the re-plan
-(:func:`extrapolated_start`).
+(:func:`predicted_start`).
 """
 from __future__ import annotations
 
@@ -175,24 +175,26 @@ def splice_path(path: SampledPath, current: np.ndarray, config: SpliceConfig
     return spliced, gap
 
 
-def extrapolated_start(observed: np.ndarray, newest: np.ndarray) -> np.ndarray:
+def predicted_start(newest: np.ndarray, twist: np.ndarray, horizon: float) -> np.ndarray:
     r"""
-    Return where the desired pose will be after one more plan: ``(x_n x_o^*) x_n`` (8,).
+    Return where the desired pose will be after a re-plan: ``exp(h xi / 2) x_n`` (8,).
 
-    ``observed`` ``x_o`` is the desired pose when the last plan began, ``newest`` ``x_n`` the
-    one when it ended: a re-plan, which takes about as long, starts where the same base-frame
-    displacement ``x_n x_o^*`` once more takes ``x_n``. Exact for a motion of constant twist
-    (``x(t) = \exp(t \xi / 2) x_0``); for any other the MPC splices the rest
+    ``newest`` ``x_n`` is the desired pose now, ``twist`` the MPC's desired twist now
+    ``[p_dot; omega]`` [m/s, rad/s] (base axes, at the TCP point: ``xi`` its integration twist,
+    :func:`~sclerp_mpc_ros.core.dual_quaternion.twist_to_dq`), ``horizon`` ``h`` [s] the time
+    the re-plan will take (the last plan's). Exact for a motion of constant twist; at rest
+    (the old motion ended) ``x_n`` itself; for any other motion the MPC splices the rest
     (:func:`splice_path`).
     """
     newest = np.asarray(newest, dtype=float)
-    return dq.mul(dq.mul(newest, dq.conj(np.asarray(observed, dtype=float))), newest)
+    xi = dq.twist_to_dq(np.asarray(twist, dtype=float), dq.translation(newest))
+    return dq.mul(sm.exp(0.5 * float(horizon) * xi), newest)
 
 
 @dataclass(frozen=True)
 class ReplanPolicy:
     """
-    When the planner plans a request again (from :func:`extrapolated_start`).
+    When the planner plans a request again (from :func:`predicted_start`).
 
     After each plan the planner takes the newest desired pose: if it moved farther than
     ``fraction`` of ``max_position`` or of ``max_angle`` (the MPC's ``max_start_gap``) from

@@ -12,8 +12,8 @@ the moment it has seeded itself on the measured TCP pose. Planning takes time (5
 seconds), during which the arm moves on: after planning the newest desired pose is taken
 again, and if it moved farther than ``replan_fraction`` of ``max_start_gap`` from the start
 used, the request is planned again, from where the desired pose will be after the re-plan
-(the displacement during the last plan once more:
-:func:`~sclerp_mpc_ros.core.splice.extrapolated_start`), at most ``max_replans`` times, and
+(the MPC's desired twist now, /sclerp/twist, held for as long as the last plan took:
+:func:`~sclerp_mpc_ros.core.splice.predicted_start`), at most ``max_replans`` times, and
 not again after a re-plan that did not halve the gap
 (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`). A start that then moved farther than
 ``max_start_gap`` is refused (the MPC would refuse the path: the client hears it here, with
@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 import numpy as np
 import rclpy
@@ -58,12 +58,11 @@ from sclerp_mpc_ros.core.keypoints import durations_from_times, Keypoint, Keypoi
 from sclerp_mpc_ros.core.keypoints import make_keypoint
 from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs, replan_policy
 from sclerp_mpc_ros.core.planning import joint_state_at, Plan, plan_request, PlannerStatus
-from sclerp_mpc_ros.core.splice import extrapolated_start, start_gap, StartGap
-from sclerp_mpc_ros.core.splice import StartGapError
+from sclerp_mpc_ros.core.splice import predicted_start, start_gap, StartGap, StartGapError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
-from sclerp_mpc_ros.nodes.conversions import stamp_ns
+from sclerp_mpc_ros.nodes.conversions import stamp_ns, twist_to_array
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.follow_keypoints import FollowKeypointsServer, Planned
 from sclerp_mpc_ros.nodes.topics import relative
@@ -133,6 +132,7 @@ class KeypointPlannerNode(CascadeNode):
         self._controller = KinematicController(arm_kinematics(self.values, self.get_name()),
                                                controller_config)
         self._desired_pose: PoseStamped | None = None
+        self._desired_twist: TwistStamped | None = None   # where a re-plan will start
         self._joint_state: JointState | None = None
         self._publisher = self.create_publisher(PoseArray, relative(topics.PATH),
                                                 topics.LATCHED_QOS)
@@ -158,6 +158,8 @@ class KeypointPlannerNode(CascadeNode):
             JointState, relative(topics.JOINT_STATES), ignore_message, topics.CONTROL_QOS)
         self._desired_poses = self._inputs.create_subscription(
             PoseStamped, relative(topics.DESIRED_POSE), ignore_message, topics.CONTROL_QOS)
+        self._desired_twists = self._inputs.create_subscription(
+            TwistStamped, relative(topics.TWIST), ignore_message, topics.CONTROL_QOS)
         self._readiness = self.create_timer(READINESS_PERIOD, self._take_inputs)
         self.requests = 0
         self.rejections = 0
@@ -181,9 +183,10 @@ class KeypointPlannerNode(CascadeNode):
         return self._desired_pose is not None and self._joint_state is not None
 
     def _take_inputs(self) -> None:
-        """Take the newest joint state and desired pose from DDS, if new ones came."""
+        """Take the newest joint state, desired pose and twist from DDS, if new ones came."""
         for subscription, name in ((self._joint_states, '_joint_state'),
-                                   (self._desired_poses, '_desired_pose')):
+                                   (self._desired_poses, '_desired_pose'),
+                                   (self._desired_twists, '_desired_twist')):
             taken = subscription.handle.take_message(subscription.msg_type, False)
             if taken is not None:
                 setattr(self, name, taken[0])
@@ -240,8 +243,8 @@ class KeypointPlannerNode(CascadeNode):
                 self.get_logger().warning(warning)
             keypoints.append(keypoint)
         began, replans, before = time.monotonic(), 0, None
-        observed = start   # the desired pose when the plan began (start: where it begins)
         while True:
+            planned_at = time.monotonic()
             q_start = joint_state_at(start, q0, self._controller, self._config)
             plan = plan_request(q_start, keypoints, self._config, self._controller,
                                 self._mpc_config, start=start)
@@ -251,7 +254,7 @@ class KeypointPlannerNode(CascadeNode):
                 break
             replans += 1
             (q0, newest), before = self._newest_inputs(), moved
-            start, observed = extrapolated_start(observed, newest), newest
+            start = predicted_start(newest, self._twist_now(), time.monotonic() - planned_at)
             self.get_logger().info(f'the desired pose moved {moved} while planning: '
                                    f're-plan {replans} from where it will be after it')
         planning = Planning(moved, replans, time.monotonic() - began)
@@ -260,6 +263,14 @@ class KeypointPlannerNode(CascadeNode):
         except StartGapError as error:
             raise KeypointError(str(error)) from None
         return plan, keypoints, planning
+
+    def _twist_now(self) -> np.ndarray:
+        """Return the MPC's newest desired twist (6,) [m/s, rad/s]; zero if none is fresh."""
+        message = self._desired_twist
+        if message is None or (self.get_clock().now().nanoseconds
+                               - stamp_ns(message.header.stamp)) * 1e-9 > INPUT_MAX_AGE:
+            return np.zeros(6)
+        return twist_to_array(message.twist)
 
     def _on_keypoints(self, message: PoseArray | MultiDOFJointTrajectory) -> None:
         """Plan a topic request (PoseArray or timed) once per stamp and answer it."""

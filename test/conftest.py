@@ -149,6 +149,17 @@ class ContextNode:
         self._thread = threading.Thread(target=target, daemon=True)
         self._thread.start()
 
+    def spin(self) -> None:
+        """Spin the node (a SingleThreadedExecutor, with a timeout) in the daemon thread."""
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self.node)
+
+        def loop() -> None:
+            while not self._stop.is_set():
+                executor.spin_once(timeout_sec=0.05)
+        self.start(loop)
+
     def close(self) -> None:
         """Stop the thread, destroy the node, shut the context down."""
         self._stop.set()
@@ -156,6 +167,16 @@ class ContextNode:
             self._thread.join(timeout=5)
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
+
+
+def wait_for(predicate, timeout: float) -> bool:
+    """Poll ``predicate`` every 20 ms until it holds (True) or ``timeout`` [s] passes."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
 
 
 def read_lines(process) -> 'queue.Queue':

@@ -9,12 +9,11 @@ import signal
 import threading
 import time
 
-from conftest import ContextNode
+from conftest import ContextNode, wait_for
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from ros_cascade import Cascade, commands_legal, offset_goal
 from sclerp_mpc_ros.core import dual_quaternion as dq
@@ -155,13 +154,7 @@ class Probe(ContextNode):
                                       topics.LATCHED_STATUS_QOS)
         self.keypoints = self.node.create_publisher(PoseArray, topics.KEYPOINTS,
                                                     topics.EVENT_QOS)
-        executor = SingleThreadedExecutor(context=self.context)
-        executor.add_node(self.node)
-
-        def spin():
-            while not self._stop.is_set():
-                executor.spin_once(timeout_sec=0.05)
-        self.start(spin)
+        self.spin()
 
     def _on_ee(self, message):
         with self.lock:
@@ -194,15 +187,6 @@ class Probe(ContextNode):
         message.header.frame_id = 'panda_link0'
         message.poses = [fill_pose(Pose(), goal)]
         self.keypoints.publish(message)
-
-
-def wait_for(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def start_cascade(ros_popen):

@@ -12,12 +12,11 @@ import sys
 import threading
 import time
 
-from conftest import ContextNode
+from conftest import ContextNode, wait_for
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from ros_cascade import offset_goal, PATIENCE
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
@@ -49,13 +48,7 @@ class Probe(ContextNode):
                                  topics.LATCHED_STATUS_QOS)
         self.keypoints = node.create_publisher(PoseArray, topics.KEYPOINTS, topics.EVENT_QOS)
         self.path = node.create_publisher(PoseArray, topics.PATH, topics.LATCHED_QOS)
-        executor = SingleThreadedExecutor(context=self.context)
-        executor.add_node(node)
-
-        def spin():
-            while not self._stop.is_set():
-                executor.spin_once(timeout_sec=0.05)
-        self.start(spin)
+        self.spin()
 
     def _on_ee(self, message):
         with self.lock:
@@ -94,15 +87,6 @@ class Probe(ContextNode):
         message.header.stamp = self.node.get_clock().now().to_msg()
         message.poses = [fill_pose(Pose(), x) for x in poses]
         publisher.publish(message)
-
-
-def wait_for(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def start_cascade(ros_popen, tmp_path, max_replans, delay):

@@ -99,3 +99,14 @@ def test_times_from_start_become_durations_and_must_increase_and_be_finite():
         durations_from_times([0.5, 0.5])
     with pytest.raises(KeypointError, match='keypoint 0: time_from_start nan s is not finite'):
         durations_from_times([float('nan')])
+
+
+def test_the_path_refused_by_the_mpc_aborts_with_its_reason():
+    follow = watch()
+    refusal = {'detail': 'the path starts 120.0 mm, 0.1000 rad from the desired pose',
+               'path_refusals': '1'}
+    follow.mpc_status('PATH_REFUSED', {**refusal, 'refused_path_stamp': str(STAMP + 1)}, 10.0)
+    assert follow.ending is None                    # another path's refusal
+    follow.mpc_status('PATH_REFUSED', {**refusal, 'refused_path_stamp': str(STAMP)}, 10.1)
+    assert follow.ending.outcome is Outcome.ABORTED
+    assert follow.ending.message == f'the mpc refused the path: {refusal["detail"]}'

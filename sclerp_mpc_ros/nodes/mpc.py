@@ -241,19 +241,19 @@ class MpcNode(CascadeNode):
             return
         if message.header.frame_id != self.values['base_frame']:
             self._refuse_path(f'path in frame {message.header.frame_id!r}, not '
-                              f'{self.values["base_frame"]!r}')
+                              f'{self.values["base_frame"]!r}', message)
             return
         if self._tracker.suspended:
             names = sorted(loss.name for loss in self._tracker.suspended)
-            self._refuse_path(f'the arm state is not trusted ({names})')
+            self._refuse_path(f'the arm state is not trusted ({names})', message)
             return
         try:
             poses = make_poses(*pose_array_arrays(message), name='path pose')
         except KeypointError as error:
-            self._refuse_path(str(error))
+            self._refuse_path(str(error), message)
             return
         if len(poses) == 0:
-            self._refuse_path('empty path')
+            self._refuse_path('empty path', message)
             return
         path = path_from_poses(poses, self._config.period)
         # Ticks already due are stepped first, without the new path: a late callback must not
@@ -262,18 +262,25 @@ class MpcNode(CascadeNode):
         try:
             gap = self._tracker.set_path(path)   # spliced onto the desired pose of now
         except StartGapError as error:
-            self._refuse_path(str(error))
+            self._refuse_path(str(error), message)
             return
         self._path_stamp = stamp_ns(message.header.stamp)
         where = 'spliced at the seed' if gap is None else f'start gap {gap}, spliced'
         self.get_logger().info(f'new path: {len(poses)} samples, {where}')
 
-    def _refuse_path(self, why: str) -> None:
-        """Log and publish (ERROR ``PATH_REFUSED``) a path refused: the motion goes on."""
+    def _refuse_path(self, why: str, path: PoseArray | None = None) -> None:
+        """
+        Log and publish (ERROR ``PATH_REFUSED``) a path refused: the motion goes on.
+
+        The status names the refused path by its stamp (``refused_path_stamp`` [ns], 0 for
+        the tracker's own refusal at a re-seed), so that an action goal that follows it ends.
+        """
         self.path_refusals += 1
         self.get_logger().error(f'path refused, current motion unchanged: {why}')
+        refused = 0 if path is None else stamp_ns(path.header.stamp)
         array = status_array('mpc', ERROR, 'PATH_REFUSED',
-                             {'detail': why, 'path_refusals': self.path_refusals},
+                             {'detail': why, 'path_refusals': self.path_refusals,
+                              'refused_path_stamp': refused},
                              self.get_clock().now().to_msg())
         self.report_status(self._status_pub, array)
 

@@ -23,6 +23,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
+from sclerp_mpc_ros.nodes.conversions import stamp_ns
 from sclerp_mpc_ros.tools import bag
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
@@ -102,7 +103,7 @@ class StatusProbe:
     def _take(self, message: DiagnosticArray) -> None:
         self.received.append((time.time_ns(), {s.name: {kv.key: kv.value for kv in s.values}
                                                for s in message.status}))
-        self.sent_ns.append(message.header.stamp.sec * 10**9 + message.header.stamp.nanosec)
+        self.sent_ns.append(stamp_ns(message.header.stamp))
 
     def _spin(self) -> None:
         try:   # this thread only (Linux nice is per thread), and the DDS threads it starts

@@ -201,12 +201,11 @@ class KeypointPlannerNode(CascadeNode):
         Raises KeypointError when one is missing, older than ``INPUT_MAX_AGE`` or unusable.
         """
         self._take_inputs()
-        now = self.get_clock().now().nanoseconds
         for sample, topic, what in ((self._desired_pose, topics.DESIRED_POSE, 'the mpc'),
                                     (self._joint_state, topics.JOINT_STATES, 'the arm')):
             if sample is None:
                 raise KeypointError(f'no message on {topic} yet: is {what} running?')
-            age = (now - stamp_ns(sample.header.stamp)) * 1e-9
+            age = self._age(sample)
             if age > INPUT_MAX_AGE:
                 raise KeypointError(f'the last message on {topic} is {age:.3f} s old: is '
                                     f'{what} running?')
@@ -267,10 +266,13 @@ class KeypointPlannerNode(CascadeNode):
     def _twist_now(self) -> np.ndarray:
         """Return the MPC's newest desired twist (6,) [m/s, rad/s]; zero if none is fresh."""
         message = self._desired_twist
-        if message is None or (self.get_clock().now().nanoseconds
-                               - stamp_ns(message.header.stamp)) * 1e-9 > INPUT_MAX_AGE:
+        if message is None or self._age(message) > INPUT_MAX_AGE:
             return np.zeros(6)
         return twist_to_array(message.twist)
+
+    def _age(self, message) -> float:
+        """Return the age [s] of a stamped message on this node's clock."""
+        return (self.get_clock().now().nanoseconds - stamp_ns(message.header.stamp)) * 1e-9
 
     def _on_keypoints(self, message: PoseArray | MultiDOFJointTrajectory) -> None:
         """Plan a topic request (PoseArray or timed) once per stamp and answer it."""

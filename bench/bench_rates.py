@@ -31,10 +31,13 @@ from sclerp_mpc_ros.tools.ros_node import tool_node
 
 WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
-PROBE_NICE = -10
-"""Niceness of the status probe's thread and of the DDS threads it starts (the MPC's)."""
+PROBE_PRIORITY = 1
+"""SCHED_FIFO priority of the status probe's thread and of the DDS threads it starts: above
+every normal process, below the 1 kHz pair (the controller's 5, the arm's 10)."""
 STATUS_LATENCY_TARGET = 0.020
 """Every status change on the wire within this [s] (issue 11)."""
+LATE_NAMED = 4
+"""How many late changes of a run the table names (the largest first)."""
 NOMINAL = {topics.JOINT_STATES: 1000.0, topics.TWIST: 1.0 / 0.009,
            topics.JOINT_VELOCITY_COMMAND: 1000.0}
 
@@ -75,18 +78,19 @@ class StatusProbe:
     """
     An independent subscriber of the status topics in this (otherwise idle) bench process.
 
-    It keeps ``(receive time [ns], {status name: {key: value}})`` per message, the input of
-    ``bag.change_latencies``, and the header stamps: a second witness of the status latency
+    It keeps ``(receive time [ns], header stamp [ns], {status name: {key: value}})`` per
+    message, the input of ``bag.change_latencies``: a second witness of the status latency
     besides the recorder, which takes the 1 kHz streams too and lags under load. It runs at
-    the MPC's niceness (:data:`PROBE_NICE`): a monitor that the planner and the recorder do
-    not hold up.
+    ``SCHED_FIFO`` :data:`PROBE_PRIORITY`, as a cell's safety monitor would: what it measures
+    is the statuses' way on the wire, not how long the planner, the MPC or the recorder kept
+    a normal process from the CPU (at the MPC's niceness, -10, changes at the start of a
+    motion, with both CPUs saturated, reached it up to 23 ms after they were sent).
     """
 
     TOPICS = (topics.MPC_STATUS, topics.PLANNER_STATUS, topics.FAKE_PANDA_STATUS)
 
     def __init__(self) -> None:
-        self.received: list[tuple[int, dict]] = []
-        self.sent_ns: list[int] = []   # header stamps [ns]
+        self.received: list[tuple[int, int, dict]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._ready = threading.Event()
@@ -101,13 +105,13 @@ class StatusProbe:
         self._thread.join(10.0)
 
     def _take(self, message: DiagnosticArray) -> None:
-        self.received.append((time.time_ns(), {s.name: {kv.key: kv.value for kv in s.values}
-                                               for s in message.status}))
-        self.sent_ns.append(stamp_ns(message.header.stamp))
+        self.received.append((time.time_ns(), stamp_ns(message.header.stamp),
+                              {s.name: {kv.key: kv.value for kv in s.values}
+                               for s in message.status}))
 
     def _spin(self) -> None:
-        try:   # this thread only (Linux nice is per thread), and the DDS threads it starts
-            os.setpriority(os.PRIO_PROCESS, 0, PROBE_NICE)
+        try:   # this thread only (Linux sets it per thread), and the DDS threads it starts
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PROBE_PRIORITY))
         except OSError:
             pass   # not permitted: the probe runs at the normal priority
         with tool_node('bench_status_probe') as node:
@@ -149,8 +153,8 @@ def _demo_figures() -> dict:
                'answered': _answered(data),
                'status_latency': bag.status_change_latencies(data),
                'probe_latency': bag.change_latencies(probe.received),
-               'send_latency': bag.change_latencies(zip(probe.sent_ns, (
-                   message for _, message in probe.received)))}
+               'send_latency': bag.change_latencies(
+                   (stamp, stamp, message) for _, stamp, message in probe.received)}
         for name, nominal in NOMINAL.items():
             receive = data.topic(name).receive_ns * 1e-9
             steady = receive >= receive[0] + WARM_UP   # the processes' start-up excluded
@@ -233,31 +237,47 @@ def run(report: list[str]) -> None:
                'change) to the header stamp (when it was sent: what a node holds back, e.g. '
                "the controller's 10 ms rate limit), and to the receive time at a subscriber "
                "(with what was lost on the way and the subscriber's own lag): an independent "
-               f'probe in the bench process that takes only the statuses (nice {PROBE_NICE}, as '
-               'the MPC), and the recorder. '
+               f'probe in the bench process that takes only the statuses (`SCHED_FIFO` '
+               f'{PROBE_PRIORITY}, below the 1 kHz pair), and the recorder. Left out '
+               '(`bag.change_latencies`): a change sent '
+               'before the subscriber had received anything of that status, which it got in the '
+               'transient-local history replayed when it matched the publisher late (the '
+               "planner's READY, sent while discovery was still going on). "
                f'Target: every change on the wire within {1e3 * STATUS_LATENCY_TARGET:.0f} ms.',
                '', '| executor | changes seen by the probe | sent: max [ms] | probe: p50 [ms] | '
                'probe: max [ms] | probe: over the target | recorder: p50 [ms] | '
-               'recorder: max [ms] |', '|---|---|---|---|---|---|---|---|', *statuses, '']
+               'recorder: max [ms] | replayed at a late match: probe / recorder |',
+               '|---|---|---|---|---|---|---|---|---|', *statuses, '']
 
 
-def _every_ms(latencies: dict[str, np.ndarray]) -> np.ndarray:
-    return np.concatenate([np.zeros(0), *latencies.values()]) * 1e3
+def _every_ms(changes: bag.StatusChanges) -> np.ndarray:
+    return np.concatenate([np.zeros(0), *changes.latency.values()]) * 1e3
+
+
+def _late(changes: bag.StatusChanges) -> str:
+    """Count the changes over the target, and name their nodes and latencies [ms]."""
+    late = sorted(((value, name) for name, values in changes.latency.items()
+                   for value in values if value > STATUS_LATENCY_TARGET), reverse=True)
+    named = ', '.join(f'{name} {1e3 * value:.0f}' for value, name in late[:LATE_NAMED])
+    more = ', …' if len(late) > LATE_NAMED else ''
+    return f'{len(late)} ({named}{more})' if late else '0'
 
 
 def _status_row(executor: str, figures: dict) -> str:
     """Return a status-latency row of one run."""
-    probe, recorder = _every_ms(figures['probe_latency']), _every_ms(figures['status_latency'])
+    probe_changes, recorder_changes = figures['probe_latency'], figures['status_latency']
+    probe, recorder = _every_ms(probe_changes), _every_ms(recorder_changes)
     sent = _every_ms(figures['send_latency'])
     counts = ', '.join(f'{name} {len(values)}'
-                       for name, values in sorted(figures['probe_latency'].items()))
+                       for name, values in sorted(probe_changes.latency.items()))
+    replayed = (f'{sum(probe_changes.replayed.values())} / '
+                f'{sum(recorder_changes.replayed.values())}')
     if not probe.size:
-        return f'| {executor} | none seen | | | | | | |'
-    late = int(np.sum(probe > 1e3 * STATUS_LATENCY_TARGET))
+        return f'| {executor} | none seen | | | | | | | {replayed} |'
     return (f'| {executor} | {counts} | {sent.max() if sent.size else float("nan"):.1f} | '
-            f'{np.percentile(probe, 50):.1f} | {probe.max():.1f} | {late} | '
+            f'{np.percentile(probe, 50):.1f} | {probe.max():.1f} | {_late(probe_changes)} | '
             f'{np.percentile(recorder, 50) if recorder.size else float("nan"):.1f} | '
-            f'{recorder.max() if recorder.size else float("nan"):.1f} |')
+            f'{recorder.max() if recorder.size else float("nan"):.1f} | {replayed} |')
 
 
 if __name__ == '__main__':

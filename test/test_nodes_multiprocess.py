@@ -85,7 +85,7 @@ def test_every_status_says_when_its_code_changed(demo_run):
     assert set(changed) == {'mpc', 'kinematic_controller', 'keypoint_planner', 'fake_panda'}
     assert all(np.all(np.diff(times) >= 0) for times in changed.values())
     # the request's answer at least (READY -> PLANNED) was a change the recorder saw
-    latencies = bag.status_change_latencies(data)
+    latencies = bag.status_change_latencies(data).latency
     assert latencies['keypoint_planner'].size >= 1
     assert all(np.all(values > 0.0) for values in latencies.values())
 

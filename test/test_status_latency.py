@@ -21,11 +21,22 @@ MS = 1_000_000
 
 
 def _topic(name, rows):
-    """Build a DiagnosticArray topic from ``(receive_ns, status name, changed_ns)`` rows."""
+    """
+    Build a DiagnosticArray topic from ``(receive_ns, status name, changed_ns)`` rows.
+
+    Rows of four carry a header stamp of their own; else the message was sent 1 ms before it
+    was received.
+    """
+    rows = [row if len(row) == 4 else (*row, row[0] - MS) for row in rows]
     return bag.Topic(name=name, msgtype='diagnostic_msgs/msg/DiagnosticArray',
-                     receive_ns=np.array([r for r, _, _ in rows], dtype=np.int64),
+                     receive_ns=np.array([row[0] for row in rows], dtype=np.int64),
+                     stamp_ns=np.array([row[3] for row in rows], dtype=np.int64),
                      diagnostics=[{node: {bag.STATUS_CHANGED_KEY: str(changed), 'x': '1'}}
-                                  for _, node, changed in rows])
+                                  for _, node, changed, _ in rows])
+
+
+def _bag(*topics):
+    return bag.Bag(path=Path('.'), metadata={}, start_ns=0, topics={t.name: t for t in topics})
 
 
 def test_the_bag_reader_names_the_key_the_nodes_write():
@@ -44,9 +55,9 @@ def test_latency_is_counted_once_per_change_and_per_node():
                                                 (300 * MS, 'keypoint_planner', 299 * MS)])
     aggregate = _topic(bag.AGGREGATE_DIAGNOSTICS, [(10 * MS, 'mpc', 1 * MS),
                                                    (900 * MS, 'mpc', 2 * MS)])
-    data = bag.Bag(path=Path('.'), metadata={}, start_ns=0,
-                   topics={t.name: t for t in (status, planner, aggregate)})
-    latencies = bag.status_change_latencies(data)
+    changes = bag.status_change_latencies(_bag(status, planner, aggregate))
+    latencies = changes.latency
+    assert changes.replayed == {}
     assert set(latencies) == {'mpc', 'kinematic_controller', 'keypoint_planner'}
     np.testing.assert_allclose(latencies['mpc'], [0.006])
     np.testing.assert_allclose(latencies['kinematic_controller'], [0.025])
@@ -57,8 +68,22 @@ def test_statuses_without_the_key_give_no_latency():
     old = bag.Topic(name='/fake_panda/status', msgtype='diagnostic_msgs/msg/DiagnosticArray',
                     receive_ns=np.array([1, 2], dtype=np.int64),
                     diagnostics=[{'fake_panda': {}}, {'fake_panda': {}}])
-    data = bag.Bag(path=Path('.'), metadata={}, start_ns=0, topics={old.name: old})
-    assert bag.status_change_latencies(data) == {}
+    old.stamp_ns = np.array([0, 1], dtype=np.int64)
+    assert bag.status_change_latencies(_bag(old)) == bag.StatusChanges(latency={}, replayed={})
+
+
+def test_a_history_replayed_at_a_late_match_is_not_a_late_change():
+    """WAITING and READY sent before the subscriber matched, received together at the match."""
+    planner = _topic('/sclerp/planner_status', [
+        (1500 * MS, 'keypoint_planner', 10 * MS, 10 * MS),      # WAITING, latched
+        (1500 * MS, 'keypoint_planner', 400 * MS, 400 * MS),    # READY, latched: replayed
+        (3000 * MS, 'keypoint_planner', 2990 * MS, 2991 * MS),  # PLANNED: 10 ms
+        # the subscriber stalled 200 ms: the repeat of PLANNED and the next change came together
+        (3300 * MS, 'keypoint_planner', 2990 * MS, 3099 * MS),
+        (3300 * MS, 'keypoint_planner', 3100 * MS, 3100 * MS)])
+    changes = bag.status_change_latencies(_bag(planner))
+    assert changes.replayed == {'keypoint_planner': 1}
+    np.testing.assert_allclose(changes.latency['keypoint_planner'], [0.010, 0.200])
 
 
 @pytest.fixture

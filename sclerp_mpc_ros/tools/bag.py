@@ -282,36 +282,67 @@ def _status_topics(data: Bag) -> Iterable[Topic]:
             and topic.name != AGGREGATE_DIAGNOSTICS)
 
 
-def status_change_latencies(data: Bag) -> dict[str, np.ndarray]:
+def status_change_latencies(data: Bag) -> StatusChanges:
     """:func:`change_latencies` of the statuses in a bag, at the recorder's receive times."""
-    return change_latencies((receive, message) for topic in _status_topics(data)
-                            for receive, message in zip(topic.receive_ns, topic.diagnostics))
+    return change_latencies((receive, stamp, message) for topic in _status_topics(data)
+                            for receive, stamp, message in zip(topic.receive_ns, topic.stamp_ns,
+                                                               topic.diagnostics))
 
 
-def change_latencies(received: Iterable[tuple[int, Mapping[str, Mapping[str, str]]]]
-                     ) -> dict[str, np.ndarray]:
+@dataclass(frozen=True)
+class StatusChanges:
+    """
+    The status changes a subscriber saw, per status name (node).
+
+    Attributes
+    ----------
+    latency
+        ``{name: latencies [s]}``: receive time minus ``changed_ns`` of each change.
+    replayed
+        ``{name: count}``: changes left out because they were sent before the subscriber had
+        heard anything of that status (a latched history replayed when it matched late).
+
+    """
+
+    latency: dict[str, np.ndarray]
+    replayed: dict[str, int]
+
+
+def change_latencies(received: Iterable[tuple[int, int, Mapping[str, Mapping[str, str]]]]
+                     ) -> StatusChanges:
     """
     Latency [s] of each status change on the wire, per status name (node).
 
-    ``received``: ``(receive time [ns], {status name: {key: value}})`` per message, in the
-    order a subscriber took them. A status whose ``changed_ns`` differs from the one before of
-    the same name carries a change; its latency is the receive time minus ``changed_ns``, so
-    it includes the time a node held the change back, any lost message (the change comes with
-    the next) and the subscriber's own lag. The first status of a name is left out: the
-    subscriber did not see what came before.
+    ``received``: ``(receive time [ns], header stamp [ns], {status name: {key: value}})`` per
+    message, in the order a subscriber took them. A status whose ``changed_ns`` differs from
+    the one before of the same name carries a change; its latency is the receive time minus
+    ``changed_ns``, so it includes the time a node held the change back, any lost message (the
+    change comes with the next) and the subscriber's own lag. The first status of a name is
+    left out: the subscriber did not see what came before. So is a change sent (stamped)
+    before the first status of its name was received: the subscriber was not matched with the
+    publisher when it went on the wire, and got it as part of a transient-local history at a
+    late match (the planner's WAITING then READY, received together a second after READY).
+    A change after a stall of a matched subscriber still counts, whole.
     """
     changes: dict[str, list[float]] = {}
+    replayed: dict[str, int] = {}
     last: dict[str, str] = {}
-    for receive, message in received:
+    first_receive: dict[str, int] = {}
+    for receive, stamp, message in received:
         for name, status in message.items():
             changed = status.get(STATUS_CHANGED_KEY)
             if changed is None:
                 continue
             seen = changes.setdefault(name, [])
+            first = first_receive.setdefault(name, int(receive))
             if name in last and changed != last[name]:
-                seen.append((int(receive) - int(changed)) * 1e-9)
+                if int(stamp) < first:
+                    replayed[name] = replayed.get(name, 0) + 1
+                else:
+                    seen.append((int(receive) - int(changed)) * 1e-9)
             last[name] = changed
-    return {name: np.asarray(values, dtype=float) for name, values in changes.items()}
+    return StatusChanges(latency={name: np.asarray(values, dtype=float)
+                                  for name, values in changes.items()}, replayed=replayed)
 
 
 def diagnostic_values(data: Bag, key: str, since_ns: int = 0) -> np.ndarray:

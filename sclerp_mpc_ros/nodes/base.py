@@ -215,6 +215,40 @@ def raise_priority(node_class: type) -> str | None:
     return None
 
 
+CPU_LATENCY_DEVICE = '/dev/cpu_dma_latency'
+"""Linux PM QoS: the CPU wake-up latency [µs] a process asks for, while it keeps it open."""
+
+_cpu_latency_request: list[int] = []   # the open descriptor: closing it ends the request
+
+
+def request_cpu_wakeup_latency(node_class: type, device: str = CPU_LATENCY_DEVICE
+                               ) -> str | None:
+    """
+    Keep idle CPUs awake while a process whose loop has a deadline runs (1 kHz pair).
+
+    For ``node_class.REALTIME_PRIORITY`` > 0, writes 0 (a 32-bit integer, µs) to ``device``
+    and keeps it open for the life of the process, as cyclictest and real-time set-ups do:
+    the idle CPUs then poll instead of halting. On this 2-core virtual machine, with the
+    cascade at rest, a halted CPU took 20-45 ms to wake about five times a second (docs/
+    nodes.md, Awake CPUs). The request ends when the process exits. Returns the reason when it
+    cannot be made (no such device, no permission): the node then runs without it and says
+    so.
+    """
+    if getattr(node_class, 'REALTIME_PRIORITY', 0) <= 0 or _cpu_latency_request:
+        return None
+    try:
+        descriptor = os.open(device, os.O_WRONLY)
+    except OSError as error:
+        return f'cannot keep the CPUs awake ({device}): {error}'
+    try:
+        os.write(descriptor, (0).to_bytes(4, sys.byteorder, signed=True))
+    except OSError as error:
+        os.close(descriptor)
+        return f'cannot keep the CPUs awake ({device}): {error}'
+    _cpu_latency_request.append(descriptor)
+    return None
+
+
 EXECUTOR_VARIABLE = 'SCLERP_MPC_EXECUTOR'
 """``events`` (default) or ``single``: the executor of a node process (bench/bench_rates.py)."""
 
@@ -242,7 +276,8 @@ def run(node_class, args: list[str] | None = None) -> int:
     Returns the process exit status: 0 after a signal, 2 for invalid parameters.
     """
     localhost_discovery_default()
-    priority_refused = raise_priority(node_class)
+    refused = [reason for reason in (raise_priority(node_class),
+                                     request_cpu_wakeup_latency(node_class)) if reason]
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for number in (signal.SIGINT, signal.SIGTERM):
@@ -254,8 +289,8 @@ def run(node_class, args: list[str] | None = None) -> int:
         except (ParameterError, ValueError) as error:
             print(f'[{node_class.__name__}] invalid parameters: {error}', file=sys.stderr)
             return EXIT_BAD_PARAMETERS
-        if priority_refused:
-            node.get_logger().warning(priority_refused)
+        for reason in refused:
+            node.get_logger().warning(reason)
         executor = make_executor()
         executor.add_node(node)
         freeze_start_up_objects()

@@ -1,4 +1,5 @@
 """``request_cpu_wakeup_latency``: the 1 kHz pair asks PM QoS for awake CPUs and holds it."""
+import os
 import subprocess
 import sys
 
@@ -38,3 +39,10 @@ def test_a_missing_device_is_reported_not_raised(tmp_path):
     reason = base.request_cpu_wakeup_latency(FakePandaNode, str(tmp_path / 'none' / 'device'))
     assert reason.startswith('cannot keep the CPUs awake') and 'No such file' in reason
     assert base._cpu_latency_request == []
+
+
+def test_a_refused_write_closes_the_device_and_is_reported():
+    open_before = len(os.listdir('/proc/self/fd'))
+    reason = base.request_cpu_wakeup_latency(FakePandaNode, '/dev/full')   # write: ENOSPC
+    assert reason.startswith('cannot keep the CPUs awake') and 'No space left' in reason
+    assert base._cpu_latency_request == [] and len(os.listdir('/proc/self/fd')) == open_before

@@ -238,12 +238,12 @@ def request_cpu_wakeup_latency(node_class: type, device: str = CPU_LATENCY_DEVIC
         return None
     try:
         descriptor = os.open(device, os.O_WRONLY)
+        try:
+            os.write(descriptor, (0).to_bytes(4, sys.byteorder, signed=True))
+        except OSError:
+            os.close(descriptor)
+            raise
     except OSError as error:
-        return f'cannot keep the CPUs awake ({device}): {error}'
-    try:
-        os.write(descriptor, (0).to_bytes(4, sys.byteorder, signed=True))
-    except OSError as error:
-        os.close(descriptor)
         return f'cannot keep the CPUs awake ({device}): {error}'
     _cpu_latency_request.append(descriptor)
     return None

@@ -218,23 +218,30 @@ def raise_priority(node_class: type) -> str | None:
 CPU_LATENCY_DEVICE = '/dev/cpu_dma_latency'
 """Linux PM QoS: the CPU wake-up latency [µs] a process asks for, while it keeps it open."""
 
+AWAKE_CPUS_VARIABLE = 'SCLERP_MPC_AWAKE_CPUS'
+"""``1``: the real-time pair keeps idle CPUs awake (:func:`request_cpu_wakeup_latency`)."""
+
 _cpu_latency_request: list[int] = []   # the open descriptor: closing it ends the request
 
 
 def request_cpu_wakeup_latency(node_class: type, device: str = CPU_LATENCY_DEVICE
                                ) -> str | None:
     """
-    Keep idle CPUs awake while a process whose loop has a deadline runs (1 kHz pair).
+    Keep idle CPUs awake while a process whose loop has a deadline runs: opt in.
 
-    For ``node_class.REALTIME_PRIORITY`` > 0, writes 0 (a 32-bit integer, µs) to ``device``
-    and keeps it open for the life of the process, as cyclictest and real-time set-ups do:
-    the idle CPUs then poll instead of halting. On this 2-core virtual machine, with the
-    cascade at rest, a halted CPU took 20-45 ms to wake about five times a second (docs/
-    nodes.md, Awake CPUs). The request ends when the process exits. Returns the reason when it
-    cannot be made (no such device, no permission): the node then runs without it and says
-    so.
+    With ``SCLERP_MPC_AWAKE_CPUS=1`` and ``node_class.REALTIME_PRIORITY`` > 0 (the 1 kHz
+    pair), writes 0 (a 32-bit integer, µs) to ``device`` and keeps it open for the life of
+    the process, as cyclictest does: the idle CPUs then poll instead of halting. It is a
+    setting of the whole machine (power, a virtual machine's host), so it is off unless
+    asked for; measured in docs/nodes.md ("Awake CPUs"). The request ends when the process
+    exits. Returns the reason when it cannot be made (another value of the variable, no
+    such device, no permission): the node then runs without it and says so.
     """
-    if getattr(node_class, 'REALTIME_PRIORITY', 0) <= 0 or _cpu_latency_request:
+    choice = os.environ.get(AWAKE_CPUS_VARIABLE, '0')
+    if choice not in ('0', '1'):
+        return f'{AWAKE_CPUS_VARIABLE} must be 0 or 1, got {choice!r}: CPUs left as they are'
+    if (choice == '0' or getattr(node_class, 'REALTIME_PRIORITY', 0) <= 0
+            or _cpu_latency_request):
         return None
     try:
         descriptor = os.open(device, os.O_WRONLY)

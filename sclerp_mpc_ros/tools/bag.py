@@ -322,7 +322,10 @@ def change_latencies(received: Iterable[tuple[int, int, Mapping[str, Mapping[str
     before the first status of its name was received: the subscriber was not matched with the
     publisher when it went on the wire, and got it as part of a transient-local history at a
     late match (the planner's WAITING then READY, received together a second after READY).
-    A change after a stall of a matched subscriber still counts, whole.
+    A change after a stall of a subscriber that had received that status before still
+    counts, whole. A subscriber that lags from its very first message (a recorder working
+    off a backlog) cannot tell its backlog from a replay: those changes are counted apart
+    too, so a large ``replayed`` count means such a lag.
     """
     changes: dict[str, list[float]] = {}
     replayed: dict[str, int] = {}

@@ -72,6 +72,14 @@ def test_statuses_without_the_key_give_no_latency():
     assert bag.status_change_latencies(_bag(old)) == bag.StatusChanges(latency={}, replayed={})
 
 
+def test_a_status_topic_with_no_message_gives_no_latency():
+    silent = bag.Topic(name='/sclerp/planner_status',
+                       msgtype='diagnostic_msgs/msg/DiagnosticArray',
+                       receive_ns=np.zeros(0, dtype=np.int64))   # no stamps: none decoded
+    assert bag.status_change_latencies(_bag(silent)) == bag.StatusChanges(latency={},
+                                                                          replayed={})
+
+
 def test_a_history_replayed_at_a_late_match_is_not_a_late_change():
     """WAITING and READY sent before the subscriber matched, received together at the match."""
     planner = _topic('/sclerp/planner_status', [

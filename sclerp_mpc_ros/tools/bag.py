@@ -285,6 +285,7 @@ def _status_topics(data: Bag) -> Iterable[Topic]:
 def status_change_latencies(data: Bag) -> StatusChanges:
     """:func:`change_latencies` of the statuses in a bag, at the recorder's receive times."""
     return change_latencies((receive, stamp, message) for topic in _status_topics(data)
+                            if topic.diagnostics   # a topic with no message has no stamps
                             for receive, stamp, message in zip(topic.receive_ns, topic.stamp_ns,
                                                                topic.diagnostics))
 

@@ -114,17 +114,22 @@ def position(x):
     return dq.translation(x)
 
 
-def second_request_while_moving(probe, at):
+SPLICE_ATTEMPTS = 3
+"""Scenarios tried until the desired pose moved while the late plan was made (the splice)."""
+
+
+def second_request_while_moving(probe, at, sign=1.0):
     """
     Send A -> A + 0.2 m x; ``at`` [m] on the way, A + 0.3 m x (its first plan is the late one).
 
-    Returns the planner's answer ``(code, values)``, when the second request was sent, the
-    second goal and the first.
+    ``sign`` -1 goes along -x (a second scenario comes back). Returns the planner's answer
+    ``(code, values)``, when the second request was sent, the second goal and the first.
     """
     start = probe.last_ee()
-    first, goal = offset_goal(start, [0.2, 0.0, 0.0]), offset_goal(start, [0.3, 0.0, 0.0])
+    first = offset_goal(start, [sign * 0.2, 0.0, 0.0])
+    goal = offset_goal(start, [sign * 0.3, 0.0, 0.0])
     probe.publish(probe.keypoints, [first])
-    assert wait_for(lambda: position(probe.last_ee())[0] - position(start)[0] > at,
+    assert wait_for(lambda: sign * (position(probe.last_ee())[0] - position(start)[0]) > at,
                     20.0 * PATIENCE), 'the first request did not move the arm'
     sent = time.monotonic()
     probe.publish(probe.keypoints, [goal])
@@ -153,9 +158,18 @@ def test_a_request_during_a_motion_never_heads_back(ros_popen, tmp_path, max_rep
     """
     probe = start_cascade(ros_popen, tmp_path, max_replans, delay)
     try:
-        (code, values), sent, goal, _ = second_request_while_moving(probe, at)
-        assert code == 'PLANNED', values
-        assert wait_for(lambda: on(probe, goal), 30.0 * PATIENCE), 'the goal was not reached'
+        for attempt in range(SPLICE_ATTEMPTS):   # out along +x, back along -x, ...
+            (code, values), sent, goal, _ = second_request_while_moving(probe, at,
+                                                                        (-1.0) ** attempt)
+            assert code == 'PLANNED', values
+            assert wait_for(lambda: on(probe, goal), 30.0 * PATIENCE), 'the goal was not reached'
+            if max_replans or float(values['start_moved_m']) > 0.01:
+                break
+            # the first motion had ended before the planner took the request (a planner
+            # starved for seconds on a loaded machine): no stale start to splice; again
+        else:
+            pytest.fail(f'in {SPLICE_ATTEMPTS} attempts the first motion always ended before '
+                        'the planner took the second request: the splice was not exercised')
         poses = probe.poses_since(sent)
         toward = -np.linalg.norm(position(poses) - position(goal), axis=1)
         back = float(np.max(np.maximum.accumulate(toward) - toward))

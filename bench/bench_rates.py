@@ -21,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from sclerp_mpc_ros.core import params
+from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
@@ -66,7 +67,7 @@ def _answered(data) -> dict:
 def measure(executor: str) -> dict:
     """Run the demo with ``executor`` in the node processes; rates and jitter per topic."""
     os.environ[EXECUTOR_VARIABLE] = executor
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_dds_defaults()
     os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
     try:
         return _demo_figures()

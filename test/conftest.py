@@ -1,8 +1,9 @@
 """
 ROS environment of the test session.
 
-DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST; a value the
-user set, e.g. SUBNET, is kept) and the tests use a ROS_DOMAIN_ID of their own, derived from
+The cascade's DDS defaults (sclerp_mpc_ros.middleware: ROS_AUTOMATIC_DISCOVERY_RANGE
+LOCALHOST, the package's Fast DDS profile; a value the user set, e.g. SUBNET, is kept) and the
+tests use a ROS_DOMAIN_ID of their own, derived from
 the pid in 1..100, so parallel sessions and other agents' nodes never see each other. Every
 subprocess gets this environment through :func:`ros_env` / the ``ros_popen`` fixture.
 
@@ -25,6 +26,7 @@ import time
 
 from _pytest.mark.expression import Expression
 import pytest
+from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults
 
 DOMAIN_ID = 1 + os.getpid() % 100
 ROS_IMPORTS = ('rclpy', 'launch', 'launch_ros', 'ros_cascade', 'sclerp_mpc_ros.nodes')
@@ -70,7 +72,7 @@ def pytest_itemcollected(item):
 def ros_env(**extra: str) -> dict[str, str]:
     """Return the environment for a subprocess that touches DDS (plus ``extra``)."""
     env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_dds_defaults(env)
     env['ROS_DOMAIN_ID'] = os.environ.get('ROS_DOMAIN_ID', str(DOMAIN_ID))
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONUNBUFFERED'] = '1'
@@ -85,10 +87,11 @@ def python_module(module: str, *args: str) -> list[str]:
 
 @pytest.fixture(scope='session', autouse=True)
 def ros_environment():
-    """Set the session's discovery range (default) and domain id in ``os.environ``."""
+    """Set the session's DDS defaults (where unset) and domain id in ``os.environ``."""
     with pytest.MonkeyPatch.context() as patch:
-        if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in os.environ:
-            patch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        for name, value in dds_defaults().items():
+            if name not in os.environ:
+                patch.setenv(name, value)
         patch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
         if 'RMW_IMPLEMENTATION' not in os.environ:
             patch.setenv('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')

@@ -88,6 +88,15 @@ def validate_cascade(values: Mapping[str, Mapping]) -> None:
 
 def default_config_path() -> Path:
     """Return the installed ``config/sclerp_mpc.yaml`` (share directory, else the source tree)."""
+    return installed_config('sclerp_mpc.yaml')
+
+
+def installed_config(name: str) -> Path:
+    """
+    Return the package's ``config/<name>``: the ament share directory, the venv's, the source tree.
+
+    Raises FileNotFoundError naming the folders looked in.
+    """
     candidates = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -98,9 +107,9 @@ def default_config_path() -> Path:
     candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'config')
     candidates.append(Path(__file__).resolve().parents[2] / 'config')
     for folder in candidates:
-        if (folder / 'sclerp_mpc.yaml').is_file():
-            return folder / 'sclerp_mpc.yaml'
-    raise FileNotFoundError(f'config/sclerp_mpc.yaml not found in {candidates}')
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f'config/{name} not found in {candidates}')
 
 
 WILDCARD = '*'

@@ -32,6 +32,7 @@ from rclpy.time import Time
 
 from sclerp_mpc_ros.core.parameter_schema import ParameterError, SCHEMA
 from sclerp_mpc_ros.core.params import validate_node
+from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.diagnostics import CHANGED_KEY
 from sclerp_mpc_ros.nodes.garbage import freeze_start_up_objects
@@ -41,11 +42,6 @@ LINGER = 0.1
 """Seconds a finished node keeps spinning before it is destroyed."""
 DIAGNOSTICS_PERIOD = 1.0
 """Period [s] of the node's status on /diagnostics."""
-
-
-def localhost_discovery_default() -> None:
-    """DDS discovery stays on this machine unless the user chose otherwise (e.g. SUBNET)."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
 class CascadeNode(Node):
@@ -282,7 +278,7 @@ def run(node_class, args: list[str] | None = None) -> int:
 
     Returns the process exit status: 0 after a signal, 2 for invalid parameters.
     """
-    localhost_discovery_default()
+    apply_dds_defaults()
     refused = [reason for reason in (raise_priority(node_class),
                                      request_cpu_wakeup_latency(node_class)) if reason]
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -116,7 +116,8 @@ def command_bringup(args) -> int:
               + ''.join(f' + {p}' for p in args.params or []) + f' -> {params_file}; '
               f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
               f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")} '
-              f'RMW_IMPLEMENTATION={env["RMW_IMPLEMENTATION"]}; '
+              f'RMW_IMPLEMENTATION={env["RMW_IMPLEMENTATION"]} '
+              f'FASTRTPS_DEFAULT_PROFILES_FILE={env["FASTRTPS_DEFAULT_PROFILES_FILE"]}; '
               f'CPUs: {pinned or "not pinned"}; '
               f'namespace {args.namespace or "/"}; '
               + (f'respawn after {args.respawn_delay:g} s' if args.respawn else 'no respawn'),

@@ -26,6 +26,7 @@ import threading
 import time
 from typing import TextIO
 
+from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.tools.common import EXIT_FAILED, EXIT_OK
 
 PR_SET_PDEATHSIG = 1
@@ -41,11 +42,11 @@ def child_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """
     Return the nodes' environment.
 
-    DDS on this machine unless the user set a discovery range, Fast DDS unless the user
-    chose another RMW, unbuffered Python output.
+    The cascade's DDS defaults (:mod:`~sclerp_mpc_ros.middleware`) where the user set none,
+    Fast DDS unless the user chose another RMW, unbuffered Python output.
     """
     env = dict(os.environ if base is None else base)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_dds_defaults(env)
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONUNBUFFERED'] = '1'
     return env

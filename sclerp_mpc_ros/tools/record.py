@@ -15,7 +15,6 @@ Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unkn
 from __future__ import annotations
 
 import importlib
-import os
 from pathlib import Path
 import queue
 import signal
@@ -23,6 +22,7 @@ import sys
 import threading
 import time
 
+from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
 from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
@@ -182,7 +182,7 @@ def _parse_topics(names: list[str] | None, namespace: str = ''):
 
 def command_record(args) -> int:
     """Record until SIGINT/SIGTERM (or ``--duration``); print the counts; close the bag."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_dds_defaults()
     from sclerp_mpc_ros.core import params
     from sclerp_mpc_ros.tools import bag
     path = Path(args.dir)

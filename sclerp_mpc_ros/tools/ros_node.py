@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from contextlib import contextmanager
-import os
+
+from sclerp_mpc_ros.middleware import apply_dds_defaults
 
 
 @contextmanager
@@ -13,10 +14,11 @@ def tool_node(name: str, namespace: str = ''):
     In ``namespace`` (absolute, ``''``: the root) the tool's relative topic names
     (``topics.relative``) resolve to the cascade's in that namespace.
 
-    DDS stays on this machine unless the user set a discovery range. rclpy installs no signal
-    handlers: the tool handles SIGINT/SIGTERM itself (to close a bag, to return an exit code).
+    The cascade's DDS defaults (:mod:`~sclerp_mpc_ros.middleware`) where the user set none.
+    rclpy installs no signal handlers: the tool handles SIGINT/SIGTERM itself (to close a bag,
+    to return an exit code).
     """
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_dds_defaults()
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions

@@ -22,12 +22,12 @@ planner, no answer or not reached before the deadline (``--action``: aborted or 
 """
 from __future__ import annotations
 
-import os
 import sys
 import time
 
 import numpy as np
 
+from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_INTERRUPTED, EXIT_OK, positive_float, tool_main
 
@@ -101,7 +101,7 @@ def _load(args):
 
 def command_send_keypoints(args) -> int:
     """Validate, publish once matched, optionally wait for the TCP to reach the goal."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_dds_defaults()
     try:
         keypoints, values = _load(args)
     except ValueError as error:

@@ -13,9 +13,27 @@ import os
 from pathlib import Path
 import platform
 import sys
+import time
 
 HERE = Path(__file__).resolve().parent
 MODULES = ('bench_mpc', 'bench_controller', 'bench_motions', 'bench_rates')
+
+
+PACE_ADDITIONS = 2_000_000
+
+
+def pace_ms() -> float:
+    """
+    Milliseconds this machine takes for a fixed pure-Python loop (``PACE_ADDITIONS`` additions).
+
+    The machine's speed drifts by 2–3x within minutes (a shared virtual machine); the pace at
+    the start and the end of a run says which speed the figures were measured at.
+    """
+    start = time.perf_counter()
+    total = 0
+    for number in range(PACE_ADDITIONS):
+        total += number
+    return (time.perf_counter() - start) * 1e3
 
 
 def machine() -> list[str]:
@@ -45,13 +63,19 @@ def main(argv: list[str] | None = None) -> int:
               'Written by `make bench` (bench/run_benchmarks.py); figures from one run on the',
               'machine below, which is shared and not real-time: read p99 and max as such.',
               'The 10-minute soak and storms run apart (`make soak`, docs/soak.md).', '']
-    report += machine() + ['']
+    report += machine()
+    pace_line = len(report)
+    report.append('')
+    start_pace = pace_ms()
     for name in args.only:
         print(f'== {name}', flush=True)
         start = len(report)
         importlib.import_module(name).run(report)
         report.append('')
         print('\n'.join(report[start:]), flush=True)
+    report.insert(pace_line, f'- pace: {start_pace:.0f} ms at the start, {pace_ms():.0f} ms at '
+                  f'the end (a fixed Python loop of {PACE_ADDITIONS:,} additions; lower is '
+                  'faster)')
     Path(args.out).write_text('\n'.join(report) + '\n', encoding='utf-8')
     print(f'wrote {args.out}')
     return 0

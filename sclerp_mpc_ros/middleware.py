@@ -1,37 +1,41 @@
 """
-The DDS environment of every process of the cascade, where the user has not set it.
+The DDS environment of the cascade's processes, and the Fast DDS profile a user may opt into.
 
-Applied before ``rclpy.init`` by the nodes, the tools, the bringup's children, the
-benchmarks and the test fixtures; a value the user set always wins.
+:func:`apply_dds_defaults` runs before ``rclpy.init`` in the nodes, the tools, the bringup's
+children, the benchmarks and the test fixtures; a value the user set always wins.
 
 - ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: discovery never leaves this machine. A user
   who runs the nodes on several machines sets ``SUBNET``.
-- ``FASTRTPS_DEFAULT_PROFILES_FILE`` = the package's ``config/fastdds_profile.xml``: user
-  data over UDPv4 instead of Fast DDS's shared memory. In the Fast DDS of these wheels
-  (2.14) a process opens a peer's shared-memory port at its first send to that port, inside
-  its participant's send mutex; the port's health check can then sleep a third of its
-  timeout (333 ms) on a healthy but idle port, and every publisher of the process waits for
-  it (eProsima/Fast-DDS issue 6535). That stopped the arm's 1 kHz tick and the
-  controller for 333 ms when a recorder or a client joined (docs/nodes.md, "Middleware").
-  rmw_fastrtps adds the shared-memory transport itself under ``LOCALHOST``, so the profile
-  keeps the transport but gives the participant no shared-memory locator to be sent to.
+
+**Opt in: user data over UDP** (:func:`udp_user_data_profile`, set it as
+``FASTRTPS_DEFAULT_PROFILES_FILE`` in every process). In the Fast DDS of these wheels (2.14)
+a process opens a peer's shared-memory port at its first send to that port, inside its
+participant's send mutex, and the port's health check can then sleep a third of its timeout
+(333 ms) on a healthy but idle port (eProsima/Fast-DDS issue 6535): every publisher of the
+process waits meanwhile. That is the arm's and the controller's 333 ms stop when a recorder or
+a client joins. The profile gives each participant a UDPv4 default unicast locator and no
+other, so no peer sends it user data over shared memory and no such port is ever opened. It
+is not the default: the UDP sockets then use the kernel's default receive buffer
+(``net.core.rmem_default``, 208 KiB here; rmw_fastrtps configures its own UDP transport
+under ``LOCALHOST``, so a profile cannot size it), and on this loaded 2-core machine the
+receivers dropped datagrams by the hundred thousand (docs/nodes.md, "Middleware").
 """
 from __future__ import annotations
 
 from collections.abc import MutableMapping
 import os
+from pathlib import Path
 
 from sclerp_mpc_ros.core.params import installed_config
 
 DISCOVERY_RANGE_VARIABLE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 PROFILES_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
-PROFILE_FILE = 'fastdds_profile.xml'
+UDP_PROFILE_FILE = 'fastdds_udp_user_data.xml'
 
 
 def dds_defaults() -> dict[str, str]:
     """Return the cascade's default DDS environment (variable → value)."""
-    return {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST',
-            PROFILES_VARIABLE: str(installed_config(PROFILE_FILE))}
+    return {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST'}
 
 
 def apply_dds_defaults(env: MutableMapping[str, str] | None = None) -> MutableMapping[str, str]:
@@ -44,3 +48,8 @@ def apply_dds_defaults(env: MutableMapping[str, str] | None = None) -> MutableMa
     for name, value in dds_defaults().items():
         target.setdefault(name, value)
     return target
+
+
+def udp_user_data_profile() -> Path:
+    """Return the installed opt-in profile ``config/fastdds_udp_user_data.xml``."""
+    return installed_config(UDP_PROFILE_FILE)

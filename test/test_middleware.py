@@ -1,23 +1,22 @@
 """
-The cascade's DDS defaults: discovery on this machine, user data not over shared memory.
+The cascade's DDS defaults (discovery on this machine) and the opt-in UDP user-data profile.
 
 The ROS test runs a publisher and a subscriber as processes and reads, from the publisher's
 ``/proc/<pid>/maps``, which Fast DDS shared-memory ports it opened: a process that sends to a
-peer's shared-memory port maps ``/dev/shm/fastrtps_port<N>``. With the package's profile it
-maps none (and the messages still arrive); with a profile that leaves Fast DDS's defaults,
-the same pair does map the subscriber's port (the control: the check can fail).
+peer's shared-memory port maps ``/dev/shm/fastrtps_port<N>``. With the UDP profile it maps
+none (and the messages still arrive); with a profile that leaves Fast DDS's defaults, the
+same pair does map the subscriber's port (the control: the check can fail).
 """
 from __future__ import annotations
 
-from pathlib import Path
 import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
 
 from conftest import ros_env
 import pytest
-from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults
-from sclerp_mpc_ros.middleware import DISCOVERY_RANGE_VARIABLE, PROFILES_VARIABLE
+from sclerp_mpc_ros.middleware import apply_dds_defaults, DISCOVERY_RANGE_VARIABLE
+from sclerp_mpc_ros.middleware import PROFILES_VARIABLE, udp_user_data_profile
 
 FASTDDS_NS = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
 
@@ -56,15 +55,13 @@ NEUTRAL_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 
 
 def test_defaults_fill_only_what_is_unset():
-    env = apply_dds_defaults({})
-    assert env[DISCOVERY_RANGE_VARIABLE] == 'LOCALHOST'
-    assert Path(env[PROFILES_VARIABLE]).is_file()
+    assert apply_dds_defaults({}) == {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST'}
     mine = {DISCOVERY_RANGE_VARIABLE: 'SUBNET', PROFILES_VARIABLE: '/my/profile.xml'}
     assert apply_dds_defaults(dict(mine)) == mine
 
 
-def test_profile_gives_user_data_udp_locators_only():
-    root = ElementTree.parse(dds_defaults()[PROFILES_VARIABLE]).getroot()
+def test_udp_profile_gives_user_data_udp_locators_only():
+    root = ElementTree.parse(udp_user_data_profile()).getroot()
     defaults = [p for p in root.findall('dds:participant', FASTDDS_NS)
                 if p.get('is_default_profile') == 'true']
     assert len(defaults) == 1
@@ -88,8 +85,8 @@ def _pair(ros_popen, profile: str, seconds: float = 4.0) -> tuple[list[str], int
 
 
 @pytest.mark.ros
-def test_user_data_does_not_use_shared_memory_ports(ros_popen, tmp_path):
-    ports, received = _pair(ros_popen, dds_defaults()[PROFILES_VARIABLE])
+def test_with_the_udp_profile_no_shared_memory_port_is_opened(ros_popen, tmp_path):
+    ports, received = _pair(ros_popen, str(udp_user_data_profile()))
     assert received > 10
     assert ports == []
     neutral = tmp_path / 'neutral.xml'

@@ -117,7 +117,7 @@ def command_bringup(args) -> int:
               f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
               f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")} '
               f'RMW_IMPLEMENTATION={env["RMW_IMPLEMENTATION"]} '
-              f'FASTRTPS_DEFAULT_PROFILES_FILE={env["FASTRTPS_DEFAULT_PROFILES_FILE"]}; '
+              f'FASTRTPS_DEFAULT_PROFILES_FILE={env.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")}; '
               f'CPUs: {pinned or "not pinned"}; '
               f'namespace {args.namespace or "/"}; '
               + (f'respawn after {args.respawn_delay:g} s' if args.respawn else 'no respawn'),

@@ -2,10 +2,10 @@
 ROS environment of the test session.
 
 The cascade's DDS defaults (sclerp_mpc_ros.middleware: ROS_AUTOMATIC_DISCOVERY_RANGE
-LOCALHOST, the package's Fast DDS profile; a value the user set, e.g. SUBNET, is kept) and the
-tests use a ROS_DOMAIN_ID of their own, derived from
-the pid in 1..100, so parallel sessions and other agents' nodes never see each other. Every
-subprocess gets this environment through :func:`ros_env` / the ``ros_popen`` fixture.
+LOCALHOST; a value the user set, e.g. SUBNET, is kept) and a ROS_DOMAIN_ID of the tests' own,
+derived from the pid in 1..100, so parallel sessions and other agents' nodes never see each
+other. Every subprocess gets this environment through :func:`ros_env` / the ``ros_popen``
+fixture.
 
 Every test of a module that imports ROS at its top (:func:`imports_ros`) carries the ``ros``
 marker, as do the tests marked so in other modules; when ``-m`` deselects ``ros`` those

@@ -13,11 +13,13 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
 
-from conftest import ros_env
+from conftest import DOMAIN_ID, ros_env
 import pytest
 from sclerp_mpc_ros.middleware import apply_dds_defaults, DISCOVERY_RANGE_VARIABLE
 from sclerp_mpc_ros.middleware import PROFILES_VARIABLE, udp_user_data_profile
 
+PAIR_DOMAIN_ID = 1 + (DOMAIN_ID + 49) % 100
+"""The pair's ROS_DOMAIN_ID: not the session's, in the same safe range 1..100."""
 FASTDDS_NS = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
 
 PUBLISHER = """
@@ -72,8 +74,13 @@ def test_udp_profile_gives_user_data_udp_locators_only():
 
 
 def _pair(ros_popen, profile: str, seconds: float = 4.0) -> tuple[list[str], int]:
-    """Run subscriber and publisher with ``profile``; the publisher's mapped ports, received."""
-    env = ros_env(**{PROFILES_VARIABLE: profile})
+    """
+    Run subscriber and publisher with ``profile``; the publisher's mapped ports, received.
+
+    In a domain of their own (:data:`PAIR_DOMAIN_ID`): a participant of the session without
+    the profile (this process's, another test's) would be sent to over shared memory.
+    """
+    env = ros_env(**{PROFILES_VARIABLE: profile, 'ROS_DOMAIN_ID': str(PAIR_DOMAIN_ID)})
     subscriber = ros_popen([sys.executable, '-c', SUBSCRIBER, str(seconds + 1.0)], env=env,
                            stdout=subprocess.PIPE, text=True)
     publisher = ros_popen([sys.executable, '-c', PUBLISHER, str(seconds)], env=env,

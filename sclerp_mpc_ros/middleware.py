@@ -33,19 +33,18 @@ PROFILES_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 UDP_PROFILE_FILE = 'fastdds_udp_user_data.xml'
 
 
-def dds_defaults() -> dict[str, str]:
-    """Return the cascade's default DDS environment (variable → value)."""
-    return {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST'}
+DDS_DEFAULTS = {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST'}
+"""The cascade's default DDS environment (variable → value)."""
 
 
 def apply_dds_defaults(env: MutableMapping[str, str] | None = None) -> MutableMapping[str, str]:
     """
-    Set every variable of :func:`dds_defaults` that ``env`` lacks; return ``env``.
+    Set every variable of :data:`DDS_DEFAULTS` that ``env`` lacks; return ``env``.
 
     ``env`` defaults to ``os.environ`` (this process: call it before ``rclpy.init``).
     """
     target = os.environ if env is None else env
-    for name, value in dds_defaults().items():
+    for name, value in DDS_DEFAULTS.items():
         target.setdefault(name, value)
     return target
 

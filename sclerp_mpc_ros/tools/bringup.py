@@ -26,6 +26,7 @@ from pathlib import Path
 import sys
 import tempfile
 
+from sclerp_mpc_ros.middleware import PROFILES_VARIABLE
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT
 from sclerp_mpc_ros.tools.common import non_negative_float, tool_main
 from sclerp_mpc_ros.tools.processes import child_environment, QUICK_EXIT, RESPAWN_DELAY
@@ -117,7 +118,7 @@ def command_bringup(args) -> int:
               f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
               f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")} '
               f'RMW_IMPLEMENTATION={env["RMW_IMPLEMENTATION"]} '
-              f'FASTRTPS_DEFAULT_PROFILES_FILE={env.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")}; '
+              f'{PROFILES_VARIABLE}={env.get(PROFILES_VARIABLE, "")}; '
               f'CPUs: {pinned or "not pinned"}; '
               f'namespace {args.namespace or "/"}; '
               + (f'respawn after {args.respawn_delay:g} s' if args.respawn else 'no respawn'),

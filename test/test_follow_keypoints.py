@@ -110,6 +110,7 @@ def test_a_bad_goal_is_rejected_with_the_reason_and_nothing_moves(cascade, case)
         goal.time_from_start = [1.0]
     planner = cascade.nodes[KeypointPlannerNode]
     rejections = planner.rejections
+    twists_before = len(cascade.twist_log()[0])
     assert not send(cascade, goal).accepted
     assert planner.rejections == rejections + 1
     request = str(stamp_ns(goal.keypoints.header.stamp))
@@ -120,7 +121,11 @@ def test_a_bad_goal_is_rejected_with_the_reason_and_nothing_moves(cascade, case)
                   if values.get('request') == request)
     assert expected in detail
     cascade.wait_for(lambda: False, 0.5)
-    assert cascade.settled()
+    # the MPC commanded nothing since; the arm is at rest where it was (held at rest for a
+    # while: a starved one-process cascade can catch the arm mid-correction at one instant)
+    twists = cascade.twist_log()[0][twists_before:]
+    assert twists and np.max(np.abs(twists)) < 1e-9
+    assert cascade.wait_for(cascade.settled, PATIENCE * 5.0, hold=0.2)
     assert np.linalg.norm(dq.translation(cascade.last_ee()) - dq.translation(here)) < 1e-4
 
 

@@ -34,7 +34,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- No rosdep keys for these (rosdep install would abort on them): pip install
-       example-robot-data daqp osqp toppra ruckig, pinned in requirements/requirements.txt,
+       example-robot-data daqp osqp toppra ruckig numba, pinned in requirements/requirements.txt,
        which `make setup` installs. On a ROS install the URDF is also found in the ROS
        package example-robot-data through AMENT_PREFIX_PATH. -->
 

@@ -134,6 +134,58 @@ def test_antipodal_desired_pose_gives_same_command(kinematics):
     np.testing.assert_allclose(a[1], -b[1], atol=0)
 
 
+def frozen(array):
+    """A read-only copy, as a caller's constant (READY_POSE) is."""
+    copy = np.array(array, dtype=float)
+    copy.setflags(write=False)
+    return copy
+
+
+def test_the_compiled_law_is_the_law_in_numpy_for_any_array_layout(kinematics):
+    """
+    The compiled law (numba) against the law written out with numpy's pseudo-inverse and SVD.
+
+    q̇ = K c Δq_e + q̇_ff + k_N |q̇_ff| n nᵀ g(q), Δq_e = -J_e⁺ e, q̇_ff = -J_e⁺ 1/2 vec8(x_d* ξ_d x),
+    away from singularities (no damping); inputs read-only and strided, the array types a
+    caller may hold.
+    """
+    config = ControllerConfig()
+    controller = KinematicController(kinematics, config)
+    redundancy = config.redundancy
+    limits = redundancy.limits
+    deceleration = (config.feedback_deceleration_fraction * config.shaper_margin
+                    * limits.acceleration)
+    rng = np.random.default_rng(11)
+    for _ in range(6):
+        q = READY_POSE + rng.normal(0.0, 0.2, 7)
+        x_d = offset_goal(kinematics, q, rng.normal(0.0, 0.2, 6), 0.1)
+        twist = rng.normal(0.0, 0.1, 6)
+        x, jacobian = kinematics.pose_jacobian(q)
+        x, jacobian = (x, jacobian) if x[:4] @ x_d[:4] >= 0 else (-x, -jacobian)
+        j_e = error_jacobian(x_d, jacobian)
+        _, sigma, vt = np.linalg.svd(j_e)
+        assert sigma[TASK_RANK - 1] > config.singular_value_threshold   # undamped
+        inverse = np.linalg.pinv(j_e, rcond=1e-9)                        # rank 6
+        xi = dq.twist_to_dq(twist, dq.translation(x_d))
+        displacement = -inverse @ (dq.IDENTITY - dq.mul(dq.conj(x_d), x))
+        feedforward = -inverse @ (0.5 * dq.mul(dq.conj(x_d), dq.mul(xi, x)))
+        m = np.max(np.abs(displacement) * config.gain ** 2 / deceleration)
+        scale = 1.0 if m <= 1.0 else np.sqrt(2.0 * m - 1.0) / m
+        band = redundancy.limit_band
+        descent = ((np.clip(q, limits.position_min + band, limits.position_max - band) - q) / band
+                   - redundancy.posture_weight * (q - np.array(redundancy.rest_posture))
+                   / (0.5 * (limits.position_max - limits.position_min)))
+        null = vt[TASK_RANK]
+        expected = (config.gain * scale * displacement + feedforward
+                    + redundancy.gain * np.linalg.norm(feedforward) * null * (null @ descent))
+        strided = np.repeat(x_d, 2)[::2]
+        q_dot, pose, _, sigma_6 = controller.velocity_reference(frozen(q), strided,
+                                                                frozen(twist))
+        np.testing.assert_allclose(q_dot, expected, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(pose, x, atol=1e-15)
+        assert sigma_6 == pytest.approx(sigma[TASK_RANK - 1], rel=1e-12)
+
+
 def test_min_singular_value_is_the_sixth(kinematics):
     controller = KinematicController(kinematics, ControllerConfig())
     q = READY_POSE + 0.2

@@ -4,7 +4,7 @@ import pytest
 
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
 from sclerp_mpc_ros.core.joint_limits import JointLimits, PANDA_JOINT_LIMITS, READY_POSE
-from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper, stopping_velocity
+from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper, stopping_speed
 
 DT = 0.001
 LIMITS = PANDA_JOINT_LIMITS
@@ -179,15 +179,30 @@ def test_shaper_recovers_from_state_above_margin():
     np.testing.assert_allclose(shaper.velocity, 0.95 * LIMITS.velocity, rtol=1e-9)
 
 
-def test_stopping_velocity_inverts_stopping_distance():
-    a, j = np.array([7.5]), np.array([3750.0])
-    for v in (0.001, a[0] ** 2 / j[0], 0.5, 2.0):
-        if v <= a[0] ** 2 / j[0]:
+def test_shaper_takes_read_only_and_strided_arrays_alike():
+    """The compiled step accepts the array types a caller holds; the commands are the same."""
+    plain, other = JointVelocityShaper(LIMITS, 0.001), JointVelocityShaper(LIMITS, 0.001)
+    q = LIMITS.position_max - 0.05           # near the upper limits: the position caps act
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        target = rng.normal(0.0, 1.0, 7)
+        frozen_q = q.copy()
+        frozen_q.setflags(write=False)
+        strided = np.repeat(target, 3)[::3]
+        np.testing.assert_array_equal(plain.step(target, q), other.step(strided, frozen_q))
+        np.testing.assert_array_equal(plain.position_bound_mask, other.position_bound_mask)
+    assert plain.at_position_bound
+
+
+def test_stopping_speed_inverts_stopping_distance():
+    a, j = 7.5, 3750.0
+    for v in (0.001, a ** 2 / j, 0.5, 2.0):
+        if v <= a ** 2 / j:
             distance = v ** 1.5 / np.sqrt(j)
         else:
             distance = v * v / (2 * a) + v * a / (2 * j)
-        np.testing.assert_allclose(stopping_velocity(distance, a, j), v, rtol=1e-12)
-    assert stopping_velocity(np.array([-1.0]), a, j)[0] == 0.0
+        np.testing.assert_allclose(stopping_speed(distance, a, j), v, rtol=1e-12)
+    assert stopping_speed(-1.0, a, j) == 0.0
 
 
 # ------------------------------------------------------------ direction preservation

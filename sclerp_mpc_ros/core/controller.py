@@ -23,15 +23,15 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOutput
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
-from sclerp_mpc_ros.core.dual_quaternion import hamilton_plus
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import ArmKinematics
-from sclerp_mpc_ros.core.redundancy import NullSpaceTerm
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, pose_jacobian_columns, twist_map
+from sclerp_mpc_ros.core.redundancy import null_space_velocity, NullSpaceTerm
 
 TASK_RANK = 6
 """Rank of the error Jacobian away from singularities (unit dual quaternions form a 6-manifold)."""
@@ -92,11 +92,12 @@ def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarr
         ``J`` with ``vec8(x_dot) = J q_dot`` (:meth:`ArmKinematics.pose_jacobian`).
 
     """
-    jacobian = hamilton_plus(dq.conj(x_desired)) @ pose_jacobian
+    jacobian = dq.hamilton_plus(dq.conj(x_desired)) @ pose_jacobian
     jacobian *= -1.0
     return jacobian
 
 
+@numba.njit(numba.float64(numba.float64, numba.float64, numba.float64), cache=True)
 def damping_factor(min_singular_value: float, damping: float, threshold: float) -> float:
     r"""
     Squared damping ``lambda^2`` of the inverse (Nakamura-Hanafusa style).
@@ -108,6 +109,99 @@ def damping_factor(min_singular_value: float, damping: float, threshold: float) 
         return 0.0
     ratio = min_singular_value / threshold
     return damping * damping * (1.0 - ratio * ratio)
+
+
+_F8 = numba.float64
+_VECTOR = numba.types.Array(_F8, 1, 'A', readonly=True)
+_MATRIX = numba.types.Array(_F8, 2, 'A', readonly=True)
+_C8_DIAGONAL = np.ascontiguousarray(np.diagonal(dq.C8))   # vec8(x*) = x * _C8_DIAGONAL
+
+
+@numba.njit(numba.types.Tuple((_F8[::1], _F8[::1], _F8, _F8[::1], _F8[::1], _F8[::1],
+                               _F8[:, ::1]))(_VECTOR, _VECTOR, _MATRIX, _VECTOR, _VECTOR, _F8,
+                                             _F8), cache=True)
+def _resolve_kernel(x, p, twist_jacobian, x_d, xi, damping, threshold):
+    """
+    Apply the damped inverse of ``J_e`` to the error and the feed-forward (compiled).
+
+    Inputs: the measured pose ``x`` (8,), its translation ``p`` [m] and twist Jacobian ``J6``
+    (6, 7) (the Pinocchio pass), the desired pose ``x_d`` and the desired integration twist
+    ``xi_d`` (8,), the damping and its threshold (:func:`damping_factor`).
+
+    Returns ``(x, e, sigma_6, Δq_e, q̇_ff, n, H+8(x_d*))``: the measured pose (the
+    representative next to ``x_d``), ``vec8(e)``, the smallest task singular value, the joint
+    displacement ``-J_e^+ e`` that removes the error, the feed-forward joint velocity ``-J_e^+
+    1/2 vec8(x_d* ξ_d x)``, the unit null vector ``n`` of ``J_e`` and the operator of the
+    error. One product ``H+8(x_d*) [J | 1/2 H-8(x) ξ_d | x]`` gives ``-J_e``, the
+    feed-forward's right-hand side and ``vec8(x_d* x)``; the SVD is that of ``-J_e`` (same
+    singular values and null vector; ``-J_e^+ = (-J_e)^+``).
+    """
+    jacobian = pose_jacobian_columns(x, p, twist_jacobian, xi)   # [J | 1/2 H-8(x) xi_d]
+    sign = 1.0
+    if x[0] * x_d[0] + x[1] * x_d[1] + x[2] * x_d[2] + x[3] * x_d[3] < 0.0:
+        # x ~ -x: take the representative next to x_d, so that e is small near the goal.
+        sign = -1.0
+    columns = np.empty((8, 9))
+    columns[:, :8] = sign * jacobian
+    columns[:, 8] = sign * x
+    h_plus = dq.hamilton_plus(x_d * _C8_DIAGONAL)   # vec8(x_d* y) = h_plus vec8(y)
+    product = h_plus @ columns                      # [-J_e | rhs of the feed-forward | x_d* x]
+    error = -product[:, 8]
+    error[0] += 1.0                                 # e = 1 - x_d* x
+    rhs = np.empty((8, 2))
+    rhs[:, 0] = error
+    rhs[:, 1] = product[:, 7]
+    u, s, vt = np.linalg.svd(np.ascontiguousarray(product[:, :7]), full_matrices=False)
+    s = s[:TASK_RANK]
+    sigma_min = s[TASK_RANK - 1]
+    lam2 = damping_factor(sigma_min, damping, threshold)
+    inverse = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
+    # columns: -J_e^+ e (joint displacement that removes the error) and -J_e^+ feed-forward
+    projected = np.ascontiguousarray(u[:, :TASK_RANK].T) @ rhs
+    solved = np.ascontiguousarray(vt[:TASK_RANK].T) @ (projected * inverse.reshape(TASK_RANK, 1))
+    return (sign * x, error, sigma_min, solved[:, 0].copy(), solved[:, 1].copy(),
+            vt[TASK_RANK].copy(), h_plus)
+
+
+@numba.njit(_F8(_VECTOR, _VECTOR), cache=True)
+def feedback_scale(displacement: np.ndarray, inverse_linear_distance: np.ndarray) -> float:
+    """
+    Compute the common factor c in (0, 1] of the error feedback ``K c dq`` (docs/math.md §5.4).
+
+    Per joint the feedback speed ``K |dq_i|`` is limited by the speed ``sqrt(2 a_i
+    (|dq_i| - a_i / (2 K^2)))`` from which the joint can still stop within ``|dq_i|`` at
+    the deceleration ``a_i`` (the square-root law, linear below ``|dq_i| = l_i = a_i /
+    K^2``); one factor for all joints keeps the direction of the correction. With ``m_i =
+    |dq_i| / l_i`` the joint's ratio is ``sqrt(2 m_i - 1) / m_i`` for ``m_i > 1``, which
+    falls as ``m_i`` grows, so the smallest ratio is that of ``m = max_i m_i``.
+    ``inverse_linear_distance`` is ``1 / l_i`` [1/rad].
+    """
+    m = np.max(np.abs(displacement) * inverse_linear_distance)
+    return 1.0 if m <= 1.0 else math.sqrt(2.0 * m - 1.0) / m
+
+
+@numba.njit(numba.types.Tuple((_F8[::1], _F8[::1], _F8[::1], _F8, _F8[:, ::1]))(
+    _VECTOR, _VECTOR, _VECTOR, _MATRIX, _VECTOR, _VECTOR, _VECTOR, _F8, _F8, _F8, _VECTOR,
+    _MATRIX, _F8), cache=True)
+def _law_kernel(q, x, p, twist_jacobian, x_d, p_d, twist, damping, threshold, gain,
+                inverse_linear_distance, null_joints, null_gain):
+    """
+    eq:inner_control_law after the Pinocchio pass (compiled, the 1 kHz path).
+
+    ``q̇ = K c Δq_e + q̇_ff + q̇_N``: :func:`_resolve_kernel` with the desired twist ``[p_dot;
+    omega]`` (6,) at ``p_d`` [m] as ``xi_d = M(p_d) twist``, :func:`feedback_scale` and the
+    null-space term at the feed-forward's joint speed (a geometric resolution,
+    :func:`~sclerp_mpc_ros.core.redundancy.null_space_velocity`). Returns ``(q̇ [rad/s], x,
+    e, sigma_6, H+8(x_d*))``.
+    """
+    xi = twist_map(p_d) @ np.ascontiguousarray(twist)
+    x, error, sigma_min, displacement, feedforward, null_vector, h_plus = _resolve_kernel(
+        x, p, twist_jacobian, x_d, xi, damping, threshold)
+    reference = (gain * feedback_scale(displacement, inverse_linear_distance)) * displacement
+    reference += feedforward
+    reference += null_space_velocity(q, null_vector, math.sqrt(feedforward @ feedforward),
+                                     null_joints, null_gain)
+    return reference, x, error, sigma_min, h_plus
 
 
 class KinematicController:
@@ -139,8 +233,6 @@ class KinematicController:
         self._damping = float(config.damping)
         self._threshold = float(config.singular_value_threshold)
         self._feedforward = config.feedforward
-        self._rhs = np.zeros((8, 2))
-        self._columns = np.zeros((8, 9))   # [J | 1/2 H-8(x) xi_d | x] of _resolve
         # Deceleration [rad/s^2] per joint that the error feedback may ask for (sqrt law).
         deceleration = (config.feedback_deceleration_fraction * config.shaper_margin
                         * np.asarray(config.joint_limits.acceleration))
@@ -280,67 +372,22 @@ class KinematicController:
         ratio = (sigma - self._sigma_halt) / (self._sigma_slow - self._sigma_halt)
         return min(1.0, max(0.0, ratio))
 
-    def _feedback_scale(self, displacement: np.ndarray) -> float:
-        """
-        Compute the common factor c in (0, 1] of the error feedback ``K c dq`` (docs/math.md §5.4).
-
-        Per joint the feedback speed ``K |dq_i|`` is limited by the speed ``sqrt(2 a_i
-        (|dq_i| - a_i / (2 K^2)))`` from which the joint can still stop within ``|dq_i|`` at
-        the deceleration ``a_i`` (the square-root law, linear below ``|dq_i| = l_i = a_i /
-        K^2``); one factor for all joints keeps the direction of the correction. With ``m_i =
-        |dq_i| / l_i`` the joint's ratio is ``sqrt(2 m_i - 1) / m_i`` for ``m_i > 1``, which
-        falls as ``m_i`` grows, so the smallest ratio is that of ``m = max_i m_i``.
-        """
-        m = float(np.max(np.abs(displacement) * self._inverse_linear_distance))
-        return 1.0 if m <= 1.0 else math.sqrt(2.0 * m - 1.0) / m
-
-    def _resolve(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray, feedforward: bool):
-        """
-        Apply the damped inverse of ``J_e`` to the error and the feed-forward (validated).
-
-        Returns ``(x, error, sigma_6, Δq_e, q̇_ff, n)``: the measured pose, ``vec8(e)``, the
-        smallest task singular value, the joint displacement ``-J_e^+ e`` that removes the
-        error, the feed-forward joint velocity ``-J_e^+ 1/2 vec8(x_d* ξ_d x)`` and the unit
-        null vector ``n`` of ``J_e``. One product ``H+8(x_d*) [J | 1/2 H-8(x) ξ_d | x]`` gives
-        ``-J_e``, the feed-forward's right-hand side and ``vec8(x_d* x)``; the SVD is that of
-        ``-J_e`` (same singular values and null vector; ``-J_e^+ = (-J_e)^+``).
-        """
-        # xi_d = omega + eps (p_dot + p_d x omega): the desired twist as an integration twist
-        xi = dq.twist_to_dq(twist, dq.translation(x_d)) if feedforward else _NO_XI
-        x, jacobian = self._kinematics.pose_jacobian_unchecked(q, xi)
-        if x[:4] @ x_d[:4] < 0.0:
-            # x ~ -x: take the representative next to x_d, so that e is small near the goal.
-            x = -x
-            jacobian *= -1.0
-        columns = self._columns
-        columns[:, :8] = jacobian
-        columns[:, 8] = x
-        h_plus = dq.hamilton_plus(dq.conj(x_d))       # vec8(x_d* y) = h_plus vec8(y)
-        self._h_plus = h_plus
-        product = h_plus @ columns                    # [-J_e | rhs of the feed-forward | x_d* x]
-        error = -product[:, 8]
-        error[0] += 1.0                               # e = 1 - x_d* x
-        rhs = self._rhs
-        rhs[:, 0] = error
-        rhs[:, 1] = product[:, 7]
-        u, s, vt = np.linalg.svd(product[:, :7], full_matrices=False)
-        s = s[:TASK_RANK]
-        sigma_min = float(s[-1])
-        lam2 = damping_factor(sigma_min, self._damping, self._threshold)
-        inverse = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
-        # columns: -J_e^+ e (joint displacement that removes the error) and -J_e^+ feed-forward
-        solved = vt[:TASK_RANK].T @ (inverse[:, None] * (u[:, :TASK_RANK].T @ rhs))
-        return x, error, sigma_min, solved[:, 0], solved[:, 1], vt[TASK_RANK]
+    def _resolve(self, q: np.ndarray, x_d: np.ndarray):
+        """:func:`_resolve_kernel` at ``q`` without feed-forward (validated inputs)."""
+        x, j6 = self._kinematics.twist_jacobian_unchecked(q)
+        resolved = _resolve_kernel(x, self._kinematics.translation, j6, x_d, _NO_XI,
+                                   self._damping, self._threshold)
+        self._h_plus = resolved[6]
+        return resolved[:6]
 
     def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
-        """eq:inner_control_law on validated inputs, with the null-space term."""
-        x, error, sigma_min, displacement, feedforward, null_vector = self._resolve(
-            q, x_d, twist, self._feedforward)
-        reference = self._gain * self._feedback_scale(displacement) * displacement
-        reference += feedforward
-        # null space at the desired motion's own joint speed: a geometric resolution
-        reference += self._null_space.velocity(q, null_vector,
-                                               math.sqrt(feedforward @ feedforward))
+        """eq:inner_control_law on validated inputs (:func:`_law_kernel`)."""
+        x, j6 = self._kinematics.twist_jacobian_unchecked(q)
+        null_space = self._null_space
+        reference, x, error, sigma_min, self._h_plus = _law_kernel(
+            q, x, self._kinematics.translation, j6, x_d, dq.translation(x_d),
+            twist if self._feedforward else _NO_TWIST, self._damping, self._threshold,
+            self._gain, self._inverse_linear_distance, null_space.joints, null_space.gain)
         return reference, x, error, sigma_min
 
     def step_toward(self, q, x_target) -> tuple[np.ndarray, float, float]:
@@ -361,8 +408,7 @@ class KinematicController:
         """
         q = _finite_vector('q', q, 7)
         x_d = validate_unit_pose('x_target', x_target)
-        _, error, sigma_min, displacement, _, null_vector = self._resolve(q, x_d, _NO_TWIST,
-                                                                          False)
+        _, error, sigma_min, displacement, _, null_vector = self._resolve(q, x_d)
         step = displacement + self._null_space.velocity(q, null_vector,
                                                         math.sqrt(displacement @ displacement))
         return step, sigma_min, math.sqrt(error @ error)

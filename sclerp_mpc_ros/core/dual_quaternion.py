@@ -20,6 +20,7 @@ Quaternions in ``[x, y, z, w]`` order exist only at the ROS and Pinocchio bounda
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 C8 = np.diag([1.0, -1.0, -1.0, -1.0, 1.0, -1.0, -1.0, -1.0])
@@ -251,14 +252,20 @@ _HAMILTON_PLUS_OPERATOR = _linear_operator(_hamilton4_plus)
 _HAMILTON_MINUS_OPERATOR = _linear_operator(_hamilton4_minus)
 
 
+_OPERATOR_SIGNATURE = numba.float64[:, ::1](numba.types.Array(numba.float64, 1, 'A',
+                                                              readonly=True))
+
+
+@numba.njit(_OPERATOR_SIGNATURE, cache=True)
 def hamilton_plus(x: np.ndarray) -> np.ndarray:
-    """``H+8(x)`` with ``vec8(x y) = H+8(x) vec8(y)`` (a single 8-vector)."""
-    return (_HAMILTON_PLUS_OPERATOR @ np.asarray(x, dtype=float)).reshape(8, 8)
+    """``H+8(x)`` with ``vec8(x y) = H+8(x) vec8(y)`` (a single float 8-vector; compiled)."""
+    return (_HAMILTON_PLUS_OPERATOR @ np.ascontiguousarray(x)).reshape(8, 8)
 
 
+@numba.njit(_OPERATOR_SIGNATURE, cache=True)
 def hamilton_minus(x: np.ndarray) -> np.ndarray:
-    """``H-8(x)`` with ``vec8(y x) = H-8(x) vec8(y)`` (a single 8-vector)."""
-    return (_HAMILTON_MINUS_OPERATOR @ np.asarray(x, dtype=float)).reshape(8, 8)
+    """``H-8(x)`` with ``vec8(y x) = H-8(x) vec8(y)`` (a single float 8-vector; compiled)."""
+    return (_HAMILTON_MINUS_OPERATOR @ np.ascontiguousarray(x)).reshape(8, 8)
 
 
 def adjoint(x: np.ndarray, h: np.ndarray) -> np.ndarray:

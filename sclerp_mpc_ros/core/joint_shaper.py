@@ -11,12 +11,19 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, bridged_velocity, JointLimits
 from sclerp_mpc_ros.core.joint_limits import N_JOINTS
 
 
+_F = numba.float64
+_VECTOR = numba.types.Array(_F, 1, 'A', readonly=True)
+_FLAGS = numba.boolean[::1]
+
+
+@numba.njit(_F(_F, _F, _F), cache=True)
 def braking_acceleration(gap: float, jerk: float, dt: float) -> float:
     """
     Largest acceleration ``a >= 0`` after which the velocity can still stop within ``gap``.
@@ -25,13 +32,13 @@ def braking_acceleration(gap: float, jerk: float, dt: float) -> float:
     while the acceleration is ramped down to zero at jerk ``j``), i.e.
     ``a = j (sqrt(dt^2 + 2 gap / j) - dt) = 2 gap / (sqrt(dt^2 + 2 gap / j) + dt)`` (the
     second form keeps its precision for a tiny gap). Units: gap >= 0 [rad/s], jerk [rad/s^3],
-    result [rad/s^2]; floats (one joint of the shaper's scalar step).
+    result [rad/s^2].
     """
     return 2.0 * gap / (math.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
 
 
-def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,
-                      jerk: np.ndarray) -> np.ndarray:
+@numba.njit(_F(_F, _F, _F), cache=True)
+def stopping_speed(distance: float, acceleration: float, jerk: float) -> float:
     r"""
     Largest speed [rad/s] from which a jerk-limited stop, starting at zero acceleration, fits.
 
@@ -43,11 +50,106 @@ def stopping_velocity(distance: np.ndarray, acceleration: np.ndarray,
 
     inverted here for ``v``. ``distance`` [rad] <= 0 gives 0.
     """
-    d = np.maximum(distance, 0.0)
-    triangle = np.cbrt(d * d * jerk)
+    d = max(distance, 0.0)
+    if d * jerk * jerk < acceleration ** 3:
+        return np.cbrt(d * d * jerk)
     ratio = acceleration / (2.0 * jerk)
-    trapezoid = acceleration * (np.sqrt(ratio * ratio + 2.0 * d / acceleration) - ratio)
-    return np.where(d * jerk * jerk < acceleration ** 3, triangle, trapezoid)
+    return acceleration * (math.sqrt(ratio * ratio + 2.0 * d / acceleration) - ratio)
+
+
+# rows of the shaper's per-joint constants (JointVelocityShaper._constants)
+_V_MAX, _A_MAX, _J_MAX, _J_DT, _Q_HI, _Q_LO, _FREE, _A_STOP, _J_STOP = range(9)
+
+
+@numba.njit(numba.types.Tuple((numba.float64[::1], numba.float64[::1], _FLAGS, _FLAGS))(
+    _VECTOR, _VECTOR, _VECTOR, _VECTOR, numba.types.Array(_F, 2, 'A', readonly=True), _F),
+    cache=True)
+def _shape(velocity, acceleration, target, q, constants, dt):
+    """
+    One step of :class:`JointVelocityShaper` (its class docstring states the law).
+
+    Inputs: the last command ``velocity`` [rad/s] and ``acceleration`` [rad/s^2], the
+    ``target`` [rad/s] and the joint positions ``q`` [rad] (7,), the per-joint ``constants``
+    (rows ``_V_MAX`` .. ``_J_STOP``) and the period ``dt`` [s]. Returns ``(v_new, a_new,
+    limited, at_bound)``. Compiled: the 1 kHz controller and the fake arm call it every period.
+    """
+    n = target.size
+    v_max, a_max, j_max, j_dt = (constants[_V_MAX], constants[_A_MAX], constants[_J_MAX],
+                                 constants[_J_DT])
+    # 1. Velocity bound by one common factor (keeps the direction of the target).
+    peak = 0.0
+    for k in range(n):
+        peak = max(peak, abs(target[k]) / v_max[k])
+    clipped = target / peak if peak > 1.0 else target.copy()
+    # Position caps: the speed from which a joint still stops before its limit. The whole
+    # target is scaled by one factor so that every joint is inside its cap (the direction is
+    # kept: the TCP slows down on its path instead of leaving it); a joint already faster
+    # than its cap brakes on its own (priority over the direction).
+    held = np.zeros(n, dtype=np.bool_)
+    bound = np.zeros(n, dtype=np.bool_)
+    free = True
+    for k in range(n):
+        free = free and (constants[_Q_HI, k] - q[k] > constants[_FREE, k]
+                         and q[k] - constants[_Q_LO, k] > constants[_FREE, k])
+    if not free:
+        upper = np.empty(n)
+        lower = np.empty(n)
+        factor = 1.0
+        for k in range(n):
+            a_stop, j_stop = constants[_A_STOP, k], constants[_J_STOP, k]
+            upper[k] = min(v_max[k], stopping_speed(constants[_Q_HI, k] - q[k], a_stop, j_stop))
+            lower[k] = min(v_max[k], stopping_speed(q[k] - constants[_Q_LO, k], a_stop, j_stop))
+            if clipped[k] > upper[k] or clipped[k] < -lower[k]:
+                bound[k] = True
+                cap = upper[k] if clipped[k] > 0.0 else lower[k]
+                factor = min(factor, cap / abs(clipped[k]))
+        clipped *= factor
+        for k in range(n):
+            held[k] = velocity[k] > upper[k] or velocity[k] < -lower[k]
+            bound[k] = bound[k] or held[k]
+    rates, lows, highs, a_stars = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    boxes = np.empty((n, 2))
+    for k in range(n):
+        # 2. Braking acceleration toward the clipped target (no overshoot).
+        error = clipped[k] - velocity[k]
+        a_star = math.copysign(braking_acceleration(abs(error), j_max[k], dt), error)
+        # 3. Hard box: jerk and acceleration of the finite differences.
+        low = max(acceleration[k] - j_dt[k], -a_max[k])
+        high = min(acceleration[k] + j_dt[k], a_max[k])
+        # Admissible interval of the new acceleration: the box, cut on the side of the
+        # target by the braking acceleration unless the box forces more.
+        if error >= 0.0:
+            lows[k] = low
+            highs[k] = max(min(high, a_star), low)
+        else:
+            lows[k] = min(max(low, a_star), high)
+            highs[k] = high
+        rates[k] = error / dt
+        a_stars[k] = a_star
+        boxes[k, 0], boxes[k, 1] = low, high
+    # 4. Synchronisation: a_new = s (v_t - v) / dt with the largest common s in [0, 1]
+    # admissible on the upper side of every joint not held by a position cap. When the lower
+    # sides exceed it (a joint's jerk bound forces it away from the common line) the upper
+    # sides win and each joint is clipped into its interval.
+    s = 1.0
+    for k in range(n):
+        if held[k]:
+            continue
+        if rates[k] > 0.0:
+            s = min(s, highs[k] / rates[k])
+        elif rates[k] < 0.0:
+            s = min(s, lows[k] / rates[k])
+    s = max(0.0, s)
+    a_new = np.empty(n)
+    limited = np.empty(n, dtype=np.bool_)
+    for k in range(n):
+        if held[k]:
+            a_new[k] = min(max(a_stars[k], boxes[k, 0]), boxes[k, 1])
+        else:
+            a_new[k] = min(max(s * rates[k], lows[k]), highs[k])
+        limited[k] = (clipped[k] != target[k]
+                      or abs(a_new[k] - a_stars[k]) > 1e-9 * (abs(a_stars[k]) + j_dt[k]))
+    return velocity + a_new * dt, a_new, limited, bound
 
 
 class JointVelocityShaper:
@@ -71,7 +173,7 @@ class JointVelocityShaper:
     the acceleration and jerk limits, and the braking certificate ``v + a^2/(2j) <= V``
     keeps ``|v| <= margin V`` (docs/math.md §5).
     Before a position limit the target is capped at the speed from which a stop at half the
-    acceleration and jerk ends ``position_margin`` inside the limit (:func:`stopping_velocity`).
+    acceleration and jerk ends ``position_margin`` inside the limit (:func:`stopping_speed`).
 
     Parameters
     ----------
@@ -104,27 +206,20 @@ class JointVelocityShaper:
                              f'got {position_margin}')
         self._limits = limits
         self._dt = float(dt)
-        self._margin = float(margin)
-        self._v_max = margin * limits.velocity
-        self._a_max = margin * limits.acceleration
-        self._j_max = margin * limits.jerk
-        self._j_dt = self._j_max * self._dt
-        self._q_hi = limits.position_max - position_margin
-        self._q_lo = limits.position_min + position_margin
-        self._a_stop = self._POSITION_STOP_FRACTION * self._a_max
-        self._j_stop = self._POSITION_STOP_FRACTION * self._j_max
+        v_max = margin * limits.velocity
+        a_max = margin * limits.acceleration
+        j_max = margin * limits.jerk
+        a_stop = self._POSITION_STOP_FRACTION * a_max
+        j_stop = self._POSITION_STOP_FRACTION * j_max
         # Beyond this distance [rad] from the stop line the cap exceeds the velocity bound.
-        ratio = self._a_stop / (2.0 * self._j_stop)
-        self._cap_free_distance = np.where(
-            self._v_max * self._j_stop < self._a_stop ** 2,
-            self._v_max ** 1.5 / np.sqrt(self._j_stop),
-            self._v_max ** 2 / (2.0 * self._a_stop) + self._v_max * ratio) * (1.0 + 1e-9)
-        # Per-joint constants as floats for the scalar arithmetic of step_unchecked.
-        self._joint_constants = tuple(zip(
-            self._v_max.tolist(), self._a_max.tolist(), self._j_max.tolist(),
-            self._j_dt.tolist()))
-        self._free_bounds = tuple(zip(self._q_hi.tolist(), self._q_lo.tolist(),
-                                      self._cap_free_distance.tolist()))
+        ratio = a_stop / (2.0 * j_stop)
+        cap_free_distance = np.where(
+            v_max * j_stop < a_stop ** 2, v_max ** 1.5 / np.sqrt(j_stop),
+            v_max ** 2 / (2.0 * a_stop) + v_max * ratio) * (1.0 + 1e-9)
+        # Per-joint constants of the compiled step, rows _V_MAX .. _J_STOP.
+        self._constants = np.ascontiguousarray(np.stack([
+            v_max, a_max, j_max, j_max * self._dt, limits.position_max - position_margin,
+            limits.position_min + position_margin, cap_free_distance, a_stop, j_stop]))
         self._velocity = np.zeros(N_JOINTS)
         self._acceleration = np.zeros(N_JOINTS)
         self._limited = np.zeros(N_JOINTS, dtype=bool)
@@ -261,99 +356,8 @@ class JointVelocityShaper:
         return self.step_unchecked(target, q)
 
     def step_unchecked(self, target: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """
-        :meth:`step` without input validation (inputs are finite float (7,) arrays).
-
-        Seven joints are cheaper in scalar arithmetic than in a few dozen tiny numpy calls.
-        """
-        dt = self._dt
-        constants = self._joint_constants
-        goal = target.tolist()
-        # 1. Velocity bound by one common factor (keeps the direction of the target).
-        peak = max([abs(t) / c[0] for t, c in zip(goal, constants)])
-        scaled = [t / peak for t in goal] if peak > 1.0 else goal
-        # Position caps: the speed from which a joint still stops before its limit. The whole
-        # target is scaled by one factor so that every joint is inside its cap (the direction
-        # is kept: the TCP slows down on its path instead of leaving it); a joint already
-        # faster than its cap brakes on its own (priority over the direction).
-        positions = q.tolist()
-        if all(q_hi - qk > free and qk - q_lo > free
-               for qk, (q_hi, q_lo, free) in zip(positions, self._free_bounds)):
-            clipped = scaled
-            held = None
-            bound = None
-        else:
-            v_max = self._v_max
-            scaled_array = np.array(scaled)
-            upper = np.minimum(v_max, stopping_velocity(self._q_hi - q, self._a_stop,
-                                                        self._j_stop))
-            lower = np.minimum(v_max, stopping_velocity(q - self._q_lo, self._a_stop,
-                                                        self._j_stop))
-            bound_array = (scaled_array > upper) | (scaled_array < -lower)
-            factor = 1.0
-            if bound_array.any():
-                cap = np.where(scaled_array > 0.0, upper, lower)[bound_array]
-                factor = float(np.min(cap / np.abs(scaled_array[bound_array])))
-            clipped = (scaled_array * factor).tolist()
-            velocity = self._velocity
-            held_array = (velocity > upper) | (velocity < -lower)
-            held = held_array.tolist() if held_array.any() else None
-            bound = bound_array | held_array
-        rates, lows, highs, a_stars, boxes = [], [], [], [], []
-        for v, a, c, (_, a_max, j_max, j_dt) in zip(
-                self._velocity.tolist(), self._acceleration.tolist(), clipped, constants):
-            # 2. Braking acceleration toward the clipped target (no overshoot).
-            error = c - v
-            a_star = math.copysign(braking_acceleration(abs(error), j_max, dt), error)
-            # 3. Hard box: jerk and acceleration of the finite differences.
-            low = max(a - j_dt, -a_max)
-            high = min(a + j_dt, a_max)
-            # Admissible interval of the new acceleration: the box, cut on the side of the
-            # target by the braking acceleration unless the box forces more.
-            if error >= 0.0:
-                lows.append(low)
-                highs.append(max(min(high, a_star), low))
-            else:
-                lows.append(min(max(low, a_star), high))
-                highs.append(high)
-            rates.append(error / dt)
-            a_stars.append(a_star)
-            boxes.append((low, high))
-        # 4. Synchronisation: a_new = s (v_t - v) / dt with the largest common s in [0, 1]
-        # admissible on every joint that is not held by a position cap.
-        sync = range(N_JOINTS) if held is None else [k for k in range(N_JOINTS) if not held[k]]
-        s = self._common_scale([rates[k] for k in sync], [lows[k] for k in sync],
-                               [highs[k] for k in sync])
-        a_new = [min(max(s * r, lo), hi) for r, lo, hi in zip(rates, lows, highs)]
-        if held is not None:
-            for k in range(N_JOINTS):
-                if held[k]:
-                    low, high = boxes[k]
-                    a_new[k] = min(max(a_stars[k], low), high)
-        limited = [c != t or abs(an - a_s) > 1e-9 * (abs(a_s) + k[3])
-                   for c, t, an, a_s, k in zip(clipped, goal, a_new, a_stars, constants)]
-        v_new = [v + an * dt for v, an in zip(self._velocity.tolist(), a_new)]
-        self._limited = np.array(limited, dtype=bool)
-        self._at_bound = np.zeros(N_JOINTS, dtype=bool) if bound is None else bound
-        self._velocity = np.array(v_new)
-        self._acceleration = np.array(a_new)
-        return np.array(v_new)
-
-    @staticmethod
-    def _common_scale(rate, lo, hi) -> float:
-        """
-        Largest ``s`` in [0, 1] with ``lo <= s rate <= hi`` on every joint (float sequences).
-
-        If no ``s`` satisfies all joints (a joint's jerk bound forces its acceleration away
-        from the common line), the largest ``s`` that satisfies every joint's upper side
-        (acceleration, jerk and braking bounds toward the target) is returned and the caller
-        clips each joint into its interval.
-        """
-        s_hi = 1.0
-        for r, low, high in zip(rate, lo, hi):
-            if r > 0.0:
-                s_hi = min(s_hi, high / r)
-            elif r < 0.0:
-                s_hi = min(s_hi, low / r)
-        # when the lower sides exceed s_hi the upper sides win; the caller clips forced joints
-        return max(0.0, s_hi)
+        """:meth:`step` without input validation (inputs are finite float (7,) arrays)."""
+        velocity, self._acceleration, self._limited, self._at_bound = _shape(
+            self._velocity, self._acceleration, target, q, self._constants, self._dt)
+        self._velocity = velocity
+        return velocity.copy()

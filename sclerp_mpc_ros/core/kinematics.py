@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 import sysconfig
 
+import numba
 import numpy as np
 import pinocchio as pin
 
@@ -93,6 +94,35 @@ def _twist_operator() -> np.ndarray:
 
 
 _TWIST_OPERATOR = _twist_operator()
+_NO_XI = np.zeros(0)
+
+
+_VECTOR = numba.types.Array(numba.float64, 1, 'A', readonly=True)
+_MATRIX = numba.types.Array(numba.float64, 2, 'A', readonly=True)
+
+
+@numba.njit(numba.float64[:, ::1](_VECTOR), cache=True)
+def twist_map(p: np.ndarray) -> np.ndarray:
+    """``M(p)`` (8, 6): ``M(p) [p_dot; omega] = vec8(twist_to_dq([p_dot; omega], p))``."""
+    return (_TWIST_OPERATOR @ np.array([1.0, p[0], p[1], p[2]])).reshape(8, 6)
+
+
+@numba.njit(numba.float64[:, ::1](_VECTOR, _VECTOR, _MATRIX, _VECTOR), cache=True)
+def pose_jacobian_columns(x: np.ndarray, p: np.ndarray, twist_jacobian: np.ndarray,
+                          xi: np.ndarray) -> np.ndarray:
+    r"""
+    Return the pose Jacobian from the twist Jacobian, ``J = 1/2 H-8(x) [M(p) J6 | xi]``.
+
+    ``x`` (8,) and ``p`` (3,) [m] are the pose and its translation, ``twist_jacobian`` the
+    ``J6`` (6, 7) of :meth:`ArmKinematics.twist_jacobian`. ``xi`` is an integration twist (8,),
+    whose pose rate ``vec8(1/2 xi x)`` becomes an eighth column, or an empty array (then
+    ``J`` is (8, 7)). Compiled (the 1 kHz path).
+    """
+    columns = np.empty((8, 7 + min(xi.size, 1)))
+    columns[:, :7] = twist_map(p) @ np.ascontiguousarray(twist_jacobian)
+    if xi.size:
+        columns[:, 7] = xi
+    return 0.5 * (dq.hamilton_minus(x) @ columns)
 
 
 def _joint_vector(q) -> np.ndarray:
@@ -168,7 +198,7 @@ class ArmKinematics:
         self._tcp_frame = tcp_frame
         self._urdf_path = path
         self._joint_names = names
-        self._columns = np.zeros((8, 8))   # [M(p) J6 | xi] of pose_jacobian_unchecked
+        self._translation = np.zeros(3)   # p [m] of the last query (_pose)
 
     # ------------------------------------------------------------------ model
     @property
@@ -195,6 +225,11 @@ class ArmKinematics:
     def urdf_path(self) -> Path:
         """Return the URDF the model was built from."""
         return self._urdf_path
+
+    @property
+    def translation(self) -> np.ndarray:
+        """TCP position ``p`` [m] (3,), base frame, of the last pose computed (a copy)."""
+        return self._translation.copy()
 
     @property
     def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +266,7 @@ class ArmKinematics:
             velocity [m/s per rad/s], rows 3-5 the angular velocity [1], base-frame axes.
 
         """
-        return self._twist_jacobian(_joint_vector(q))
+        return self.twist_jacobian_unchecked(_joint_vector(q))
 
     def pose_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         r"""
@@ -254,8 +289,8 @@ class ArmKinematics:
         return self.pose_jacobian_unchecked(_joint_vector(q))
 
     # -------------------------------------------------------------- internals
-    def _twist_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`twist_jacobian` of a validated ``q``."""
+    def twist_jacobian_unchecked(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`twist_jacobian` of a ``q`` the caller has validated (finite float (7,))."""
         model, data, fid = self._model, self._data, self._frame_id
         jacobian = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
         # computeFrameJacobian runs the forward kinematics of the frame's support.
@@ -266,28 +301,19 @@ class ArmKinematics:
         r"""
         :meth:`pose_jacobian` of a ``q`` the caller has validated (a finite float (7,) array).
 
-        The 1 kHz path's fast form. With an integration twist ``xi`` (8,) it also returns the
-        pose rate that ``xi`` gives, ``vec8(1/2 xi x) = 1/2 H-8(x) xi``, as an eighth column of
-        the same product: ``J_xi = 1/2 H-8(x) [M(p) J6 | xi]`` (8, 8).
+        With an integration twist ``xi`` (8,) it also returns the pose rate that ``xi`` gives,
+        ``vec8(1/2 xi x) = 1/2 H-8(x) xi``, as an eighth column of the same product:
+        ``J_xi = 1/2 H-8(x) [M(p) J6 | xi]`` (8, 8) (:func:`pose_jacobian_columns`).
         """
-        x, j6 = self._twist_jacobian(q)
-        px, py, pz = self._translation
-        # M(p) j6: the integration twist (omega + eps (p_dot + p x omega)) of each column
-        twist_map = (_TWIST_OPERATOR @ np.array([1.0, px, py, pz])).reshape(8, 6)
-        if xi is None:
-            columns = twist_map @ j6
-        else:
-            columns = self._columns
-            np.matmul(twist_map, j6, out=columns[:, :7])
-            columns[:, 7] = xi
-        jacobian = dq.hamilton_minus(x) @ columns
-        jacobian *= 0.5
-        return x, jacobian
+        x, j6 = self.twist_jacobian_unchecked(q)
+        return x, pose_jacobian_columns(x, self._translation, j6,
+                                        _NO_XI if xi is None else xi)
 
     def _pose(self, placement: 'pin.SE3') -> np.ndarray:
         """``vec8`` of an SE3: ``r`` from the rotation matrix, ``d = 1/2 p r``."""
         qx, qy, qz, qw = pin.Quaternion(placement.rotation).coeffs().tolist()
-        px, py, pz = self._translation = placement.translation.tolist()
+        translation = self._translation = placement.translation.copy()   # not a view of data
+        px, py, pz = translation.tolist()
         # d = 1/2 (0, p) r with r = (qw, qx, qy, qz)
         return np.array([
             qw, qx, qy, qz,

@@ -24,8 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
-import operator
 
+import numba
 import numpy as np
 
 from sclerp_mpc_ros.core.joint_limits import JointLimits, PANDA_JOINT_LIMITS
@@ -79,6 +79,37 @@ class RedundancyConfig:
         object.__setattr__(self, 'rest_posture', tuple(float(v) for v in rest))
 
 
+_F8 = numba.float64
+_READONLY = numba.types.Array(_F8, 1, 'A', readonly=True)
+_TABLE = numba.types.Array(_F8, 2, 'A', readonly=True)
+
+
+@numba.njit(_F8[::1](_READONLY, _TABLE), cache=True)
+def descent_direction(q: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """
+    Return ``g(q)`` (7,), the descent direction of the module's equation (compiled).
+
+    ``joints`` holds the rows ``(q_min + b, q_max - b, 1 / b, w_p / half range, rest
+    posture)`` (5, 7) of :class:`NullSpaceTerm`.
+    """
+    g = np.empty(q.size)
+    for i in range(q.size):
+        # max(0, (q_min + b) - q) - max(0, q - (q_max - b)) = clip(q, q_min + b, q_max - b) - q
+        clipped = min(max(q[i], joints[0, i]), joints[1, i])
+        g[i] = (clipped - q[i]) * joints[2, i] - (q[i] - joints[4, i]) * joints[3, i]
+    return g
+
+
+@numba.njit(_F8[::1](_READONLY, _READONLY, _F8, _TABLE, _F8), cache=True)
+def null_space_velocity(q: np.ndarray, null_vector: np.ndarray, task_speed: float,
+                        joints: np.ndarray, gain: float) -> np.ndarray:
+    """``q̇_N = k_N |q̇_ff| n nᵀ g(q)`` [rad/s] (7,) (compiled; ``joints`` as in descent)."""
+    if gain == 0.0 or task_speed == 0.0:
+        return np.zeros(q.size)
+    projection = (null_vector * descent_direction(q, joints)).sum()   # n^T g(q)
+    return (gain * task_speed * projection) * null_vector
+
+
 class NullSpaceTerm:
     """The null-space joint velocity of :mod:`redundancy` for one configuration."""
 
@@ -86,28 +117,18 @@ class NullSpaceTerm:
         self.config = RedundancyConfig() if config is None else config
         limits = self.config.limits
         band = self.config.limit_band
-        weight = self.config.posture_weight
         half_range = 0.5 * (limits.position_max - limits.position_min)
-        # per joint: (q_min + b, q_max - b, 1 / b, w_p / half range, rest posture)
-        self._joints = tuple(zip((limits.position_min + band).tolist(),
-                                 (limits.position_max - band).tolist(),
-                                 [1.0 / band] * 7, (weight / half_range).tolist(),
-                                 self.config.rest_posture))
-        self._gain = float(self.config.gain)
-
-    def _descent(self, q: list[float]) -> list[float]:
-        """``g(q)`` of joint positions as floats: 7 joints cost less as scalars than in numpy."""
-        # max(0, (q_min + b) - q) - max(0, q - (q_max - b)) = clip(q, q_min + b, q_max - b) - q
-        return [(min(max(qi, low), high) - qi) * inverse_band - (qi - rest) * posture
-                for qi, (low, high, inverse_band, posture, rest) in zip(q, self._joints)]
+        # rows per joint: q_min + b, q_max - b, 1 / b, w_p / half range, rest posture
+        self.joints = np.ascontiguousarray(np.stack([
+            limits.position_min + band, limits.position_max - band, np.full(7, 1.0 / band),
+            self.config.posture_weight / half_range, np.asarray(self.config.rest_posture,
+                                                                dtype=float)]))
+        self.gain = float(self.config.gain)
 
     def descent(self, q: np.ndarray) -> np.ndarray:
         """``g(q)``, the descent direction of the secondary objective (7,)."""
-        return np.array(self._descent(np.asarray(q, dtype=float).tolist()))
+        return descent_direction(np.asarray(q, dtype=float), self.joints)
 
     def velocity(self, q: np.ndarray, null_vector: np.ndarray, task_speed: float) -> np.ndarray:
         """``q̇_N = k_N |q̇_ff| n nᵀ g(q)`` [rad/s] (7,); ``task_speed = |q̇_ff|`` [rad/s]."""
-        if self._gain == 0.0 or task_speed == 0.0:
-            return np.zeros(7)
-        projection = sum(map(operator.mul, null_vector.tolist(), self._descent(q.tolist())))
-        return (self._gain * task_speed * projection) * null_vector
+        return null_space_velocity(q, null_vector, task_speed, self.joints, self.gain)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -35,9 +36,6 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.sclerp import rotation_turns
 from sclerp_mpc_ros.core.segment import segment_at, segment_mean_twist
-
-
-_ZERO3 = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -70,11 +68,22 @@ class MotionSegment:
         return cls(start_time, np.asarray(pose, dtype=float), zero, zero, zero)
 
     def pose_at(self, tau: float) -> np.ndarray:
-        """Desired pose ``tau`` seconds after ``start_time`` (point: the twist's integral)."""
-        mean = segment_mean_twist(self.twist, self.acceleration, self.jerk, tau)
-        turn = sm.exp(dq.pure(0.5 * tau * mean[3:], _ZERO3))[:4]
-        rotation = dq.quat_mul(turn, dq.rotation(self.pose))
-        return dq.from_rotation_translation(rotation, dq.translation(self.pose) + tau * mean[:3])
+        """
+        Desired pose ``tau`` [s] after ``start_time`` (point: the twist's integral).
+
+        ``R(τ) = exp(τ ω̄(τ)) R_i`` and ``p(τ) = p_i + τ v̄(τ)`` with the step's mean twist
+        ``[v̄; ω̄]``, in the scalar component arithmetic of :mod:`dual_quaternion` (the 1 kHz
+        path evaluates it at every joint state).
+        """
+        vx, vy, vz, wx, wy, wz = segment_mean_twist(self.twist, self.acceleration, self.jerk,
+                                                    tau).tolist()
+        turn = (tau * wx, tau * wy, tau * wz)       # rotation vector of the step so far
+        parts = self.pose.tolist()
+        px, py, pz = dq.translation_parts(parts)
+        rotation = dq.quat_mul_parts(
+            sm.unit_quat_parts(turn, math.sqrt(turn[0] ** 2 + turn[1] ** 2 + turn[2] ** 2)),
+            parts[:4])
+        return np.array(dq.pose_parts(rotation, (px + tau * vx, py + tau * vy, pz + tau * vz)))
 
     def sample(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired pose, twist and acceleration ``tau`` seconds after ``start_time``."""

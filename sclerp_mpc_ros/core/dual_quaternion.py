@@ -49,7 +49,7 @@ def join_components(parts, batched: bool) -> np.ndarray:
     return np.stack(np.broadcast_arrays(*parts), axis=-1)
 
 
-def _quat_mul_parts(a, b):
+def quat_mul_parts(a, b):
     """Hamilton product of quaternion components ``(w, x, y, z)``."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -69,13 +69,13 @@ def cross_parts(a, b):
 def translation_parts(x):
     """Position ``p = 2 d r*`` of pose components (8)."""
     rw, rx, ry, rz, dw, dx, dy, dz = x
-    _, px, py, pz = _quat_mul_parts((dw, dx, dy, dz), (rw, -rx, -ry, -rz))
+    _, px, py, pz = quat_mul_parts((dw, dx, dy, dz), (rw, -rx, -ry, -rz))
     return (2.0 * px, 2.0 * py, 2.0 * pz)
 
 
 def pose_parts(r, p):
     """Pose components ``r + eps 1/2 p r`` of a unit quaternion and a position."""
-    dw, dx, dy, dz = _quat_mul_parts((0.0, p[0], p[1], p[2]), r)
+    dw, dx, dy, dz = quat_mul_parts((0.0, p[0], p[1], p[2]), r)
     return (r[0], r[1], r[2], r[3], 0.5 * dw, 0.5 * dx, 0.5 * dy, 0.5 * dz)
 
 
@@ -101,7 +101,7 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     parts = [a[..., k] for k in range(4)], [b[..., k] for k in range(4)]
-    return np.stack(np.broadcast_arrays(*_quat_mul_parts(*parts)), axis=-1)
+    return np.stack(np.broadcast_arrays(*quat_mul_parts(*parts)), axis=-1)
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:

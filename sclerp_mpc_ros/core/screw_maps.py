@@ -89,7 +89,7 @@ def _half_sinc_exact(t, xp):
     return xp.sin(0.5 * t) / t
 
 
-def _unit_quat_parts(w, theta):
+def unit_quat_parts(w, theta):
     """
     Return the unit quaternion ``cos(theta/2) + sin(theta/2) l`` of a rotation vector.
 
@@ -198,7 +198,7 @@ def _exp_parts(h):
     wxv = cross_parts(w, v)
     wxwxv = cross_parts(w, wxv)
     p = [v[k] + a1 * wxv[k] + a2 * wxwxv[k] for k in range(3)]
-    return pose_parts(_unit_quat_parts(w, theta), p)
+    return pose_parts(unit_quat_parts(w, theta), p)
 
 
 def power(x: np.ndarray, tau: np.ndarray | float) -> np.ndarray:

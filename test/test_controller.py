@@ -135,7 +135,7 @@ def test_antipodal_desired_pose_gives_same_command(kinematics):
 
 
 def frozen(array):
-    """A read-only copy, as a caller's constant (READY_POSE) is."""
+    """Return a read-only copy, as a caller's constant (READY_POSE) is."""
     copy = np.array(array, dtype=float)
     copy.setflags(write=False)
     return copy
@@ -145,9 +145,9 @@ def test_the_compiled_law_is_the_law_in_numpy_for_any_array_layout(kinematics):
     """
     The compiled law (numba) against the law written out with numpy's pseudo-inverse and SVD.
 
-    q̇ = K c Δq_e + q̇_ff + k_N |q̇_ff| n nᵀ g(q), Δq_e = -J_e⁺ e, q̇_ff = -J_e⁺ 1/2 vec8(x_d* ξ_d x),
-    away from singularities (no damping); inputs read-only and strided, the array types a
-    caller may hold.
+    q̇ = K c Δq_e + q̇_ff + k_N |q̇_ff| n nᵀ g(q), Δq_e = -J_e⁺ e and
+    q̇_ff = -J_e⁺ 1/2 vec8(x_d* ξ_d x), away from singularities (no damping); inputs
+    read-only and strided, the array types a caller may hold.
     """
     config = ControllerConfig()
     controller = KinematicController(kinematics, config)

@@ -94,7 +94,9 @@ def test_an_accepted_goal_succeeds_with_feedback_and_the_final_error_measured(ca
 @pytest.mark.parametrize('case', ['times do not increase', 'NaN position', 'one time short'])
 def test_a_bad_goal_is_rejected_with_the_reason_and_nothing_moves(cascade, case):
     start = cascade.wait_until_up()
-    assert cascade.wait_for(cascade.settled, PATIENCE * 10.0)
+    # at rest for a while: the first test of the module meets the cascade's start, whose
+    # last correction (tens of µm/s from the MPC) can pass through rest for an instant
+    assert cascade.wait_for(cascade.settled, PATIENCE * 10.0, hold=1.0)
     here = cascade.last_ee()
     first, second = offset_goal(start, [0.03, 0.0, 0.0]), offset_goal(start, [0.03, 0.03, 0.0])
     goal = make_goal(cascade, [first, second], [1.0, 2.0])

@@ -118,6 +118,19 @@ def joint_values(names: Sequence[str], values: Sequence[float],
     return out
 
 
+def plan_states(plan: Sequence[MotionSegment], period: float
+                ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """
+    Return the ``m + 1`` states ``(pose, twist, acceleration)`` between the plan's ``m`` steps.
+
+    State ``k`` is the start of step ``k`` (time ``k period`` [s] after the first step's
+    start), state ``m`` the end of the last step.
+    """
+    states = [(segment.pose, segment.twist, segment.acceleration) for segment in plan]
+    states.append(plan[-1].sample(period))
+    return states
+
+
 def plan_to_trajectory(plan: Sequence[MotionSegment], period: float, frame_id: str,
                        joint_name: str = 'tcp') -> MultiDOFJointTrajectory:
     """
@@ -125,16 +138,15 @@ def plan_to_trajectory(plan: Sequence[MotionSegment], period: float, frame_id: s
 
     ``header.stamp`` is the first step's start time; point ``k`` (time ``k period``) carries
     pose, twist and acceleration at the start of step ``k``, point ``m`` at the end of the
-    last step. The jerk of step ``k`` is the acceleration difference of points ``k + 1`` and
-    ``k`` over ``period``.
+    last step (:func:`plan_states`). The jerk of step ``k`` is the acceleration difference of
+    points ``k + 1`` and ``k`` over ``period``. The MPC publishes the same message as bytes
+    (:mod:`~sclerp_mpc_ros.nodes.trajectory_cdr`).
     """
     message = MultiDOFJointTrajectory()
     message.header.stamp = to_time(plan[0].start_time)
     message.header.frame_id = frame_id
     message.joint_names = [joint_name]
-    states = [(segment.pose, segment.twist, segment.acceleration) for segment in plan]
-    states.append(plan[-1].sample(period))
-    for k, (pose, twist, acceleration) in enumerate(states):
+    for k, (pose, twist, acceleration) in enumerate(plan_states(plan, period)):
         point = MultiDOFJointTrajectoryPoint()
         point.transforms = [fill_transform(Transform(), pose)]
         point.velocities = [fill_twist(Twist(), twist)]
@@ -168,15 +180,29 @@ def trajectory_to_plan(message: MultiDOFJointTrajectory) -> tuple[MotionSegment,
                          'transform, velocity and acceleration each')
     times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
                       for p in points])
+    rows = np.array([(t.translation.x, t.translation.y, t.translation.z,
+                      t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w)
+                     for t in (p.transforms[0] for p in points)])
+    twists = np.array([twist_to_array(p.velocities[0]) for p in points])
+    accelerations = np.array([twist_to_array(p.accelerations[0]) for p in points])
+    return points_to_plan(from_time(message.header.stamp), times, rows, twists, accelerations)
+
+
+def points_to_plan(stamp: float, times: np.ndarray, rows: np.ndarray, twists: np.ndarray,
+                   accelerations: np.ndarray) -> tuple[MotionSegment, ...]:
+    """
+    Return the plan of a desired trajectory's ``n >= 2`` points, given as arrays.
+
+    ``stamp`` [s] is the header's, ``times`` (n,) [s] the points' ``time_from_start``,
+    ``rows`` (n, 7) their transforms ``[x y z qx qy qz qw]``, ``twists`` and
+    ``accelerations`` (n, 6) their velocities and accelerations. Raises ``ValueError`` as
+    :func:`trajectory_to_plan` does.
+    """
     period = float(times[1] - times[0])
     if not period > 0.0 or np.any(np.abs(times - times[0] - period * np.arange(len(times)))
                                   > STEP_TOLERANCE):
         raise ValueError(f'trajectory steps must be equal and > 0 s, got times {times}')
-    rows = np.array([(t.translation.x, t.translation.y, t.translation.z,
-                      t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w)
-                     for t in (p.transforms[0] for p in points[:-1])])
-    twists = np.array([twist_to_array(p.velocities[0]) for p in points[:-1]])
-    accelerations = np.array([twist_to_array(p.accelerations[0]) for p in points])
+    rows, twists = rows[:-1], twists[:-1]
     jerks = np.diff(accelerations, axis=0) / period
     if not (np.all(np.isfinite(rows)) and np.all(np.isfinite(twists))
             and np.all(np.isfinite(accelerations))):
@@ -185,6 +211,6 @@ def trajectory_to_plan(message: MultiDOFJointTrajectory) -> tuple[MotionSegment,
     if np.any(np.abs(norms - 1.0) > 1e-6):
         raise ValueError(f'desired trajectory quaternions of norm {norms} are not rotations')
     poses = dq.from_position_quaternion_xyzw(rows[:, :3], rows[:, 3:] / norms[:, None])
-    start = from_time(message.header.stamp) + float(times[0])
+    start = stamp + float(times[0])
     return tuple(MotionSegment(start + k * period, poses[k], twists[k], accelerations[k],
-                               jerks[k]) for k in range(len(points) - 1))
+                               jerks[k]) for k in range(len(times) - 1))

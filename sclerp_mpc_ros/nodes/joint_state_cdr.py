@@ -31,7 +31,7 @@ class CdrError(SclerpMpcError):
     """The bytes are not a little-endian CDR JointState."""
 
 
-def _align(offset: int, size: int) -> int:
+def align(offset: int, size: int) -> int:
     """Offset into the payload rounded up to ``size``."""
     return offset + (-offset) % size
 
@@ -126,12 +126,12 @@ class JointStateDecoder:
             sec, nanosec = _STAMP.unpack_from(data, _HEADER)
             offset = 8
             (length,) = _U32.unpack_from(data, _HEADER + offset)
-            offset = _align(offset + 4 + length, 4)
+            offset = align(offset + 4 + length, 4)
             names_start = offset
             (count,) = _U32.unpack_from(data, _HEADER + offset)
             offset += 4
             for _ in range(count):
-                offset = _align(offset, 4)
+                offset = align(offset, 4)
                 (length,) = _U32.unpack_from(data, _HEADER + offset)
                 offset += 4 + length
             names_bytes = bytes(data[_HEADER + names_start:_HEADER + offset])
@@ -139,11 +139,11 @@ class JointStateDecoder:
                 self._set_names(names_bytes, count)
             fields = {}
             for field in JointStateEncoder.FIELDS:
-                offset = _align(offset, 4)
+                offset = align(offset, 4)
                 (size,) = _U32.unpack_from(data, _HEADER + offset)
                 offset += 4
                 if size:
-                    offset = _align(offset, 8)
+                    offset = align(offset, 8)
                     if _HEADER + offset + 8 * size > len(data):
                         raise CdrError('truncated JointState')
                     values = np.frombuffer(data, '<f8', size, _HEADER + offset)
@@ -156,7 +156,7 @@ class JointStateDecoder:
     def _set_names(self, names_bytes: bytes, count: int) -> None:
         names, offset = [], 4
         for _ in range(count):
-            offset = _align(offset, 4)
+            offset = align(offset, 4)
             (length,) = _U32.unpack_from(names_bytes, offset)
             names.append(names_bytes[offset + 4:offset + 3 + length].decode('utf-8'))
             offset += 4 + length

@@ -51,10 +51,11 @@ from sclerp_mpc_ros.core.supervisor import JointStateCheck, Mode, Severity, seve
 from sclerp_mpc_ros.core.supervisor import status_name, StopAction, Supervisor
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
-from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns, trajectory_to_plan
+from sclerp_mpc_ros.nodes.conversions import fill_pose, time_from_ns
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sclerp_mpc_ros.nodes.topics import relative
+from sclerp_mpc_ros.nodes.trajectory_cdr import decode_plan
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -138,7 +139,7 @@ class KinematicControllerNode(CascadeNode):
         self.create_subscription(JointState, relative(topics.JOINT_STATES), self._on_joint_state,
                                  topics.CONTROL_QOS, raw=True)
         self.create_subscription(MultiDOFJointTrajectory, relative(topics.DESIRED_TRAJECTORY),
-                                 self._on_trajectory, topics.CONTROL_QOS)
+                                 self._on_trajectory, topics.CONTROL_QOS, raw=True)
         self._ramp_timer = self.create_timer(self.values['period'], self._ramp_tick)
         self._ramp_timer.cancel()
         self.create_timer(self._supervisor.state_timeout / 2, self._watchdog)
@@ -157,9 +158,10 @@ class KinematicControllerNode(CascadeNode):
         self._controller.shaper.reset(velocity=velocity, acceleration=acceleration)
 
     # ------------------------------------------------------------------------ inputs
-    def _on_trajectory(self, message: MultiDOFJointTrajectory) -> None:
+    def _on_trajectory(self, message: bytes) -> None:
+        """Take the MPC's serialized plan (nodes.trajectory_cdr)."""
         try:
-            plan = trajectory_to_plan(message)
+            plan = decode_plan(message)
         except ValueError as error:
             self.get_logger().error(f'desired trajectory refused: {error}',
                                     throttle_duration_sec=1.0)

@@ -54,9 +54,10 @@ from sclerp_mpc_ros.core.tracker import Loss, MpcTracker
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, fill_twist, pose_array_arrays, pose_to_dq
-from sclerp_mpc_ros.nodes.conversions import from_time, plan_to_trajectory, stamp_ns, to_time
+from sclerp_mpc_ros.nodes.conversions import from_time, stamp_ns, to_time
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.topics import relative
+from sclerp_mpc_ros.nodes.trajectory_cdr import encode_plan
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -315,8 +316,8 @@ class MpcNode(CascadeNode):
         segment = self._segment
         stamp = to_time(segment.start_time)
         plan = plan_segments(segment, result.planned_jerks[:PLAN_STEPS], self._config.period)
-        self._trajectory_pub.publish(plan_to_trajectory(
-            plan, self._config.period, self.values['base_frame']))
+        self._trajectory_pub.publish(encode_plan(plan, self._config.period,
+                                                 self.values['base_frame']))
         self._twist_msg.header.stamp = stamp
         fill_twist(self._twist_msg.twist, segment.twist)
         self._twist_pub.publish(self._twist_msg)

@@ -10,7 +10,8 @@ from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.mpc import TwistMpc
 from sclerp_mpc_ros.core.planning import plan_for_cascade
 from sclerp_mpc_ros.core.sclerp import path_from_poses
-from sclerp_mpc_ros.core.splice import predicted_start, ReplanPolicy, splice_path
+from sclerp_mpc_ros.core.splice import predicted_on_path, predicted_start, ReplanPolicy
+from sclerp_mpc_ros.core.splice import splice_path
 from sclerp_mpc_ros.core.splice import SpliceConfig, start_gap
 from sclerp_mpc_ros.core.splice import StartGap, StartGapError
 from sclerp_mpc_ros.core.tracker import MpcTracker
@@ -236,3 +237,23 @@ def test_a_re_plan_starts_where_a_constant_twist_motion_will_be():
     assert se3_close(dq.to_se3(predicted), dq.to_se3(at(0.8)), 1e-12)
     # at rest (the old motion ended during the plan): the desired pose itself
     np.testing.assert_allclose(predicted_start(now, np.zeros(6), 2.0), now, atol=1e-15)
+
+
+def test_a_re_plan_starts_along_the_path_and_at_its_end_when_it_ends_first():
+    # a 0.2 m line sampled at 9 ms; the desired pose on sample 100 (within 1 mm)
+    goal = moved(START, [0.2, 0.0, 0.0])
+    poses = sm.sclerp(START, goal, np.linspace(0.0, 1.0, 150))
+    now = moved(poses[100], [0.0, 0.0005, 0.0])
+    tolerance = (0.05, 0.2)
+    np.testing.assert_array_equal(predicted_on_path(now, poses, 0.09, 0.009, tolerance),
+                                  poses[110])
+    # the plan takes longer than the rest of the path: the motion stops at its end, where a
+    # constant twist would have carried the prediction 0.2 m beyond it
+    np.testing.assert_array_equal(predicted_on_path(now, poses, 2.0, 0.009, tolerance),
+                                  poses[-1])
+    twist = np.array([0.2 / (149 * 0.009), 0.0, 0.0, 0.0, 0.0, 0.0])
+    beyond = predicted_start(now, twist, 2.0)
+    assert dq.translation(beyond)[0] - dq.translation(goal)[0] > 0.1
+    # off the path (spliced away, or another path): no prediction along it
+    assert predicted_on_path(moved(now, [0.0, 0.06, 0.0]), poses, 0.09, 0.009,
+                             tolerance) is None

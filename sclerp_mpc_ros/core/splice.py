@@ -24,7 +24,8 @@ the planned one. A path without progress (one sample, or at rest) becomes ``x_c`
 
 Beyond ``max_start_gap`` the path is refused (:class:`StartGapError`): the current motion
 goes on. The planner re-plans when the desired pose moved by more than a fraction of that gap while
-planning (:class:`ReplanPolicy`), from where it will be after the re-plan
+planning (:class:`ReplanPolicy`), from where it will be after the re-plan: along the path
+the MPC follows (:func:`predicted_on_path`), else at the desired twist
 (:func:`predicted_start`).
 """
 from __future__ import annotations
@@ -189,6 +190,27 @@ def predicted_start(newest: np.ndarray, twist: np.ndarray, horizon: float) -> np
     newest = np.asarray(newest, dtype=float)
     xi = dq.twist_to_dq(np.asarray(twist, dtype=float), dq.translation(newest))
     return dq.mul(sm.exp(0.5 * float(horizon) * xi), newest)
+
+
+def predicted_on_path(newest: np.ndarray, path_poses: np.ndarray, horizon: float,
+                      period: float, tolerance: tuple[float, float]) -> np.ndarray | None:
+    """
+    Return where the desired pose will be after a re-plan, along the path it follows (8,).
+
+    The MPC follows the path's samples, one a ``period`` [s]: from the sample nearest to
+    ``newest`` (by :func:`start_gap` in units of ``tolerance`` = (position [m], angle [rad]),
+    the larger part), ``round(horizon / period)`` samples on, or the last sample if the path
+    ends before (the motion stops there, where :func:`predicted_start`'s constant twist would
+    overshoot). None when no sample is within ``tolerance``: the desired pose is not on that
+    path (spliced away from it, or the path was dropped).
+    """
+    poses = np.asarray(path_poses, dtype=float)
+    position, angle = pose_errors(poses, np.asarray(newest, dtype=float))
+    units = np.maximum(position / tolerance[0], angle / tolerance[1])
+    nearest = int(np.argmin(units))
+    if units[nearest] > 1.0:
+        return None
+    return poses[min(nearest + int(round(horizon / period)), len(poses) - 1)].copy()
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,11 @@ that a request during a motion replans from where the reference is; the MPC publ
 the moment it has seeded itself on the measured TCP pose. Planning takes time (50 ms to
 seconds), during which the arm moves on: after planning the newest desired pose is taken
 again, and if it moved farther than ``replan_fraction`` of ``max_start_gap`` from the start
-used, the request is planned again, from where the desired pose will be after the re-plan
-(the MPC's desired twist now, /sclerp/twist, held for as long as the last plan took:
-:func:`~sclerp_mpc_ros.core.splice.predicted_start`), at most ``max_replans`` times, and
+used, the request is planned again, from where the desired pose will be after the re-plan:
+as many MPC periods on along the last path published as the last plan took, its end if it
+ends before (:func:`~sclerp_mpc_ros.core.splice.predicted_on_path`), or, when the desired pose
+is not on that path, the MPC's desired twist now, /sclerp/twist, held for as long
+(:func:`~sclerp_mpc_ros.core.splice.predicted_start`), at most ``max_replans`` times, and
 not again after a re-plan that did not halve the gap
 (:class:`~sclerp_mpc_ros.core.splice.ReplanPolicy`). A start that then moved farther than
 ``max_start_gap`` is refused (the MPC would refuse the path: the client hears it here, with
@@ -58,7 +60,8 @@ from sclerp_mpc_ros.core.keypoints import durations_from_times, Keypoint, Keypoi
 from sclerp_mpc_ros.core.keypoints import make_keypoint
 from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs, replan_policy
 from sclerp_mpc_ros.core.planning import joint_state_at, Plan, plan_request, PlannerStatus
-from sclerp_mpc_ros.core.splice import predicted_start, start_gap, StartGap, StartGapError
+from sclerp_mpc_ros.core.splice import predicted_on_path, predicted_start, start_gap
+from sclerp_mpc_ros.core.splice import StartGap, StartGapError
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
 from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values, pose_arrays, pose_to_dq
@@ -132,6 +135,7 @@ class KeypointPlannerNode(CascadeNode):
         self._controller = KinematicController(arm_kinematics(self.values, self.get_name()),
                                                controller_config)
         self._desired_pose: PoseStamped | None = None
+        self._path_poses: np.ndarray | None = None   # (n, 8) of the last path published
         self._desired_twist: TwistStamped | None = None   # where a re-plan will start
         self._joint_state: JointState | None = None
         self._publisher = self.create_publisher(PoseArray, relative(topics.PATH),
@@ -253,7 +257,7 @@ class KeypointPlannerNode(CascadeNode):
                 break
             replans += 1
             (q0, newest), before = self._newest_inputs(), moved
-            start = predicted_start(newest, self._twist_now(), time.monotonic() - planned_at)
+            start = self._predicted_start(newest, time.monotonic() - planned_at)
             self.get_logger().info(f'the desired pose moved {moved} while planning: '
                                    f're-plan {replans} from where it will be after it')
         planning = Planning(moved, replans, time.monotonic() - began)
@@ -262,6 +266,23 @@ class KeypointPlannerNode(CascadeNode):
         except StartGapError as error:
             raise KeypointError(str(error)) from None
         return plan, keypoints, planning
+
+    def _predicted_start(self, newest: np.ndarray, horizon: float) -> np.ndarray:
+        """
+        Return where the desired pose ``newest`` will be ``horizon`` [s] on (a re-plan's start).
+
+        Along the last path published if the desired pose is on it (within ``replan_fraction``
+        of ``max_start_gap``: the MPC follows it, and stops at its end), else at the MPC's
+        desired twist (core.splice).
+        """
+        policy = self._replan
+        if self._path_poses is not None:
+            start = predicted_on_path(newest, self._path_poses, horizon, self._mpc_config.period,
+                                      (policy.fraction * policy.max_position,
+                                       policy.fraction * policy.max_angle))
+            if start is not None:
+                return start
+        return predicted_start(newest, self._twist_now(), horizon)
 
     def _twist_now(self) -> np.ndarray:
         """Return the MPC's newest desired twist (6,) [m/s, rad/s]; zero if none is fresh."""
@@ -319,6 +340,7 @@ class KeypointPlannerNode(CascadeNode):
         out.poses = [fill_pose(Pose(), x) for x in path.poses]
         self._follow.replace(request)
         self._publisher.publish(out)
+        self._path_poses = path.poses   # where a re-plan of the next request predicts along
         self._path_view.publish(path_message(path.poses, path.times, frame, now.nanoseconds))
         self._markers.publish(keypoint_markers([fill_pose(Pose(), k.pose) for k in keypoints],
                                                frame, now.nanoseconds))

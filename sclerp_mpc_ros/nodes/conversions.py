@@ -160,6 +160,9 @@ def plan_to_trajectory(plan: Sequence[MotionSegment], period: float, frame_id: s
 
 STEP_TOLERANCE = 1e-6
 """How far [s] a point's time may be from ``k`` equal steps (the nanosecond rounding)."""
+TRAJECTORY_POINTS = ('a desired trajectory must have at least 2 points with one transform, '
+                     'velocity and acceleration each')
+"""The reason a desired trajectory of another shape is refused."""
 
 
 def trajectory_to_plan(message: MultiDOFJointTrajectory) -> tuple[MotionSegment, ...]:
@@ -176,8 +179,7 @@ def trajectory_to_plan(message: MultiDOFJointTrajectory) -> tuple[MotionSegment,
     points = message.points
     if len(points) < 2 or any(len(p.transforms) != 1 or len(p.velocities) != 1
                               or len(p.accelerations) != 1 for p in points):
-        raise ValueError('a desired trajectory must have at least 2 points with one '
-                         'transform, velocity and acceleration each')
+        raise ValueError(TRAJECTORY_POINTS)
     times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
                       for p in points])
     rows = np.array([(t.translation.x, t.translation.y, t.translation.z,

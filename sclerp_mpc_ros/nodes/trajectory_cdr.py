@@ -24,7 +24,7 @@ import struct
 import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
-from sclerp_mpc_ros.nodes.conversions import plan_states, points_to_plan
+from sclerp_mpc_ros.nodes.conversions import plan_states, points_to_plan, TRAJECTORY_POINTS
 from sclerp_mpc_ros.nodes.joint_state_cdr import align, CdrError, ENCAPSULATION
 
 _HEADER = len(ENCAPSULATION)
@@ -119,8 +119,7 @@ def decode_plan(data: bytes) -> tuple[MotionSegment, ...]:
                 offset = align(offset, 4)
                 (elements,) = _U32.unpack_from(view, offset)
                 if elements != 1:
-                    raise ValueError('a desired trajectory must have at least 2 points with '
-                                     'one transform, velocity and acceleration each')
+                    raise ValueError(TRAJECTORY_POINTS)
                 offset = align(offset + 4, 8)
                 if offset + 8 * size > len(view):
                     raise CdrError('truncated MultiDOFJointTrajectory')
@@ -134,7 +133,6 @@ def decode_plan(data: bytes) -> tuple[MotionSegment, ...]:
     except struct.error as error:
         raise CdrError(f'truncated MultiDOFJointTrajectory: {error}') from None
     if count < 2:
-        raise ValueError('a desired trajectory must have at least 2 points with one '
-                         'transform, velocity and acceleration each')
+        raise ValueError(TRAJECTORY_POINTS)
     return points_to_plan(sec + nanosec * 1e-9, times, values[:, :7], values[:, 7:13],
                           values[:, 13:])

@@ -30,7 +30,8 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOutput
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, pose_jacobian_columns, twist_map
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, compiled_hamilton_plus
+from sclerp_mpc_ros.core.kinematics import pose_jacobian_columns, twist_map
 from sclerp_mpc_ros.core.redundancy import null_space_velocity, NullSpaceTerm
 
 TASK_RANK = 6
@@ -144,7 +145,7 @@ def _resolve_kernel(x, p, twist_jacobian, x_d, xi, damping, threshold):
     columns = np.empty((8, 9))
     columns[:, :8] = sign * jacobian
     columns[:, 8] = sign * x
-    h_plus = dq.hamilton_plus(x_d * _C8_DIAGONAL)   # vec8(x_d* y) = h_plus vec8(y)
+    h_plus = compiled_hamilton_plus(x_d * _C8_DIAGONAL)   # vec8(x_d* y) = h_plus vec8(y)
     product = h_plus @ columns                      # [-J_e | rhs of the feed-forward | x_d* x]
     error = -product[:, 8]
     error[0] += 1.0                                 # e = 1 - x_d* x

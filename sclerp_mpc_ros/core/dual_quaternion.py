@@ -20,7 +20,6 @@ Quaternions in ``[x, y, z, w]`` order exist only at the ROS and Pinocchio bounda
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 C8 = np.diag([1.0, -1.0, -1.0, -1.0, 1.0, -1.0, -1.0, -1.0])
@@ -252,19 +251,18 @@ _HAMILTON_PLUS_OPERATOR = _linear_operator(_hamilton4_plus)
 _HAMILTON_MINUS_OPERATOR = _linear_operator(_hamilton4_minus)
 
 
-_OPERATOR_SIGNATURE = numba.float64[:, ::1](numba.types.Array(numba.float64, 1, 'A',
-                                                              readonly=True))
-
-
-@numba.njit(_OPERATOR_SIGNATURE, cache=True)
 def hamilton_plus(x: np.ndarray) -> np.ndarray:
-    """``H+8(x)`` with ``vec8(x y) = H+8(x) vec8(y)`` (a single float 8-vector; compiled)."""
+    """
+    ``H+8(x)`` with ``vec8(x y) = H+8(x) vec8(y)`` (a single float 8-vector).
+
+    Written for numpy and numba alike: the 1 kHz kernels compile this same function
+    (:data:`~sclerp_mpc_ros.core.kinematics.compiled_hamilton_plus`).
+    """
     return (_HAMILTON_PLUS_OPERATOR @ np.ascontiguousarray(x)).reshape(8, 8)
 
 
-@numba.njit(_OPERATOR_SIGNATURE, cache=True)
 def hamilton_minus(x: np.ndarray) -> np.ndarray:
-    """``H-8(x)`` with ``vec8(y x) = H-8(x) vec8(y)`` (a single float 8-vector; compiled)."""
+    """``H-8(x)`` with ``vec8(y x) = H-8(x) vec8(y)`` (a single float 8-vector; as above)."""
     return (_HAMILTON_MINUS_OPERATOR @ np.ascontiguousarray(x)).reshape(8, 8)
 
 

@@ -99,6 +99,11 @@ _NO_XI = np.zeros(0)
 
 _VECTOR = numba.types.Array(numba.float64, 1, 'A', readonly=True)
 _MATRIX = numba.types.Array(numba.float64, 2, 'A', readonly=True)
+_OPERATOR = numba.float64[:, ::1](_VECTOR)
+compiled_hamilton_plus = numba.njit(_OPERATOR, cache=True)(dq.hamilton_plus)
+""":func:`~sclerp_mpc_ros.core.dual_quaternion.hamilton_plus` compiled, for the kernels."""
+compiled_hamilton_minus = numba.njit(_OPERATOR, cache=True)(dq.hamilton_minus)
+""":func:`~sclerp_mpc_ros.core.dual_quaternion.hamilton_minus` compiled, for the kernels."""
 
 
 @numba.njit(numba.float64[:, ::1](_VECTOR), cache=True)
@@ -122,7 +127,7 @@ def pose_jacobian_columns(x: np.ndarray, p: np.ndarray, twist_jacobian: np.ndarr
     columns[:, :7] = twist_map(p) @ np.ascontiguousarray(twist_jacobian)
     if xi.size:
         columns[:, 7] = xi
-    return 0.5 * (dq.hamilton_minus(x) @ columns)
+    return 0.5 * (compiled_hamilton_minus(x) @ columns)
 
 
 def _joint_vector(q) -> np.ndarray:

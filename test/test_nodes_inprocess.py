@@ -145,7 +145,9 @@ def test_the_cascade_drives_a_forward_velocity_controller_interface():
         publisher = running.probe.create_publisher(
             Float64MultiArray, '/forward_velocity_controller/commands', topics.STREAM_QOS)
         running.remove(KinematicControllerNode)
-        assert running.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-9, PATIENCE * 5.0)
+        # at rest for a while: a command still on its way can follow a moment of rest
+        assert running.wait_for(lambda: np.max(np.abs(fake.arm.dq)) < 1e-9, PATIENCE * 5.0,
+                                hold=0.3)
         q = fake.arm.q.copy()
         assert running.wait_for(lambda: publisher.get_subscription_count() > 0, PATIENCE * 5.0)
         for data in ([0.1] * 6, [0.1, 0.0, math.nan, 0.0, 0.0, 0.0, 0.0]):

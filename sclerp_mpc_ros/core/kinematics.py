@@ -233,8 +233,8 @@ class ArmKinematics:
 
     @property
     def translation(self) -> np.ndarray:
-        """TCP position ``p`` [m] (3,), base frame, of the last pose computed (a copy)."""
-        return self._translation.copy()
+        """TCP position ``p`` [m] (3,), base frame, of the last pose computed (read-only)."""
+        return self._translation
 
     @property
     def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -317,7 +317,9 @@ class ArmKinematics:
     def _pose(self, placement: 'pin.SE3') -> np.ndarray:
         """``vec8`` of an SE3: ``r`` from the rotation matrix, ``d = 1/2 p r``."""
         qx, qy, qz, qw = pin.Quaternion(placement.rotation).coeffs().tolist()
-        translation = self._translation = placement.translation.copy()   # not a view of data
+        translation = placement.translation.copy()   # not a view of data
+        translation.setflags(write=False)
+        self._translation = translation
         px, py, pz = translation.tolist()
         # d = 1/2 (0, p) r with r = (qw, qx, qy, qz)
         return np.array([

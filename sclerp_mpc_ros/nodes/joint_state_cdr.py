@@ -22,13 +22,15 @@ from sclerp_mpc_ros.core.errors import SclerpMpcError
 
 ENCAPSULATION = b'\x00\x01\x00\x00'
 """CDR, little endian."""
-_HEADER = len(ENCAPSULATION)
-_U32 = struct.Struct('<I')
-_STAMP = struct.Struct('<iI')
+HEADER = len(ENCAPSULATION)
+"""Bytes before the payload; CDR alignment counts from its end."""
+U32 = struct.Struct('<I')
+TIME = struct.Struct('<iI')
+"""``int32 sec, uint32 nanosec``: a builtin_interfaces Time or Duration."""
 
 
 class CdrError(SclerpMpcError):
-    """The bytes are not a little-endian CDR JointState."""
+    """The bytes are not the little-endian CDR of the message expected (truncated, other)."""
 
 
 def align(offset: int, size: int) -> int:
@@ -36,9 +38,10 @@ def align(offset: int, size: int) -> int:
     return offset + (-offset) % size
 
 
-def _string(text: str) -> bytes:
+def string_bytes(text: str) -> bytes:
+    """Return a CDR string: ``uint32`` length (with the NUL), the UTF-8 bytes, the NUL."""
     data = text.encode('utf-8') + b'\x00'
-    return _U32.pack(len(data)) + data
+    return U32.pack(len(data)) + data
 
 
 class JointStateEncoder:
@@ -65,20 +68,20 @@ class JointStateEncoder:
             raise ValueError(f'unknown JointState fields {sorted(unknown)}')
         self._count = len(names)
         payload = bytearray(8)  # the stamp, filled per message
-        payload += _string(frame_id)
+        payload += string_bytes(frame_id)
         payload += b'\x00' * ((-len(payload)) % 4)
-        payload += _U32.pack(len(names))
+        payload += U32.pack(len(names))
         for name in names:
-            payload += _string(name)
+            payload += string_bytes(name)
             payload += b'\x00' * ((-len(payload)) % 4)
         self._slices = []
         for field in self.FIELDS:
             payload += b'\x00' * ((-len(payload)) % 4)
             filled = field in fields
-            payload += _U32.pack(self._count if filled else 0)
+            payload += U32.pack(self._count if filled else 0)
             if filled:
                 payload += b'\x00' * ((-len(payload)) % 8)
-                start = _HEADER + len(payload)
+                start = HEADER + len(payload)
                 self._slices.append(slice(start, start + 8 * self._count))
                 payload += b'\x00' * (8 * self._count)
         self._template = bytearray(ENCAPSULATION + payload)
@@ -89,7 +92,7 @@ class JointStateEncoder:
             raise ValueError(f'{len(self._slices)} value arrays expected, got {len(values)}')
         buffer = self._template
         sec, nanosec = divmod(int(stamp_ns), 10**9)
-        _STAMP.pack_into(buffer, _HEADER, sec, nanosec)
+        TIME.pack_into(buffer, HEADER, sec, nanosec)
         for where, array in zip(self._slices, values):
             array = np.asarray(array, dtype='<f8')
             if array.shape != (self._count,):
@@ -123,30 +126,30 @@ class JointStateDecoder:
         if data[:2] != ENCAPSULATION[:2]:
             raise CdrError(f'not little-endian CDR (encapsulation {bytes(data[:4])!r})')
         try:
-            sec, nanosec = _STAMP.unpack_from(data, _HEADER)
+            sec, nanosec = TIME.unpack_from(data, HEADER)
             offset = 8
-            (length,) = _U32.unpack_from(data, _HEADER + offset)
+            (length,) = U32.unpack_from(data, HEADER + offset)
             offset = align(offset + 4 + length, 4)
             names_start = offset
-            (count,) = _U32.unpack_from(data, _HEADER + offset)
+            (count,) = U32.unpack_from(data, HEADER + offset)
             offset += 4
             for _ in range(count):
                 offset = align(offset, 4)
-                (length,) = _U32.unpack_from(data, _HEADER + offset)
+                (length,) = U32.unpack_from(data, HEADER + offset)
                 offset += 4 + length
-            names_bytes = bytes(data[_HEADER + names_start:_HEADER + offset])
+            names_bytes = bytes(data[HEADER + names_start:HEADER + offset])
             if names_bytes != self._names_bytes:
                 self._set_names(names_bytes, count)
             fields = {}
             for field in JointStateEncoder.FIELDS:
                 offset = align(offset, 4)
-                (size,) = _U32.unpack_from(data, _HEADER + offset)
+                (size,) = U32.unpack_from(data, HEADER + offset)
                 offset += 4
                 if size:
                     offset = align(offset, 8)
-                    if _HEADER + offset + 8 * size > len(data):
+                    if HEADER + offset + 8 * size > len(data):
                         raise CdrError('truncated JointState')
-                    values = np.frombuffer(data, '<f8', size, _HEADER + offset)
+                    values = np.frombuffer(data, '<f8', size, HEADER + offset)
                     offset += 8 * size
                     fields[field] = self._reorder(values, field)
         except struct.error as error:
@@ -157,7 +160,7 @@ class JointStateDecoder:
         names, offset = [], 4
         for _ in range(count):
             offset = align(offset, 4)
-            (length,) = _U32.unpack_from(names_bytes, offset)
+            (length,) = U32.unpack_from(names_bytes, offset)
             names.append(names_bytes[offset + 4:offset + 3 + length].decode('utf-8'))
             offset += 4 + length
         index = {name: k for k, name in enumerate(names)}

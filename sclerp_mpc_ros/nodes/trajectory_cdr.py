@@ -25,11 +25,9 @@ import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.nodes.conversions import plan_states, points_to_plan, TRAJECTORY_POINTS
-from sclerp_mpc_ros.nodes.joint_state_cdr import align, CdrError, ENCAPSULATION
+from sclerp_mpc_ros.nodes.joint_state_cdr import align, CdrError, ENCAPSULATION, HEADER
+from sclerp_mpc_ros.nodes.joint_state_cdr import string_bytes, TIME, U32
 
-_HEADER = len(ENCAPSULATION)
-_U32 = struct.Struct('<I')
-_TIME = struct.Struct('<iI')
 _POINT_DOUBLES = 7 + 6 + 6
 
 
@@ -40,20 +38,19 @@ class _Writer:
         self.buffer = bytearray(ENCAPSULATION)
 
     def _pad(self, size: int) -> None:
-        self.buffer += b'\x00' * ((-(len(self.buffer) - _HEADER)) % size)
+        self.buffer += b'\x00' * ((-(len(self.buffer) - HEADER)) % size)
 
     def u32(self, value: int) -> None:
         self._pad(4)
-        self.buffer += _U32.pack(value)
+        self.buffer += U32.pack(value)
 
     def time(self, nanoseconds: int) -> None:
         self._pad(4)
-        self.buffer += _TIME.pack(*divmod(int(nanoseconds), 1_000_000_000))
+        self.buffer += TIME.pack(*divmod(int(nanoseconds), 1_000_000_000))
 
     def string(self, text: str) -> None:
-        data = text.encode('utf-8') + b'\x00'
-        self.u32(len(data))
-        self.buffer += data
+        self._pad(4)
+        self.buffer += string_bytes(text)
 
     def doubles(self, values: np.ndarray) -> None:
         self._pad(8)
@@ -97,19 +94,19 @@ def decode_plan(data: bytes) -> tuple[MotionSegment, ...]:
     """
     if data[:2] != ENCAPSULATION[:2]:
         raise CdrError(f'not little-endian CDR (encapsulation {bytes(data[:4])!r})')
-    view = memoryview(data)[_HEADER:]
+    view = memoryview(data)[HEADER:]
     try:
-        sec, nanosec = _TIME.unpack_from(view, 0)
-        (length,) = _U32.unpack_from(view, 8)
+        sec, nanosec = TIME.unpack_from(view, 0)
+        (length,) = U32.unpack_from(view, 8)
         offset = align(12 + length, 4)
-        (names,) = _U32.unpack_from(view, offset)
+        (names,) = U32.unpack_from(view, offset)
         offset += 4
         for _ in range(names):
             offset = align(offset, 4)
-            (length,) = _U32.unpack_from(view, offset)
+            (length,) = U32.unpack_from(view, offset)
             offset += 4 + length
         offset = align(offset, 4)
-        (count,) = _U32.unpack_from(view, offset)
+        (count,) = U32.unpack_from(view, offset)
         offset += 4
         values = np.empty((count, _POINT_DOUBLES))
         times = np.empty(count)
@@ -117,7 +114,7 @@ def decode_plan(data: bytes) -> tuple[MotionSegment, ...]:
             start = 0
             for size in (7, 6, 6):
                 offset = align(offset, 4)
-                (elements,) = _U32.unpack_from(view, offset)
+                (elements,) = U32.unpack_from(view, offset)
                 if elements != 1:
                     raise ValueError(TRAJECTORY_POINTS)
                 offset = align(offset + 4, 8)
@@ -127,7 +124,7 @@ def decode_plan(data: bytes) -> tuple[MotionSegment, ...]:
                 offset += 8 * size
                 start += size
             offset = align(offset, 4)
-            point_sec, point_nanosec = _TIME.unpack_from(view, offset)
+            point_sec, point_nanosec = TIME.unpack_from(view, offset)
             offset += 8
             times[k] = point_sec + point_nanosec * 1e-9
     except struct.error as error:

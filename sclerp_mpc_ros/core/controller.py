@@ -30,6 +30,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOutput
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
+from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
 from sclerp_mpc_ros.core.kinematics import ArmKinematics, compiled_hamilton_plus
 from sclerp_mpc_ros.core.kinematics import pose_jacobian_columns, twist_map
 from sclerp_mpc_ros.core.redundancy import null_space_velocity, NullSpaceTerm
@@ -98,7 +99,7 @@ def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarr
     return jacobian
 
 
-@numba.njit(numba.float64(numba.float64, numba.float64, numba.float64), cache=True)
+@numba.njit(FLOAT(FLOAT, FLOAT, FLOAT), cache=True)
 def damping_factor(min_singular_value: float, damping: float, threshold: float) -> float:
     r"""
     Squared damping ``lambda^2`` of the inverse (Nakamura-Hanafusa style).
@@ -112,15 +113,12 @@ def damping_factor(min_singular_value: float, damping: float, threshold: float) 
     return damping * damping * (1.0 - ratio * ratio)
 
 
-_F8 = numba.float64
-_VECTOR = numba.types.Array(_F8, 1, 'A', readonly=True)
-_MATRIX = numba.types.Array(_F8, 2, 'A', readonly=True)
 _C8_DIAGONAL = np.ascontiguousarray(np.diagonal(dq.C8))   # vec8(x*) = x * _C8_DIAGONAL
 
 
-@numba.njit(numba.types.Tuple((_F8[::1], _F8[::1], _F8, _F8[::1], _F8[::1], _F8[::1],
-                               _F8[:, ::1]))(_VECTOR, _VECTOR, _MATRIX, _VECTOR, _VECTOR, _F8,
-                                             _F8), cache=True)
+@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], FLOAT, FLOAT[::1], FLOAT[::1],
+                               FLOAT[::1], FLOAT[:, ::1]))(
+    VECTOR, VECTOR, MATRIX, VECTOR, VECTOR, FLOAT, FLOAT), cache=True)
 def _resolve_kernel(x, p, twist_jacobian, x_d, xi, damping, threshold):
     """
     Apply the damped inverse of ``J_e`` to the error and the feed-forward (compiled).
@@ -164,7 +162,7 @@ def _resolve_kernel(x, p, twist_jacobian, x_d, xi, damping, threshold):
             vt[TASK_RANK].copy(), h_plus)
 
 
-@numba.njit(_F8(_VECTOR, _VECTOR), cache=True)
+@numba.njit(FLOAT(VECTOR, VECTOR), cache=True)
 def feedback_scale(displacement: np.ndarray, inverse_linear_distance: np.ndarray) -> float:
     """
     Compute the common factor c in (0, 1] of the error feedback ``K c dq`` (docs/math.md §5.4).
@@ -181,9 +179,9 @@ def feedback_scale(displacement: np.ndarray, inverse_linear_distance: np.ndarray
     return 1.0 if m <= 1.0 else math.sqrt(2.0 * m - 1.0) / m
 
 
-@numba.njit(numba.types.Tuple((_F8[::1], _F8[::1], _F8[::1], _F8, _F8[:, ::1]))(
-    _VECTOR, _VECTOR, _VECTOR, _MATRIX, _VECTOR, _VECTOR, _VECTOR, _F8, _F8, _F8, _VECTOR,
-    _MATRIX, _F8), cache=True)
+@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], FLOAT[::1], FLOAT, FLOAT[:, ::1]))(
+    VECTOR, VECTOR, VECTOR, MATRIX, VECTOR, VECTOR, VECTOR, FLOAT, FLOAT, FLOAT, VECTOR,
+    MATRIX, FLOAT), cache=True)
 def _law_kernel(q, x, p, twist_jacobian, x_d, p_d, twist, damping, threshold, gain,
                 inverse_linear_distance, null_joints, null_gain):
     """

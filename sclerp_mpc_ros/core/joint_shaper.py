@@ -16,14 +16,13 @@ import numpy as np
 
 from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, bridged_velocity, JointLimits
 from sclerp_mpc_ros.core.joint_limits import N_JOINTS
+from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
 
 
-_F = numba.float64
-_VECTOR = numba.types.Array(_F, 1, 'A', readonly=True)
 _FLAGS = numba.boolean[::1]
 
 
-@numba.njit(_F(_F, _F, _F), cache=True)
+@numba.njit(FLOAT(FLOAT, FLOAT, FLOAT), cache=True)
 def braking_acceleration(gap: float, jerk: float, dt: float) -> float:
     """
     Largest acceleration ``a >= 0`` after which the velocity can still stop within ``gap``.
@@ -37,7 +36,7 @@ def braking_acceleration(gap: float, jerk: float, dt: float) -> float:
     return 2.0 * gap / (math.sqrt(dt * dt + 2.0 * gap / jerk) + dt)  # no cancellation
 
 
-@numba.njit(_F(_F, _F, _F), cache=True)
+@numba.njit(FLOAT(FLOAT, FLOAT, FLOAT), cache=True)
 def stopping_speed(distance: float, acceleration: float, jerk: float) -> float:
     r"""
     Largest speed [rad/s] from which a jerk-limited stop, starting at zero acceleration, fits.
@@ -61,8 +60,8 @@ def stopping_speed(distance: float, acceleration: float, jerk: float) -> float:
 _V_MAX, _A_MAX, _J_MAX, _J_DT, _Q_HI, _Q_LO, _FREE, _A_STOP, _J_STOP = range(9)
 
 
-@numba.njit(numba.types.Tuple((numba.float64[::1], numba.float64[::1], _FLAGS, _FLAGS))(
-    _VECTOR, _VECTOR, _VECTOR, _VECTOR, numba.types.Array(_F, 2, 'A', readonly=True), _F),
+@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], _FLAGS, _FLAGS))(
+    VECTOR, VECTOR, VECTOR, VECTOR, MATRIX, FLOAT),
     cache=True)
 def _shape(velocity, acceleration, target, q, constants, dt):
     """

@@ -21,6 +21,7 @@ import pinocchio as pin
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES
+from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
 
 
 _URDF_RELATIVE = Path('share', 'example-robot-data', 'robots', 'panda_description', 'urdf',
@@ -97,22 +98,20 @@ _TWIST_OPERATOR = _twist_operator()
 _NO_XI = np.zeros(0)
 
 
-_VECTOR = numba.types.Array(numba.float64, 1, 'A', readonly=True)
-_MATRIX = numba.types.Array(numba.float64, 2, 'A', readonly=True)
-_OPERATOR = numba.float64[:, ::1](_VECTOR)
+_OPERATOR = FLOAT[:, ::1](VECTOR)
 compiled_hamilton_plus = numba.njit(_OPERATOR, cache=True)(dq.hamilton_plus)
 """:func:`~sclerp_mpc_ros.core.dual_quaternion.hamilton_plus` compiled, for the kernels."""
 compiled_hamilton_minus = numba.njit(_OPERATOR, cache=True)(dq.hamilton_minus)
 """:func:`~sclerp_mpc_ros.core.dual_quaternion.hamilton_minus` compiled, for the kernels."""
 
 
-@numba.njit(numba.float64[:, ::1](_VECTOR), cache=True)
+@numba.njit(FLOAT[:, ::1](VECTOR), cache=True)
 def twist_map(p: np.ndarray) -> np.ndarray:
     """``M(p)`` (8, 6): ``M(p) [p_dot; omega] = vec8(twist_to_dq([p_dot; omega], p))``."""
     return (_TWIST_OPERATOR @ np.array([1.0, p[0], p[1], p[2]])).reshape(8, 6)
 
 
-@numba.njit(numba.float64[:, ::1](_VECTOR, _VECTOR, _MATRIX, _VECTOR), cache=True)
+@numba.njit(FLOAT[:, ::1](VECTOR, VECTOR, MATRIX, VECTOR), cache=True)
 def pose_jacobian_columns(x: np.ndarray, p: np.ndarray, twist_jacobian: np.ndarray,
                           xi: np.ndarray) -> np.ndarray:
     r"""

@@ -29,6 +29,7 @@ import numba
 import numpy as np
 
 from sclerp_mpc_ros.core.joint_limits import JointLimits, PANDA_JOINT_LIMITS
+from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
 
 READY_POSTURE = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
 """The Panda's ready pose [rad], the default rest posture."""
@@ -79,12 +80,7 @@ class RedundancyConfig:
         object.__setattr__(self, 'rest_posture', tuple(float(v) for v in rest))
 
 
-_F8 = numba.float64
-_READONLY = numba.types.Array(_F8, 1, 'A', readonly=True)
-_TABLE = numba.types.Array(_F8, 2, 'A', readonly=True)
-
-
-@numba.njit(_F8[::1](_READONLY, _TABLE), cache=True)
+@numba.njit(FLOAT[::1](VECTOR, MATRIX), cache=True)
 def descent_direction(q: np.ndarray, joints: np.ndarray) -> np.ndarray:
     """
     Return ``g(q)`` (7,), the descent direction of the module's equation (compiled).
@@ -100,7 +96,7 @@ def descent_direction(q: np.ndarray, joints: np.ndarray) -> np.ndarray:
     return g
 
 
-@numba.njit(_F8[::1](_READONLY, _READONLY, _F8, _TABLE, _F8), cache=True)
+@numba.njit(FLOAT[::1](VECTOR, VECTOR, FLOAT, MATRIX, FLOAT), cache=True)
 def null_space_velocity(q: np.ndarray, null_vector: np.ndarray, task_speed: float,
                         joints: np.ndarray, gain: float) -> np.ndarray:
     """``q̇_N = k_N |q̇_ff| n nᵀ g(q)`` [rad/s] (7,) (compiled; ``joints`` as in descent)."""

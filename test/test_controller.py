@@ -296,7 +296,9 @@ def test_reset_reseeds_shaper_without_jump(kinematics):
 @pytest.mark.parametrize('field,value', [
     ('q', np.zeros(6)), ('q', np.full(7, np.nan)),
     ('x', np.zeros(8)), ('x', np.r_[1.0, 0, 0, 0, 0.1, 0, 0, 0]), ('x', np.full(8, np.inf)),
-    ('x', np.ones(7)), ('t', np.zeros(7)), ('t', np.r_[0, 0, np.nan, 0, 0, 0])])
+    ('x', np.ones(7)), ('t', np.zeros(7)), ('t', np.r_[0, 0, np.nan, 0, 0, 0]),
+    ('q', np.zeros((7, 1))), ('x', np.zeros((8, 1))),
+    ('x', np.r_[1.0 + 1.5e-6, 0, 0, 0, 0, 0, 0, 0])])
 def test_bad_input_raises_before_state_change(kinematics, field, value):
     controller = KinematicController(kinematics, ControllerConfig())
     q = READY_POSE.copy()
@@ -305,9 +307,23 @@ def test_bad_input_raises_before_state_change(kinematics, field, value):
     velocity = controller.shaper.velocity
     args = {'q': q, 'x': x_d, 't': np.zeros(6)}
     args[field] = value
-    with pytest.raises(ValueError):
+    name = {'q': 'q', 'x': 'x_desired', 't': 'twist_desired'}[field]
+    with pytest.raises(ValueError, match=name):
         controller.step(args['q'], args['x'], args['t'])
     np.testing.assert_array_equal(controller.shaper.velocity, velocity)
+
+
+def test_lists_and_a_pose_inside_the_unit_tolerance_are_taken(kinematics):
+    """The compiled input check accepts what the validators accept: the same command."""
+    q = READY_POSE.copy()
+    x_d = offset_goal(kinematics, q, TWIST, 0.1)
+    near_unit = x_d * (1.0 + 0.45e-6)            # | |r|^2 - 1 | = 9e-7 < UNIT_TOLERANCE
+    commands = []
+    for args in ((q, near_unit, TWIST), (q.tolist(), near_unit.tolist(), TWIST.tolist())):
+        controller = KinematicController(kinematics, ControllerConfig())
+        commands.append(controller.step(*args).velocity_command)
+    np.testing.assert_array_equal(commands[0], commands[1])
+    assert np.any(commands[0] != 0.0)
 
 
 @pytest.mark.parametrize('kwargs', [{'gain': 0.0}, {'period': -1.0}, {'damping': np.nan},

@@ -57,6 +57,11 @@ def test_decoder_reads_rclpy_bytes_in_the_wanted_order():
         back = np.argsort(order)
         assert np.array_equal(fields['position'], position[:7][back])
         assert np.array_equal(fields['velocity'], velocity[:7][back])
+    # the same names after a longer frame id (at another offset): the cached names match
+    stamp, fields = decoder.decode(serialize_message(
+        message(names, 'a_longer_frame', position=velocity, velocity=position)))
+    assert np.array_equal(fields['position'], velocity[:7][back])
+    assert np.array_equal(fields['velocity'], position[:7][back])
     # new names: the mapping follows
     stamp, fields = decoder.decode(serialize_message(message(NAMES, position=np.arange(7))))
     assert np.array_equal(fields['position'], np.arange(7.0))

@@ -29,6 +29,7 @@ import numpy as np
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOutput
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
+from sclerp_mpc_ros.core.jacobi_svd import thin_svd
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
 from sclerp_mpc_ros.core.kinematics import ArmKinematics, compiled_hamilton_plus
@@ -59,6 +60,14 @@ def _finite_vector(name: str, value, size: int) -> np.ndarray:
     return array
 
 
+@numba.njit(numba.types.UniTuple(FLOAT, 2)(VECTOR), cache=True)
+def unit_errors(x: np.ndarray) -> tuple[float, float]:
+    """``(| |r|^2 - 1 |, |r . d|)`` of a pose ``x`` (8,): zero for a unit dual quaternion."""
+    norm = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
+    dual = x[0] * x[4] + x[1] * x[5] + x[2] * x[6] + x[3] * x[7]
+    return abs(norm - 1.0), abs(dual)
+
+
 def validate_unit_pose(name: str, value) -> np.ndarray:
     """
     Check that ``value`` is a finite unit dual quaternion ``(8,)`` and return it as floats.
@@ -67,17 +76,34 @@ def validate_unit_pose(name: str, value) -> np.ndarray:
     ------
     ValueError
         If the shape is wrong, an entry is not finite, or ``| |r|^2 - 1 |`` or ``|r . d|``
-        exceeds :data:`UNIT_TOLERANCE`.
+        exceeds :data:`UNIT_TOLERANCE` (:func:`unit_errors`).
 
     """
     x = _finite_vector(name, value, 8)
-    r, d = x[:4], x[4:]
-    norm_error = abs(float(r @ r) - 1.0)
-    dual_error = abs(float(r @ d))
+    norm_error, dual_error = unit_errors(x)
     if norm_error > UNIT_TOLERANCE or dual_error > UNIT_TOLERANCE:
         raise ValueError(f'{name} is not a unit dual quaternion (| |r|^2 - 1 | = {norm_error:.3g},'
                          f' |r . d| = {dual_error:.3g}): {x}')
     return x
+
+
+def _validated(q, x_desired, twist_desired) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Check the law's inputs in order: ``q`` (7,), a unit ``x_d`` (8,), a twist (6,)."""
+    return (_finite_vector('q', q, 7), validate_unit_pose('x_desired', x_desired),
+            _finite_vector('twist_desired', twist_desired, 6))
+
+
+@numba.njit(numba.boolean(VECTOR, VECTOR, VECTOR), cache=True)
+def _step_inputs_valid(q, x_d, twist):
+    """Return whether :func:`_validated` would pass, in one compiled call (the 1 kHz path)."""
+    if q.size != 7 or x_d.size != 8 or twist.size != 6:
+        return False
+    for values in (q, x_d, twist):
+        for value in values:
+            if not math.isfinite(value):
+                return False
+    norm_error, dual_error = unit_errors(x_d)
+    return norm_error <= UNIT_TOLERANCE and dual_error <= UNIT_TOLERANCE
 
 
 def error_jacobian(x_desired: np.ndarray, pose_jacobian: np.ndarray) -> np.ndarray:
@@ -132,8 +158,8 @@ def _resolve_kernel(x, p, twist_jacobian, x_d, xi, damping, threshold):
     displacement ``-J_e^+ e`` that removes the error, the feed-forward joint velocity ``-J_e^+
     1/2 vec8(x_d* ξ_d x)``, the unit null vector ``n`` of ``J_e`` and the operator of the
     error. One product ``H+8(x_d*) [J | 1/2 H-8(x) ξ_d | x]`` gives ``-J_e``, the
-    feed-forward's right-hand side and ``vec8(x_d* x)``; the SVD is that of ``-J_e`` (same
-    singular values and null vector; ``-J_e^+ = (-J_e)^+``).
+    feed-forward's right-hand side and ``vec8(x_d* x)``; the SVD (:func:`thin_svd`) is that
+    of ``-J_e`` (same singular values and null vector; ``-J_e^+ = (-J_e)^+``).
     """
     jacobian = pose_jacobian_columns(x, p, twist_jacobian, xi)   # [J | 1/2 H-8(x) xi_d]
     sign = 1.0
@@ -150,7 +176,7 @@ def _resolve_kernel(x, p, twist_jacobian, x_d, xi, damping, threshold):
     rhs = np.empty((8, 2))
     rhs[:, 0] = error
     rhs[:, 1] = product[:, 7]
-    u, s, vt = np.linalg.svd(np.ascontiguousarray(product[:, :7]), full_matrices=False)
+    u, s, vt = thin_svd(product[:, :7])
     s = s[:TASK_RANK]
     sigma_min = s[TASK_RANK - 1]
     lam2 = damping_factor(sigma_min, damping, threshold)
@@ -293,10 +319,7 @@ class KinematicController:
             ``(q_dot [rad/s] (7,), pose (8,), error (8,), min_singular_value)``.
 
         """
-        q = _finite_vector('q', q, 7)
-        x_d = validate_unit_pose('x_desired', x_desired)
-        twist = _finite_vector('twist_desired', twist_desired, 6)
-        return self._law(q, x_d, twist)
+        return self._law(*_validated(q, x_desired, twist_desired))
 
     def step(self, q, x_desired, twist_desired) -> ControllerOutput:
         """
@@ -319,9 +342,12 @@ class KinematicController:
             before any arithmetic or state change.
 
         """
-        q = _finite_vector('q', q, 7)
-        x_d = validate_unit_pose('x_desired', x_desired)
-        twist = _finite_vector('twist_desired', twist_desired, 6)
+        q = np.asarray(q, dtype=float)
+        x_d = np.asarray(x_desired, dtype=float)
+        twist = np.asarray(twist_desired, dtype=float)
+        if q.ndim != 1 or x_d.ndim != 1 or twist.ndim != 1 or not _step_inputs_valid(
+                q, x_d, twist):
+            _validated(q, x_d, twist)   # raises the ValueError that names the input
         reference, x, error, sigma_min = self._law(q, x_d, twist)
         scale = 1.0
         status = ControllerStatus.OK

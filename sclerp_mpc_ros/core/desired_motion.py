@@ -72,11 +72,19 @@ class MotionSegment:
         Desired pose ``tau`` [s] after ``start_time`` (point: the twist's integral).
 
         ``R(τ) = exp(τ ω̄(τ)) R_i`` and ``p(τ) = p_i + τ v̄(τ)`` with the step's mean twist
-        ``[v̄; ω̄]``, in the scalar component arithmetic of :mod:`dual_quaternion` (the 1 kHz
-        path evaluates it at every joint state).
+        ``[v̄; ω̄]`` over ``[0, τ]``.
         """
-        vx, vy, vz, wx, wy, wz = segment_mean_twist(self.twist, self.acceleration, self.jerk,
-                                                    tau).tolist()
+        return self._pose_after(tau, segment_mean_twist(self.twist, self.acceleration,
+                                                        self.jerk, tau))
+
+    def _pose_after(self, tau: float, mean: np.ndarray) -> np.ndarray:
+        """
+        Return :meth:`pose_at` from the mean twist over ``[0, τ]``.
+
+        In the scalar component arithmetic of :mod:`dual_quaternion`: the 1 kHz path evaluates
+        it at every joint state.
+        """
+        vx, vy, vz, wx, wy, wz = mean.tolist()
         turn = (tau * wx, tau * wy, tau * wz)       # rotation vector of the step so far
         parts = self.pose.tolist()
         px, py, pz = dq.translation_parts(parts)
@@ -94,13 +102,25 @@ class MotionSegment:
         r"""
         Mean desired twist over the control period that starts at ``tau`` [m/s, rad/s].
 
-        The controller's command is held for one ``period`` (zero-order hold), so the
+        The controller's command is held for one ``period`` ``h`` (zero-order hold), so the
         feed-forward that moves the arm from ``x_d(τ)`` to ``x_d(τ + h)`` in that period is the
         mean twist ``v(τ) + a(τ) h/2 + j h²/6``, not the twist at its start (which lags by
-        ``a h / 2`` and leaves a tracking error ``≈ a h / (2 K)`` while accelerating).
+        ``a h / 2`` and leaves a tracking error ``≈ a h / 2K`` while accelerating). It is the
+        displacement over ``[τ, τ + h]`` over ``h``: ``((τ + h) v̄(τ + h) - τ v̄(τ)) / h`` with
+        the means ``v̄`` from the start of the step.
         """
-        twist, acceleration = segment_at(self.twist, self.acceleration, self.jerk, tau)
-        return segment_mean_twist(twist, acceleration, self.jerk, period)
+        return self.reference(tau, period)[1]
+
+    def reference(self, tau: float, period: float) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return :meth:`pose_at` ``tau`` and :meth:`feedforward` over ``[τ, τ + period]``.
+
+        One evaluation of the mean twists for both: the controller's reference per joint state.
+        """
+        ends = np.array((tau, tau + period))
+        means = segment_mean_twist(self.twist, self.acceleration, self.jerk, ends)
+        feedforward = (ends[1] * means[1] - tau * means[0]) / period
+        return self._pose_after(tau, means[0]), feedforward
 
 
 def plan_segments(first: MotionSegment, jerks: np.ndarray,

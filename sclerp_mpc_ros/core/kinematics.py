@@ -314,17 +314,9 @@ class ArmKinematics:
                                         _NO_XI if xi is None else xi)
 
     def _pose(self, placement: 'pin.SE3') -> np.ndarray:
-        """``vec8`` of an SE3: ``r`` from the rotation matrix, ``d = 1/2 p r``."""
-        qx, qy, qz, qw = pin.Quaternion(placement.rotation).coeffs().tolist()
-        translation = placement.translation.copy()   # not a view of data
+        """``vec8`` of an SE3: ``r``, ``p`` by Pinocchio's ``SE3ToXYZQUAT``, ``d = 1/2 p r``."""
+        px, py, pz, qx, qy, qz, qw = pin.SE3ToXYZQUAT(placement).tolist()
+        translation = np.array((px, py, pz))
         translation.setflags(write=False)
         self._translation = translation
-        px, py, pz = translation.tolist()
-        # d = 1/2 (0, p) r with r = (qw, qx, qy, qz)
-        return np.array([
-            qw, qx, qy, qz,
-            -0.5 * (px * qx + py * qy + pz * qz),
-            0.5 * (px * qw + py * qz - pz * qy),
-            0.5 * (py * qw + pz * qx - px * qz),
-            0.5 * (pz * qw + px * qy - py * qx),
-        ])
+        return np.array(dq.pose_parts((qw, qx, qy, qz), (px, py, pz)))

@@ -131,15 +131,17 @@ class JointStateDecoder:
             (length,) = U32.unpack_from(data, HEADER + offset)
             offset = align(offset + 4 + length, 4)
             names_start = offset
-            (count,) = U32.unpack_from(data, HEADER + offset)
-            offset += 4
-            for _ in range(count):
-                offset = align(offset, 4)
-                (length,) = U32.unpack_from(data, HEADER + offset)
-                offset += 4 + length
-            names_bytes = bytes(data[HEADER + names_start:HEADER + offset])
-            if names_bytes != self._names_bytes:
-                self._set_names(names_bytes, count)
+            known = self._names_bytes
+            if known is not None and data[HEADER + offset:HEADER + offset + len(known)] == known:
+                offset += len(known)   # the names of the last message (count included)
+            else:
+                (count,) = U32.unpack_from(data, HEADER + offset)
+                offset += 4
+                for _ in range(count):
+                    offset = align(offset, 4)
+                    (length,) = U32.unpack_from(data, HEADER + offset)
+                    offset += 4 + length
+                self._set_names(bytes(data[HEADER + names_start:HEADER + offset]), count)
             fields = {}
             for field in JointStateEncoder.FIELDS:
                 offset = align(offset, 4)

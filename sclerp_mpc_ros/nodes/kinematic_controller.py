@@ -206,9 +206,8 @@ class KinematicControllerNode(CascadeNode):
             self._ramp_timer.cancel()
         if mode == Mode.TRACKING:
             tau = t - segment.start_time
-            desired = segment.pose_at(tau)
-            output = self._controller.step(q, desired,
-                                           segment.feedforward(tau, self.values['period']))
+            desired, feedforward = segment.reference(tau, self.values['period'])
+            output = self._controller.step(q, desired, feedforward)
             command, pose = output.velocity_command, output.pose
             self._tracking = (pose, desired)   # the status reports their distance
             status, self._sigma = (mode, output.status), output.min_singular_value

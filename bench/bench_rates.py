@@ -25,6 +25,7 @@ from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
+from sclerp_mpc_ros.scheduling import raise_priority
 from sclerp_mpc_ros.tools import bag
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
@@ -111,10 +112,9 @@ class StatusProbe:
                                for s in message.status}))
 
     def _spin(self) -> None:
-        try:   # this thread only (Linux sets it per thread), and the DDS threads it starts
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PROBE_PRIORITY))
-        except OSError:
-            pass   # not permitted: the probe runs at the normal priority
+        # this thread only (Linux sets it per thread), and the DDS threads it starts; not
+        # permitted: the probe runs at the normal priority
+        raise_priority(PROBE_PRIORITY)
         with tool_node('bench_status_probe') as node:
             for name in self.TOPICS:
                 node.create_subscription(DiagnosticArray, name, self._take,
@@ -181,7 +181,8 @@ def run(report: list[str]) -> None:
                'topic left out), deviation from nominal, receive-period percentiles (at the '
                'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO 10 and the '
                'controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at nice -10, '
-               'the planner and the recorder unpinned (nodes/base.raise_priority, '
+               'the recorder at SCHED_FIFO 1 (record --priority), the planner and the '
+               'recorder unpinned (nodes/base.raise_priority, '
                'bringup.cpu_plan).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']

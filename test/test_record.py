@@ -7,6 +7,8 @@ stopped by SIGINT, SIGTERM or SIGKILL and the bag is read back with rosbags.
 """
 from __future__ import annotations
 
+import os
+from pathlib import Path
 import queue
 import re
 import signal
@@ -16,6 +18,7 @@ import time
 from conftest import ContextNode, python_module, read_lines, wait_for_line
 import numpy as np
 import pytest
+from sclerp_mpc_ros import scheduling
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools import bag, bag_metadata, record
 import yaml
@@ -220,6 +223,57 @@ def test_a_stopped_recorder_takes_what_is_queued_then_closes():
     assert record.DRAIN_TIMEOUT <= time.monotonic() - began < record.DRAIN_TIMEOUT + 0.5
 
 
+def _may_use_fifo() -> bool:
+    probe = subprocess.run(['python3', '-c', 'import os; os.sched_setscheduler('
+                            '0, os.SCHED_FIFO, os.sched_param(1))'], capture_output=True)
+    return probe.returncode == 0
+
+
+def _thread_scheduling(pid: int) -> dict[int, tuple[int, int]]:
+    """``{thread id: (policy, priority)}`` of every thread of ``pid``."""
+    out = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        tid = int(task.name)
+        out[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+    return out
+
+
+@pytest.mark.parametrize('options, priority', [((), record.PRIORITY),
+                                               (('--priority', '3'), 3),
+                                               (('--priority', '0'), 0)])
+def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, publisher,
+                                                         options, priority):
+    """The executor and the DDS threads at SCHED_FIFO, the bag writer at the normal policy."""
+    if priority and not _may_use_fifo():
+        pytest.skip('no permission for SCHED_FIFO here')
+    process, lines, seen, _ = _start_recording(ros_popen, publisher, tmp_path / 'bag',
+                                               *options)
+    threads = _thread_scheduling(process.pid)
+    process.send_signal(signal.SIGINT)
+    assert process.wait(timeout=15) == 0
+    normal = (os.SCHED_OTHER, 0)
+    if priority == 0:
+        assert set(threads.values()) == {normal}
+        return
+    fifo = (os.SCHED_FIFO, priority)
+    assert threads[process.pid] == fifo, 'the thread that spins the executor'
+    assert sum(1 for value in threads.values() if value == fifo) >= 3, 'and the DDS threads'
+    assert normal in threads.values(), 'the bag writer thread'
+    assert set(threads.values()) == {fifo, normal}
+
+
+def test_a_refused_priority_is_said_and_changes_nothing(monkeypatch):
+    def refuse(*_args):
+        raise PermissionError(1, 'Operation not permitted')
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+    monkeypatch.setattr(os, 'setpriority', refuse)
+    before = os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)
+    assert 'Operation not permitted' in scheduling.raise_priority(realtime=1)
+    assert 'Operation not permitted' in scheduling.raise_priority(nice=-5)
+    assert scheduling.raise_priority() is None
+    assert (os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)) == before
+
+
 def test_bad_arguments_exit_2(tmp_path, capsys):
     existing = tmp_path / 'exists'
     existing.mkdir()
@@ -227,6 +281,9 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert 'exists' in capsys.readouterr().err
     assert record.main([str(tmp_path / 'new'), '--topics', '/not/a/topic']) == 2
     assert 'unknown topics' in capsys.readouterr().err
+    for bad in ('100', '-1', 'high'):
+        assert record.main([str(tmp_path / 'new'), '--priority', bad]) == 2
+        assert 'from 0 to 99' in capsys.readouterr().err
     assert not (tmp_path / 'new').exists()
 
 

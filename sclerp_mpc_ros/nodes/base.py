@@ -30,6 +30,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
+from sclerp_mpc_ros import scheduling
 from sclerp_mpc_ros.core.parameter_schema import ParameterError, SCHEMA
 from sclerp_mpc_ros.core.params import validate_node
 from sclerp_mpc_ros.middleware import apply_dds_defaults
@@ -187,28 +188,17 @@ def _plain(value):
 
 def raise_priority(node_class: type) -> str | None:
     """
-    Give a process whose loop has a deadline a higher scheduling priority, for all its threads.
+    Give a node's process the scheduling of its class, for all its threads.
 
     ``node_class.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority (the arm,
     which clocks the 1 kHz loop: it sleeps between ticks and must wake on time, and below it
     the controller, which answers each tick), like ros2_control's real-time thread;
-    ``node_class.NICE`` < 0 lowers the niceness (MPC). Linux sets both per thread and a new
-    thread inherits them from its creator: called before ``rclpy.init``, so that the DDS
-    threads (which receive the other nodes' messages) get the priority too, not only the
-    thread that spins. Returns the reason when the
-    permission is missing (not root, no CAP_SYS_NICE): the node then runs at the normal
-    priority and says so.
+    ``node_class.NICE`` < 0 lowers the niceness (MPC). Called before ``rclpy.init``
+    (:func:`sclerp_mpc_ros.scheduling.raise_priority`); returns the reason when the
+    permission is missing: the node then runs at the normal priority and says so.
     """
-    realtime = getattr(node_class, 'REALTIME_PRIORITY', 0)
-    nice = getattr(node_class, 'NICE', 0)
-    try:
-        if realtime > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
-        elif nice != 0:
-            os.setpriority(os.PRIO_PROCESS, 0, nice)
-    except (OSError, AttributeError) as error:
-        return f'cannot raise the process priority: {error}'
-    return None
+    return scheduling.raise_priority(getattr(node_class, 'REALTIME_PRIORITY', 0),
+                                     getattr(node_class, 'NICE', 0))
 
 
 CPU_LATENCY_DEVICE = '/dev/cpu_dma_latency'

@@ -10,10 +10,14 @@ the recording: what DDS has already delivered is still written (``_drain``), the
 closed. Gaps are reported (``tools/stream_gaps.py``): holes in the header stamps of the
 streams, each of 50 ms or more as it is written, and a summary per topic at the end.
 
+The receiving threads run at ``SCHED_FIFO`` 1 by default (``--priority``, 0: normal
+scheduling): a starved recorder stops the publishers of the cascade (:data:`PRIORITY`).
+
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """
 from __future__ import annotations
 
+import argparse
 import importlib
 from pathlib import Path
 import queue
@@ -23,10 +27,19 @@ import threading
 import time
 
 from sclerp_mpc_ros.middleware import apply_dds_defaults
+from sclerp_mpc_ros.scheduling import raise_priority
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
 from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
 
+PRIORITY = 1
+"""Default ``SCHED_FIFO`` priority of the recorder's receiving threads (``--priority``).
+
+Below the arm (10) and the controller (5), above every normal process. A recorder at the
+normal priority on a busy machine is starved by the 1 kHz pair; it then answers late when a
+publisher opens its shared-memory port (Fast DDS's health check sleeps 333 ms, and every
+publisher of that process waits: docs/nodes.md, "Middleware"), and its receive times, the
+bag's, carry its own scheduling."""
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
 DRAIN_QUIET = 0.2
@@ -46,6 +59,17 @@ def subscriber_qos(offered):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST,
                       depth=max(SUBSCRIBER_DEPTH, offered.depth),
                       reliability=offered.reliability, durability=offered.durability)
+
+
+def fifo_priority(text: str) -> int:
+    """Parse ``--priority``: an integer from 0 (normal scheduling) to 99."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f'must be an integer from 0 to 99, got {text!r}')
+    return value
 
 
 def message_class(msgtype: str):
@@ -212,6 +236,11 @@ def command_record(args) -> int:
             signal.signal(s, handler)
         print(f'error: cannot open bag {path}: {thread.error}', file=sys.stderr)
         return EXIT_FAILED
+    # after the writer thread started (its disk I/O stays at the normal priority), before
+    # rclpy.init: the executor thread and the DDS threads get it
+    refused = raise_priority(args.priority)
+    if refused:
+        print(f'warning: {refused}; recording at the normal priority', file=sys.stderr)
     try:
         failed = _spin(args, selected, thread, stop)
     finally:
@@ -323,6 +352,11 @@ def register(subparsers) -> None:
                         help='commit to disk every S seconds (default 0.5)')
     parser.add_argument('--duration', type=positive_float, metavar='S',
                         help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
+    parser.add_argument('--priority', type=fifo_priority, default=PRIORITY, metavar='P',
+                        help=f'SCHED_FIFO priority of the receiving threads, 0: normal '
+                             f'scheduling (default {PRIORITY}: below the 1 kHz pair, above '
+                             f'every normal process; without the permission: a warning, '
+                             f'normal scheduling)')
     add_namespace_argument(parser, 'record the cascade')
     parser.set_defaults(run=command_record)
 

@@ -11,7 +11,8 @@ closed. Gaps are reported (``tools/stream_gaps.py``): holes in the header stamps
 streams, each of 50 ms or more as it is written, and a summary per topic at the end.
 
 The receiving threads run at ``SCHED_FIFO`` 1 by default (``--priority``, 0: normal
-scheduling): a starved recorder stops the publishers of the cascade (:data:`PRIORITY`).
+scheduling): a starved recorder stops the publishers of the cascade (:data:`PRIORITY`),
+and a busy writer thread hands them the GIL within :data:`SWITCH_INTERVAL`.
 
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """
@@ -46,6 +47,16 @@ DRAIN_QUIET = 0.2
 """A stopped recorder closes the bag once no message came for this long [s] ..."""
 DRAIN_TIMEOUT = 2.0
 """... or after this long [s] at most (a live stream keeps coming)."""
+SWITCH_INTERVAL = 2e-4
+"""The recorder's GIL switch interval [s] (``sys.setswitchinterval``; Python's default 5e-3).
+
+The writer thread runs Python (rosbags' ``write``) for as long as its queue holds messages;
+a message that arrives meanwhile wakes the receiving thread, which waits for the GIL until
+the writer drops it: at the latest after the switch interval. With the default, the bag's
+receive times carried that wait: 29 and 34 receive periods over 5 ms (5.1-7.5 ms but for
+one Fast DDS stop) on each of /joint_states and /joint_velocity_command in two demos,
+receive - stamp p99 1.6-2.7 ms; with 0.2 ms, 3 and 0 over 5 ms (none in 5-8 ms), p99
+0.1-0.6 ms (docs/tools.md, "record")."""
 
 
 def subscriber_qos(offered):
@@ -239,6 +250,7 @@ def command_record(args) -> int:
     # after the writer thread started (its disk I/O stays at the normal priority), before
     # rclpy.init: the executor thread and the DDS threads get it
     refused = raise_priority(args.priority)
+    sys.setswitchinterval(SWITCH_INTERVAL)
     if refused:
         print(f'warning: {refused}; recording at the normal priority', file=sys.stderr)
     try:

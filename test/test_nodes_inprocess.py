@@ -22,7 +22,7 @@ from sclerp_mpc_ros.nodes.executors import MultiThreadedExecutor
 from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
 from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
-from sclerp_mpc_ros.nodes.mpc import MpcNode
+from sclerp_mpc_ros.nodes.mpc import last_grid_point, MpcNode
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -48,6 +48,21 @@ def twist_inside_limits(twists, stamps):
     assert np.all(np.abs(acceleration[regular]) <=
                   np.array(LIMITS['acceleration_limit']) * (1 + 1e-6))
     return True
+
+
+def test_the_mpc_steps_on_its_timer_schedule():
+    """The grid point is the timer's last nominal call at or before now, whatever the lag."""
+    rng = np.random.default_rng(7)
+    period = 9_000_000
+    for _ in range(2000):
+        now = int(rng.integers(10**15, 2 * 10**15))
+        next_call = now + int(rng.integers(-5 * period, 2 * period))
+        point = last_grid_point(now, next_call, period)
+        assert now - period < point <= now
+        assert (point - next_call) % period == 0
+    # a callback that runs 3 ms after its nominal call steps the tick of that call
+    assert last_grid_point(103_000_000, 109_000_000, period) == 100_000_000
+    assert last_grid_point(100_000_000, 100_000_000, period) == 100_000_000
 
 
 def test_keypoints_in_arm_on_goal_twists_inside_limits(cascade):

@@ -1,7 +1,8 @@
 """
 mpc: the jerk-bounded twist MPC at ``period`` (9 ms) on the latest path.
 
-Time runs on a nominal grid ``t_i = t_0 + i dt`` of the node clock; a late timer callback
+Time runs on a nominal grid ``t_i = t_0 + i dt`` of the node clock, the timer's own schedule
+(:func:`last_grid_point`: every callback, however late, finds its tick due); a late callback
 catches up by solving the missed steps (at most ``MAX_CATCH_UP``), so the desired motion stays
 on wall time. Each step publishes the MPC's plan from ``t_i``: the step ``[t_i, t_i + dt]``
 and the ``PLAN_STEPS - 1`` steps the QP planned after it (/sclerp/desired_trajectory,
@@ -70,15 +71,29 @@ either end, and the controller converts at 111 Hz beside its 1 kHz loop.
 """
 MAX_CATCH_UP = 10
 """
-Steps solved in one callback at most; further behind, the grid restarts at now. More than
-the plan a controller follows while the MPC is late (PLAN_STEPS and the controller's
-TRAJECTORY_TIMEOUT: 7 steps), so that the MPC resumes on the plan the arm followed.
+Steps solved in one callback at most; further behind, the grid restarts at the timer's
+next call. More than the plan a controller follows while the MPC is late (PLAN_STEPS and
+the controller's TRAJECTORY_TIMEOUT: 7 steps), so that the MPC resumes on the plan the arm
+followed.
 """
 GRAPH_PERIOD = 0.1
 """Period [s] of the count of /joint_states publishers."""
 ERROR_LOSSES = frozenset({Loss.ARM_SILENT, Loss.STAMP_BACKWARDS, Loss.MULTIPLE_PUBLISHERS,
                           Loss.CONTROLLER_FAULT})
 """Losses reported as ERROR (the others as WARN)."""
+
+
+def last_grid_point(now_ns: int, next_call_ns: int, period_ns: int) -> int:
+    """
+    Return the last point at or before ``now_ns`` of the grid ``next_call_ns + k period_ns``.
+
+    The grid of the MPC's steps is its timer's schedule (``next_call_ns``: the timer's next
+    nominal call), so that every callback, which comes at or after its nominal time, finds
+    a step due. A grid started at the time a callback ran (its lateness included), as
+    before, leaves every later callback that comes less late with no step due, and the
+    next one with two steps and one publication: 1142 of 8189 periods in an 80-s soak.
+    """
+    return next_call_ns + period_ns * ((now_ns - next_call_ns) // period_ns)
 
 
 class MpcNode(CascadeNode):
@@ -129,7 +144,7 @@ class MpcNode(CascadeNode):
                                  callback_group=MutuallyExclusiveCallbackGroup())
         self.create_subscription(DiagnosticArray, relative(topics.MPC_STATUS), self._on_status,
                                  topics.EVENT_QOS)
-        self.create_timer(self._config.period, self._on_timer)
+        self._timer = self.create_timer(self._config.period, self._on_timer)
         self.create_timer(GRAPH_PERIOD, self._count_publishers)
         self.create_service(Trigger, relative(topics.STOP), self._on_stop)
 
@@ -139,6 +154,11 @@ class MpcNode(CascadeNode):
         return self._tracker.losses
 
     # ------------------------------------------------------------------------ inputs
+    def _grid_point(self, now_ns: int) -> int:
+        """Return the timer's last nominal call at or before ``now_ns`` [ns] (the grid's)."""
+        return last_grid_point(now_ns, now_ns + self._timer.time_until_next_call(),
+                               self._period_ns)
+
     def _on_ee_pose(self, message: PoseStamped) -> None:
         """Keep the newest measured TCP pose for the timer (one assignment: no lock)."""
         self._measured = (from_time(message.header.stamp), pose_to_dq(message.pose))
@@ -160,7 +180,7 @@ class MpcNode(CascadeNode):
                     f'pose, or at rest out of {self.values["arm_tolerance"]}')
             self._lost(loss, what)
         if self._tracker.active and not active:
-            self._next_tick_ns = self.get_clock().now().nanoseconds
+            self._next_tick_ns = self._grid_point(self.get_clock().now().nanoseconds)
             self.get_logger().info('desired pose seeded from the measured TCP pose')
 
     def _on_status(self, message: DiagnosticArray) -> None:
@@ -309,7 +329,7 @@ class MpcNode(CascadeNode):
             self.get_logger().warning(
                 f'MPC {((now - self._next_tick_ns) * 1e-6):.1f} ms behind: grid restarted',
                 throttle_duration_sec=1.0)
-            self._next_tick_ns = now + self._period_ns
+            self._next_tick_ns = self._grid_point(now) + self._period_ns
         self._publish(result, self._tracker.reference)
 
     def _publish(self, result: MpcResult, reference: np.ndarray) -> None:

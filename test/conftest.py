@@ -26,7 +26,7 @@ import time
 
 from _pytest.mark.expression import Expression
 import pytest
-from sclerp_mpc_ros.middleware import apply_dds_defaults, DDS_DEFAULTS
+from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults
 
 DOMAIN_ID = 1 + os.getpid() % 100
 ROS_IMPORTS = ('rclpy', 'launch', 'launch_ros', 'ros_cascade', 'sclerp_mpc_ros.nodes')
@@ -89,7 +89,7 @@ def python_module(module: str, *args: str) -> list[str]:
 def ros_environment():
     """Set the session's DDS defaults (where unset) and domain id in ``os.environ``."""
     with pytest.MonkeyPatch.context() as patch:
-        for name, value in DDS_DEFAULTS.items():
+        for name, value in dds_defaults().items():
             if name not in os.environ:
                 patch.setenv(name, value)
         patch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))

@@ -1,11 +1,14 @@
 """
-The cascade's DDS defaults (discovery on this machine) and the opt-in UDP user-data profile.
+The cascade's DDS defaults (local discovery, a quick health check) and the UDP opt-in.
 
-The ROS test runs a publisher and a subscriber as processes and reads, from the publisher's
+The ROS tests run a publisher and a subscriber as processes and read, from the publisher's
 ``/proc/<pid>/maps``, which Fast DDS shared-memory ports it opened: a process that sends to a
 peer's shared-memory port maps ``/dev/shm/fastrtps_port<N>``. With the UDP profile it maps
 none (and the messages still arrive); with a profile that leaves Fast DDS's defaults, the
-same pair does map the subscriber's port (the control: the check can fail).
+same pair does map the subscriber's port (the control: the check can fail). The port's
+health-check timeout and wait (``PortNode::healthy_check_timeout_ms`` and
+``port_wait_timeout_ms``, two consecutive 32-bit fields set by the port's creator) are found
+in the port's bytes: 60 and 20 ms with the cascade's default profile, 1000 and 333 without.
 """
 from __future__ import annotations
 
@@ -15,15 +18,16 @@ import xml.etree.ElementTree as ElementTree
 
 from conftest import DOMAIN_ID, ros_env
 import pytest
-from sclerp_mpc_ros.middleware import apply_dds_defaults, DISCOVERY_RANGE_VARIABLE
-from sclerp_mpc_ros.middleware import PROFILES_VARIABLE, udp_user_data_profile
+from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults, DISCOVERY_RANGE_VARIABLE
+from sclerp_mpc_ros.middleware import PROFILES_VARIABLE, quick_shm_check_profile
+from sclerp_mpc_ros.middleware import udp_user_data_profile
 
 PAIR_DOMAIN_ID = 1 + (DOMAIN_ID + 49) % 100
 """The pair's ROS_DOMAIN_ID: not the session's, in the same safe range 1..100."""
 FASTDDS_NS = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
 
 PUBLISHER = """
-import sys, time, rclpy
+import struct, sys, time, rclpy
 from std_msgs.msg import String
 rclpy.init()
 node = rclpy.create_node('middleware_publisher')
@@ -33,6 +37,10 @@ while time.monotonic() < end:
     publisher.publish(String(data='probe'))
     rclpy.spin_once(node, timeout_sec=0.01)
 ports = sorted({line.split()[-1] for line in open('/proc/self/maps') if 'fastrtps_port' in line})
+checks = {(60, 20): 'quick', (1000, 333): 'default'}   # (health check timeout, wait) [ms]
+found = [name for pair, name in checks.items() for port in ports
+         if struct.pack('<II', *pair) in open(port, 'rb').read()]
+print('checks', len(found), *found)
 print('ports', len(ports), *ports)
 """
 
@@ -57,7 +65,9 @@ NEUTRAL_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 
 
 def test_defaults_fill_only_what_is_unset():
-    assert apply_dds_defaults({}) == {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST'}
+    assert apply_dds_defaults({}) == {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST',
+                                      PROFILES_VARIABLE: str(quick_shm_check_profile())}
+    assert quick_shm_check_profile().is_file()
     mine = {DISCOVERY_RANGE_VARIABLE: 'SUBNET', PROFILES_VARIABLE: '/my/profile.xml'}
     assert apply_dds_defaults(dict(mine)) == mine
 
@@ -73,9 +83,9 @@ def test_udp_profile_gives_user_data_udp_locators_only():
     assert kinds == ['udpv4']
 
 
-def _pair(ros_popen, profile: str, seconds: float = 4.0) -> tuple[list[str], int]:
+def _pair(ros_popen, profile: str, seconds: float = 4.0) -> tuple[list[str], int, list[str]]:
     """
-    Run subscriber and publisher with ``profile``; the publisher's mapped ports, received.
+    Run subscriber and publisher with ``profile``; the publisher's mapped ports, received, checks.
 
     In a domain of their own (:data:`PAIR_DOMAIN_ID`): a participant of the session without
     the profile (this process's, another test's) would be sent to over shared memory.
@@ -88,16 +98,29 @@ def _pair(ros_popen, profile: str, seconds: float = 4.0) -> tuple[list[str], int
     published, _ = publisher.communicate(timeout=60)
     heard, _ = subscriber.communicate(timeout=60)
     ports = published.split('ports', 1)[1].split()[1:]
-    return ports, int(heard.split()[-1])
+    checks = published.split('checks', 1)[1].split('ports', 1)[0].split()[1:]
+    return ports, int(heard.split()[-1]), checks
 
 
 @pytest.mark.ros
 def test_with_the_udp_profile_no_shared_memory_port_is_opened(ros_popen, tmp_path):
-    ports, received = _pair(ros_popen, str(udp_user_data_profile()))
+    ports, received, _ = _pair(ros_popen, str(udp_user_data_profile()))
     assert received > 10
     assert ports == []
     neutral = tmp_path / 'neutral.xml'
     neutral.write_text(NEUTRAL_PROFILE)
-    ports, received = _pair(ros_popen, str(neutral))
+    ports, received, _ = _pair(ros_popen, str(neutral))
     assert received > 10
     assert any('fastrtps_port' in port for port in ports)
+
+
+@pytest.mark.ros
+def test_the_default_profile_keeps_shared_memory_with_a_60_ms_check(ros_popen, tmp_path):
+    ports, received, checks = _pair(ros_popen, dds_defaults()[PROFILES_VARIABLE])
+    assert received > 10
+    assert ports and checks == ['quick'] * len(ports)
+    neutral = tmp_path / 'neutral.xml'
+    neutral.write_text(NEUTRAL_PROFILE)
+    ports, received, checks = _pair(ros_popen, str(neutral))
+    assert received > 10
+    assert ports and checks == ['default'] * len(ports)

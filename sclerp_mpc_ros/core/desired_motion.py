@@ -98,6 +98,10 @@ class MotionSegment:
         twist, acceleration = segment_at(self.twist, self.acceleration, self.jerk, tau)
         return self.pose_at(tau), twist, acceleration
 
+    def twist_at(self, tau: float) -> np.ndarray:
+        """Desired twist ``tau`` seconds after ``start_time`` [m/s, rad/s] (point)."""
+        return segment_at(self.twist, self.acceleration, self.jerk, tau)[0]
+
     def feedforward(self, tau: float, period: float) -> np.ndarray:
         r"""
         Mean desired twist over the control period that starts at ``tau`` [m/s, rad/s].

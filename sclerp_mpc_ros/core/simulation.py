@@ -121,9 +121,10 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
                 controller.reset(arm.q)
             if mode != Mode.TRACKING:   # in simulated time the segment is never stale
                 raise RuntimeError(f'controller not tracking in the simulation: {mode.name}')
-            pose_d, twist_d, _ = desired.sample(tau)
+            pose_d, feedforward = desired.reference(tau, control_period)   # as the node's
+            twist_d = desired.twist_at(tau)
             began = time.perf_counter()
-            output = controller.step(arm.q, pose_d, desired.feedforward(tau, control_period))
+            output = controller.step(arm.q, pose_d, feedforward)
             step_times.append(time.perf_counter() - began)
             status_counts[output.status.name] += 1
             control_rows.append(np.concatenate(([t_tick + tau], arm.q,

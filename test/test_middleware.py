@@ -38,7 +38,7 @@ while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.01)
 ports = sorted({line.split()[-1] for line in open('/proc/self/maps') if 'fastrtps_port' in line})
 checks = {(60, 20): 'quick', (1000, 333): 'default'}   # (health check timeout, wait) [ms]
-found = [name for pair, name in checks.items() for port in ports
+found = [port + '=' + name for pair, name in checks.items() for port in ports
          if struct.pack('<II', *pair) in open(port, 'rb').read()]
 print('checks', len(found), *found)
 print('ports', len(ports), *ports)
@@ -116,11 +116,30 @@ def test_with_the_udp_profile_no_shared_memory_port_is_opened(ros_popen, tmp_pat
 
 @pytest.mark.ros
 def test_the_default_profile_keeps_shared_memory_with_a_60_ms_check(ros_popen, tmp_path):
-    ports, received, checks = _pair(ros_popen, dds_defaults()[PROFILES_VARIABLE])
+    _, received, checks = _pair(ros_popen, dds_defaults()[PROFILES_VARIABLE])
     assert received > 10
-    assert ports and checks == ['quick'] * len(ports)
+    assert _pair_domain(checks) and set(_pair_domain(checks).values()) == {'quick'}
     neutral = tmp_path / 'neutral.xml'
     neutral.write_text(NEUTRAL_PROFILE)
-    ports, received, checks = _pair(ros_popen, str(neutral))
+    _, received, checks = _pair(ros_popen, str(neutral))
     assert received > 10
-    assert ports and checks == ['default'] * len(ports)
+    assert _pair_domain(checks) and set(_pair_domain(checks).values()) == {'default'}
+
+
+def _pair_domain(checks: list[str]) -> dict[int, str]:
+    """
+    Return the checks of the ports of the pair's domain, by port number.
+
+    RTPS gives domain ``d`` the ports ``7400 + 250 d`` to ``7400 + 250 (d + 1) - 1``
+    (PB 7400, DG 250): those ports were created by the pair. A port outside them (7000 and
+    7001 were seen) is shared with the other participants of the machine, whose creator may
+    have had another profile.
+    """
+    first = 7400 + 250 * PAIR_DOMAIN_ID
+    ports = {}
+    for check in checks:
+        port, name = check.rsplit('=', 1)
+        number = int(port.rsplit('fastrtps_port', 1)[1])
+        if first <= number < first + 250:
+            ports[number] = name
+    return ports

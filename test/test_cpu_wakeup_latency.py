@@ -62,7 +62,8 @@ def test_another_value_is_reported_and_changes_nothing(tmp_path, monkeypatch):
 
 def test_only_the_real_time_pair_asks(tmp_path, asked):
     device = _device(tmp_path)
-    assert FakePandaNode.REALTIME_PRIORITY > 0 and KinematicControllerNode.REALTIME_PRIORITY > 0
+    assert FakePandaNode.KEEPS_CPUS_AWAKE and KinematicControllerNode.KEEPS_CPUS_AWAKE
+    assert MpcNode.REALTIME_PRIORITY > 0, 'the MPC runs at SCHED_FIFO but has no 1 kHz loop'
     assert base.request_cpu_wakeup_latency(MpcNode, str(device)) is None
     assert device.read_bytes() == b'\xff' * 4 and base._cpu_latency_request == []
 

@@ -266,12 +266,10 @@ def test_a_refused_priority_is_said_and_changes_nothing(monkeypatch):
     def refuse(*_args):
         raise PermissionError(1, 'Operation not permitted')
     monkeypatch.setattr(os, 'sched_setscheduler', refuse)
-    monkeypatch.setattr(os, 'setpriority', refuse)
-    before = os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
     assert 'Operation not permitted' in scheduling.raise_priority(realtime=1)
-    assert 'Operation not permitted' in scheduling.raise_priority(nice=-5)
     assert scheduling.raise_priority() is None
-    assert (os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)) == before
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
 
 
 def test_bad_arguments_exit_2(tmp_path, capsys):

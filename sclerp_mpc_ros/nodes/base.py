@@ -190,15 +190,14 @@ def raise_priority(node_class: type) -> str | None:
     """
     Give a node's process the scheduling of its class, for all its threads.
 
-    ``node_class.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority (the arm,
-    which clocks the 1 kHz loop: it sleeps between ticks and must wake on time, and below it
-    the controller, which answers each tick), like ros2_control's real-time thread;
-    ``node_class.NICE`` < 0 lowers the niceness (MPC). Called before ``rclpy.init``
-    (:func:`sclerp_mpc_ros.scheduling.raise_priority`); returns the reason when the
-    permission is missing: the node then runs at the normal priority and says so.
+    ``node_class.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority, like
+    ros2_control's real-time thread, by deadline: the arm, which clocks the 1 kHz loop (it
+    sleeps between ticks and must wake on time), then the controller, which answers each
+    tick, then the MPC (9 ms period); the planner runs at the normal priority. Called before
+    ``rclpy.init`` (:func:`sclerp_mpc_ros.scheduling.raise_priority`); returns the reason when
+    the permission is missing: the node then runs at the normal priority and says so.
     """
-    return scheduling.raise_priority(getattr(node_class, 'REALTIME_PRIORITY', 0),
-                                     getattr(node_class, 'NICE', 0))
+    return scheduling.raise_priority(getattr(node_class, 'REALTIME_PRIORITY', 0))
 
 
 CPU_LATENCY_DEVICE = '/dev/cpu_dma_latency'
@@ -215,7 +214,7 @@ def request_cpu_wakeup_latency(node_class: type, device: str = CPU_LATENCY_DEVIC
     """
     Keep idle CPUs awake while a process whose loop has a deadline runs: opt in.
 
-    With ``SCLERP_MPC_AWAKE_CPUS=1`` and ``node_class.REALTIME_PRIORITY`` > 0 (the 1 kHz
+    With ``SCLERP_MPC_AWAKE_CPUS=1`` and ``node_class.KEEPS_CPUS_AWAKE`` (the 1 kHz
     pair), writes 0 (a 32-bit integer, µs) to ``device`` and keeps it open for the life of
     the process, as cyclictest does: the idle CPUs then poll instead of halting. It is a
     setting of the whole machine (power, a virtual machine's host), so it is off unless
@@ -226,8 +225,7 @@ def request_cpu_wakeup_latency(node_class: type, device: str = CPU_LATENCY_DEVIC
     choice = os.environ.get(AWAKE_CPUS_VARIABLE, '0')
     if choice not in ('0', '1'):
         return f'{AWAKE_CPUS_VARIABLE} must be 0 or 1, got {choice!r}: CPUs left as they are'
-    if (choice == '0' or getattr(node_class, 'REALTIME_PRIORITY', 0) <= 0
-            or _cpu_latency_request):
+    if choice == '0' or not getattr(node_class, 'KEEPS_CPUS_AWAKE', False) or _cpu_latency_request:
         return None
     try:
         descriptor = os.open(device, os.O_WRONLY)

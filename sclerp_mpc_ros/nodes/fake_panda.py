@@ -43,6 +43,8 @@ class FakePandaNode(CascadeNode):
 
     REALTIME_PRIORITY = 10
     """SCHED_FIFO priority: the arm clocks the 1 kHz loop (nodes.base.raise_priority)."""
+    KEEPS_CPUS_AWAKE = True
+    """A 1 kHz process: asks for awake CPUs when opted in (base.request_cpu_wakeup_latency)."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('fake_panda', **kwargs)

@@ -90,6 +90,8 @@ class KinematicControllerNode(CascadeNode):
     """SCHED_FIFO priority, below the arm's: it answers every joint state within the 1 ms
     period (nodes.base.raise_priority). At niceness -10, with the recorder and the planner free
     to run on its CPU, 82-93 % of the joint states were answered (docs/tools.md)."""
+    KEEPS_CPUS_AWAKE = True
+    """A 1 kHz process: asks for awake CPUs when opted in (base.request_cpu_wakeup_latency)."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('kinematic_controller', dynamic=frozenset({'gain', 'feedforward'}),

@@ -99,8 +99,15 @@ def last_grid_point(now_ns: int, next_call_ns: int, period_ns: int) -> int:
 class MpcNode(CascadeNode):
     """Smooths the path's reference twist into the desired motion."""
 
-    NICE = -10
-    """Niceness of the process: a late step delays the desired motion (base.raise_priority)."""
+    REALTIME_PRIORITY = 3
+    """SCHED_FIFO priority, below the 1 kHz pair's (10, 5) and above the recorder's (1).
+
+    Deadline-monotonic: the shorter the deadline, the higher the priority (the arm's tick and
+    the controller's answer 1 ms, the MPC's step its 9 ms period; the recorder has none).
+    At niceness -10 instead, the FIFO recorder (a third of a CPU) and the pair preempted the
+    step: the node's solve p99 was 691-817 us in three demos, 164-230 us at SCHED_FIFO 3 in
+    three interleaved with them, the twist at 109.4-110.9 against 110.9-111.1 Hz
+    (docs/nodes.md, "Scheduling"; base.raise_priority)."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('mpc', **kwargs)

@@ -36,11 +36,11 @@ from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, Str
 PRIORITY = 1
 """Default ``SCHED_FIFO`` priority of the recorder's receiving threads (``--priority``).
 
-Below the arm (10) and the controller (5), above every normal process. A recorder at the
-normal priority on a busy machine is starved by the 1 kHz pair; it then answers late when a
-publisher opens its shared-memory port (Fast DDS's health check sleeps a third of the port's
-timeout, and every publisher of that process waits: docs/nodes.md, "Middleware"), and its
-receive times, the bag's, carry its own scheduling."""
+Below the arm (10), the controller (5) and the MPC (3), above every normal process. A
+recorder at the normal priority on a busy machine is starved by the 1 kHz pair; it then
+answers late when a publisher opens its shared-memory port (Fast DDS's health check sleeps a
+third of the port's timeout, and every publisher of that process waits: docs/nodes.md,
+"Middleware"), and its receive times, the bag's, carry its own scheduling."""
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
 DRAIN_QUIET = 0.2

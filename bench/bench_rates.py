@@ -81,12 +81,14 @@ class StatusProbe:
     An independent subscriber of the status topics in this (otherwise idle) bench process.
 
     It keeps ``(receive time [ns], header stamp [ns], {status name: {key: value}})`` per
-    message, the input of ``bag.change_latencies``: a second witness of the status latency
-    besides the recorder, which takes the 1 kHz streams too and lags under load. It runs at
+    message (the receive time: the middleware's reception timestamp, taken by the DDS thread
+    as the sample comes in, as ``ros2 bag record`` takes it), the input of
+    ``bag.change_latencies``: a second witness of the status latency besides the recorder,
+    which takes the 1 kHz streams too and lags under load. It runs at
     ``SCHED_FIFO`` :data:`PROBE_PRIORITY`, as a cell's safety monitor would: what it measures
     is the statuses' way on the wire, not how long the planner, the MPC or the recorder kept
-    a normal process from the CPU (at the MPC's niceness, -10, changes at the start of a
-    motion, with both CPUs saturated, reached it up to 23 ms after they were sent).
+    a normal process from the CPU (at the MPC's former niceness, -10, changes at the start
+    of a motion, with both CPUs saturated, reached it up to 23 ms after they were sent).
     """
 
     TOPICS = (topics.MPC_STATUS, topics.PLANNER_STATUS, topics.FAKE_PANDA_STATUS)
@@ -106,8 +108,11 @@ class StatusProbe:
         self._stop.set()
         self._thread.join(10.0)
 
-    def _take(self, message: DiagnosticArray) -> None:
-        self.received.append((time.time_ns(), stamp_ns(message.header.stamp),
+    def _take(self, message: DiagnosticArray, info: dict) -> None:
+        # received on the wire: the DDS thread's reception time, as rosbag2 records it (the
+        # executor's own lag left out); the callback's time where the middleware gives none
+        received = info['received_timestamp'] or time.time_ns()
+        self.received.append((received, stamp_ns(message.header.stamp),
                               {s.name: {kv.key: kv.value for kv in s.values}
                                for s in message.status}))
 
@@ -180,7 +185,7 @@ def run(report: list[str]) -> None:
                'rate = messages / recording time (receive times, the first second of each '
                'topic left out), deviation from nominal, receive-period percentiles (at the '
                'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO 10 and the '
-               'controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at nice -10, '
+               'controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at SCHED_FIFO 3, '
                'the recorder at SCHED_FIFO 1 (record --priority), the planner and the '
                'recorder unpinned (nodes/base.raise_priority, '
                'bringup.cpu_plan).', '',

@@ -107,7 +107,7 @@ class MpcNode(CascadeNode):
     At niceness -10 instead, the FIFO recorder (a third of a CPU) and the pair preempted the
     step: the node's solve p99 was 691-817 us in three demos, 164-230 us at SCHED_FIFO 3 in
     three interleaved with them, the twist at 109.4-110.9 against 110.9-111.1 Hz
-    (docs/nodes.md, "Scheduling"; base.raise_priority)."""
+    (docs/nodes.md, "Timing"; base.raise_priority)."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('mpc', **kwargs)

@@ -182,18 +182,21 @@ def test_sigkill_keeps_all_but_the_last_second(tmp_path, ros_popen, publisher):
 
 
 class _Backlog:
-    """An executor whose ``spin_once`` hands over one queued message per call, then none."""
+    """A taker whose ``take`` hands over one queued message per call, then none."""
 
-    def __init__(self, queued: int, taken: list[int], live: bool = False) -> None:
-        self.queued, self.taken, self.live, self.calls = queued, taken, live, 0
+    def __init__(self, queued: int, live: bool = False) -> None:
+        self.queued, self.live, self.delivered = queued, live, 0
 
-    def spin_once(self, timeout_sec: float) -> None:
-        self.calls += 1
+    def take(self, timeout: float, deliver) -> int:
         if self.queued > 0 or self.live:
             self.queued -= 1
-            self.taken[0] += 1
-        else:
-            time.sleep(timeout_sec)
+            deliver(0, time.time_ns(), b'')
+            return 1
+        time.sleep(timeout)
+        return 0
+
+    def count(self, *_item) -> None:
+        self.delivered += 1
 
 
 class _Alive:
@@ -209,17 +212,16 @@ def test_a_stopped_recorder_takes_what_is_queued_then_closes():
     (A recorder held with SIGSTOP as the backlog's source passed here and failed in CI:
     DDS dropped what was sent to the stopped process, so the case did not show the drain.)
     """
-    taken = [0]
-    backlog = _Backlog(300, taken)
+    backlog = _Backlog(300)
     began = time.monotonic()
-    record._drain(backlog, taken, _Alive())
+    record._drain(backlog, backlog.count, _Alive())
     quiet = time.monotonic() - began
-    assert taken[0] == 300 and backlog.queued == 0
+    assert backlog.delivered == 300 and backlog.queued == 0
     assert record.DRAIN_QUIET <= quiet < record.DRAIN_TIMEOUT
     # a live stream keeps coming: the drain ends at its deadline
-    live = _Backlog(0, [0], live=True)
+    live = _Backlog(0, live=True)
     began = time.monotonic()
-    record._drain(live, live.taken, _Alive())
+    record._drain(live, live.count, _Alive())
     assert record.DRAIN_TIMEOUT <= time.monotonic() - began < record.DRAIN_TIMEOUT + 0.5
 
 
@@ -243,7 +245,7 @@ def _thread_scheduling(pid: int) -> dict[int, tuple[int, int]]:
                                                (('--priority', '0'), 0)])
 def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, publisher,
                                                          options, priority):
-    """The executor and the DDS threads at SCHED_FIFO, the bag writer at the normal policy."""
+    """The receiving and the DDS threads at SCHED_FIFO, the bag writer at the normal policy."""
     if priority and not _may_use_fifo():
         pytest.skip('no permission for SCHED_FIFO here')
     process, lines, seen, _ = _start_recording(ros_popen, publisher, tmp_path / 'bag',

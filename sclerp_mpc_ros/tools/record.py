@@ -1,8 +1,10 @@
 """
 ``sclerp-mpc record DIR``: a rosbag2 (format 9) of the cascade's topics, without rosbag2.
 
-Raw (serialised CDR) subscriptions hand bytes and the receive time (node clock) to a queue;
-a writer thread owns the ``rosbags`` Writer, so the executor thread does no I/O. Storage
+The receiving thread takes the serialised (CDR) messages of raw subscriptions with their
+reception time, the middleware's as ``ros2 bag record`` takes it
+(:mod:`~sclerp_mpc_ros.tools.subscription_taker`), and hands them to a queue; a writer thread
+owns the ``rosbags`` Writer, so the receiving thread does no I/O. Storage
 ``sqlite3`` (default) commits and rewrites ``metadata.yaml`` every ``--flush-period``
 seconds, so a recorder killed with SIGKILL leaves a readable bag up to the last flush;
 ``mcap`` is only complete after a clean stop (see docs/tools.md). SIGINT and SIGTERM stop
@@ -43,6 +45,8 @@ third of the port's timeout, and every publisher of that process waits: docs/nod
 "Middleware"), and its receive times, the bag's, carry its own scheduling."""
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
+SPIN_TIMEOUT = 0.05
+"""Longest wait [s] for a message before the stop flag and the duration are checked."""
 DRAIN_QUIET = 0.2
 """A stopped recorder closes the bag once no message came for this long [s] ..."""
 DRAIN_TIMEOUT = 2.0
@@ -52,11 +56,12 @@ SWITCH_INTERVAL = 2e-4
 
 The writer thread runs Python (rosbags' ``write``) for as long as its queue holds messages;
 a message that arrives meanwhile wakes the receiving thread, which waits for the GIL until
-the writer drops it: at the latest after the switch interval. With the default, the bag's
-receive times carried that wait: 29 and 34 receive periods over 5 ms (5.1-7.5 ms but for
-one Fast DDS stop) on each of /joint_states and /joint_velocity_command in two demos,
-receive - stamp p99 1.6-2.7 ms; with 0.2 ms, 3 and 0 over 5 ms (none in 5-8 ms), p99
-0.1-0.6 ms (docs/tools.md, "record")."""
+the writer drops it: at the latest after the switch interval. (The bag's times are the
+middleware's now, so the wait only delays the take.) With the default, the bag's receive
+times, taken in a callback then, carried that wait: 29 and 34 receive periods over 5 ms
+(5.1-7.5 ms but for one Fast DDS stop) on each of /joint_states and /joint_velocity_command
+in two demos, receive - stamp p99 1.6-2.7 ms; with 0.2 ms, 3 and 0 over 5 ms (none in
+5-8 ms), p99 0.1-0.6 ms (docs/tools.md, "record")."""
 
 
 def subscriber_qos(offered):
@@ -248,7 +253,7 @@ def command_record(args) -> int:
         print(f'error: cannot open bag {path}: {thread.error}', file=sys.stderr)
         return EXIT_FAILED
     # after the writer thread started (its disk I/O stays at the normal priority), before
-    # rclpy.init: the executor thread and the DDS threads get it
+    # rclpy.init: the receiving thread and the DDS threads get it
     refused = raise_priority(args.priority)
     sys.setswitchinterval(SWITCH_INTERVAL)
     if refused:
@@ -279,72 +284,62 @@ def command_record(args) -> int:
 
 
 def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
-    """Subscribe and spin until stopped; True if ROS failed."""
+    """Subscribe and take messages until stopped; True if ROS failed."""
     from sclerp_mpc_ros.nodes.garbage import freeze_start_up_objects
     from sclerp_mpc_ros.tools.ros_node import tool_node
+    from sclerp_mpc_ros.tools.subscription_taker import SubscriptionTaker
     try:
-        with tool_node('sclerp_recorder', args.namespace) as node:
-            clock = node.get_clock()
+        with tool_node('sclerp_recorder', args.namespace, services=False) as node:
+            now = node.get_clock().now
+            # raw subscriptions whose messages the taker takes (the callback is never called)
+            subscriptions = [node.create_subscription(
+                message_class(msgtype), topic, _not_called, subscriber_qos(qos), raw=True)
+                for topic, msgtype, qos in selected]
             put = thread.inbox.put
-            taken = [0]  # messages handed over by the executor, for the drain
-            for index, (topic, msgtype, qos) in enumerate(selected):
-                def callback(data, index=index, now=clock.now, put=put, taken=taken):
-                    put((index, now().nanoseconds, data))
-                    taken[0] += 1
-                # no message-lost event callback: it deadlocks (stream_gaps)
-                node.create_subscription(message_class(msgtype), topic, callback,
-                                         subscriber_qos(qos), raw=True)
-            executor = _executor(node.context)
-            executor.add_node(node)
-            freeze_start_up_objects()
-            print(f'recording {len(selected)} topics to {args.dir} '
-                  f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
-                  flush=True)
-            deadline = (time.monotonic() + args.duration) if args.duration else None
-            while stop.signal is None and thread.is_alive():
-                if deadline is not None and time.monotonic() >= deadline:
-                    break
-                executor.spin_once(timeout_sec=0.05)
-            if stop.signal is not None:
-                _drain(executor, taken, thread)
+
+            def deliver(index: int, stamp: int, data: bytes) -> None:
+                put((index, stamp, data))
+
+            with SubscriptionTaker(node.context, subscriptions,
+                                   lambda: now().nanoseconds) as taker:
+                freeze_start_up_objects()
+                print(f'recording {len(selected)} topics to {args.dir} '
+                      f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
+                      flush=True)
+                deadline = (time.monotonic() + args.duration) if args.duration else None
+                while stop.signal is None and thread.is_alive():
+                    if deadline is not None and time.monotonic() >= deadline:
+                        break
+                    taker.take(SPIN_TIMEOUT, deliver)
+                if stop.signal is not None:
+                    _drain(taker, deliver, thread)
             return thread.error is not None or not thread.is_alive()
     except Exception as error:  # noqa: BLE001 - reported, the bag is still closed
         print(f'error: {error!r}', file=sys.stderr)
         return True
 
 
-def _drain(executor, taken: list[int], thread: BagWriterThread) -> None:
+def _not_called(_message) -> None:
+    """Do nothing: the SubscriptionTaker takes the raw subscriptions' messages."""
+
+
+def _drain(taker, deliver, thread: BagWriterThread) -> None:
     """
-    Take what DDS has delivered but the executor has not handed over yet.
+    Take what DDS has delivered but the recorder has not taken yet.
 
     A recorder that lags its publishers (a loaded machine) would otherwise lose the end of
-    the run, or a large latched message still queued, at SIGINT. Spins until no message came
+    the run, or a large latched message still queued, at SIGINT. Takes until no message came
     for :data:`DRAIN_QUIET` s, at most :data:`DRAIN_TIMEOUT` s.
     """
     deadline = time.monotonic() + DRAIN_TIMEOUT
-    last_count, last_change = taken[0], time.monotonic()
+    last_change = time.monotonic()
     while thread.is_alive() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.02)
+        taken = taker.take(0.02, deliver)
         now = time.monotonic()
-        if taken[0] != last_count:
-            last_count, last_change = taken[0], now
+        if taken:
+            last_change = now
         elif now - last_change >= DRAIN_QUIET:
             return
-
-
-def _executor(context):
-    """
-    Return an executor for the recorder's node.
-
-    The EventsExecutor (C++ event queue, less than half the CPU per message at 1 kHz) when
-    available, else the SingleThreadedExecutor; both are driven by ``spin_once(timeout)``.
-    """
-    try:
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    except ImportError:
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor(context=context)
 
 
 def register(subparsers) -> None:

@@ -56,13 +56,29 @@ def _last(data, key: str) -> str:
 
 
 def _answered(data) -> dict:
-    """Share of joint states (after the warm-up) answered by a command with their stamp."""
+    """
+    Share of joint states answered by a command with their stamp, and the command gaps.
+
+    Counted in the operating window: from :data:`WARM_UP` after the first joint state (the
+    processes' start-up), or from the first command if it came later (the recorder and the
+    arm may be up well before the controller answers at all), to the stop, the controller's
+    first STOPPING status (the end of the bag without one): from then on the controller
+    brakes, sends zero and, by design, repeats the zero command ``LINGER`` later
+    (nodes.base.run), and the nodes leave one by one; the spans of that sequence are no loop
+    period. ``gaps``: receive periods of the commands over 5 ms in that window.
+    """
     states = data.topic(topics.JOINT_STATES)
-    steady = states.receive_ns >= states.receive_ns[0] + WARM_UP * 1e9
     commands = data.topic(topics.JOINT_VELOCITY_COMMAND)
+    begin = max(states.receive_ns[0] + WARM_UP * 1e9, commands.receive_ns[0])
+    end = bag.first_status_ns(data, 'kinematic_controller', 'STOPPING')
+    end = np.inf if end is None else end
+    steady = (states.receive_ns >= begin) & (states.receive_ns < end)
     answered = np.isin(states.stamp_ns[steady], commands.stamp_ns)
-    period = np.diff(commands.receive_ns[commands.receive_ns >= states.receive_ns[steady][0]])
-    return {'share': float(answered.mean()), 'gaps': int(np.sum(period > 5e6))}
+    window = (commands.receive_ns >= states.receive_ns[steady][0]) & (commands.receive_ns < end)
+    period = np.diff(commands.receive_ns[window])
+    return {'share': float(answered.mean()), 'gaps': int(np.sum(period > 5e6)),
+            'window_s': float((states.receive_ns[steady][-1] - states.receive_ns[steady][0])
+                              * 1e-9)}
 
 
 def measure(executor: str) -> dict:
@@ -227,8 +243,11 @@ def run(report: list[str]) -> None:
                'The 1 kHz loop in the same bags: joint states answered by a command with their '
                'stamp (as recorded: a recorder that drops commands lowers it), the command '
                'receive period p99 and the gaps over 5 ms at the recorder (its own lag '
-               'included) and at the arm (the spans between commands in periods of its own '
-               'clock, from /fake_panda/status: what a real arm would see), the ticks the arm '
+               "included; the answers and the gaps from the first second's end, or the first "
+               "command if later, to the stop, the controller's first STOPPING: its last zero "
+               'command is repeated later by design, and the nodes leave) and at the arm (the '
+               'spans between commands in periods of its own clock, from /fake_panda/status: '
+               'what a real arm would see, the whole run), the ticks the arm '
                'held for want of a new command (its own count), and the ticks over a joint '
                'limit as the strict arm counts them (every tick, against the velocity applied '
                'before), of which at a missed or late command or in the two ticks after one; '

@@ -123,3 +123,20 @@ def test_report_status_keeps_the_time_of_the_last_code_change(node):
     assert report('RAMPING_TO_REST', 1300 * MS, 1290 * MS) == 1290 * MS   # held back 10 ms
     assert report('OK', 1400 * MS) == 1400 * MS
     assert node.diagnostic.message == 'OK'
+
+
+def test_the_first_status_of_a_code_is_found_by_node_and_code():
+    def topic(name, rows):
+        return bag.Topic(name=name, msgtype='diagnostic_msgs/msg/DiagnosticArray',
+                         receive_ns=np.array([r for r, _, _ in rows], dtype=np.int64),
+                         stamp_ns=np.array([r - MS for r, _, _ in rows], dtype=np.int64),
+                         diagnostics=[{node: {'status': code}} for _, node, code in rows])
+    status = topic('/sclerp/mpc_status', [(10 * MS, 'kinematic_controller', 'OK'),
+                                          (20 * MS, 'mpc', 'STOPPING'),
+                                          (30 * MS, 'kinematic_controller', 'STOPPING'),
+                                          (40 * MS, 'kinematic_controller', 'STOPPING')])
+    repeated = topic(bag.AGGREGATE_DIAGNOSTICS, [(5 * MS, 'kinematic_controller', 'STOPPING')])
+    data = _bag(status, repeated)
+    assert bag.first_status_ns(data, 'kinematic_controller', 'STOPPING') == 30 * MS
+    assert bag.first_status_ns(data, 'mpc', 'STOPPING') == 20 * MS
+    assert bag.first_status_ns(data, 'kinematic_controller', 'ERROR') is None

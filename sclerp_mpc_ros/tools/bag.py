@@ -282,6 +282,19 @@ def _status_topics(data: Bag) -> Iterable[Topic]:
             and topic.name != AGGREGATE_DIAGNOSTICS)
 
 
+def first_status_ns(data: Bag, name: str, status: str) -> int | None:
+    """
+    Receive time [ns] of the first status of node ``name`` whose ``status`` key is ``status``.
+
+    Read from the nodes' status topics (``/diagnostics``, which repeats them, left out);
+    None when the bag has none. E.g. the controller's first ``STOPPING``: the stop began.
+    """
+    found = [int(receive) for topic in _status_topics(data) if topic.diagnostics
+             for receive, message in zip(topic.receive_ns, topic.diagnostics)
+             if message.get(name, {}).get('status') == status]
+    return min(found) if found else None
+
+
 def status_change_latencies(data: Bag) -> StatusChanges:
     """:func:`change_latencies` of the statuses in a bag, at the recorder's receive times."""
     return change_latencies((receive, stamp, message) for topic in _status_topics(data)

@@ -291,7 +291,8 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
     try:
         with tool_node('sclerp_recorder', args.namespace, services=False) as node:
             now = node.get_clock().now
-            # raw subscriptions whose messages the taker takes (the callback is never called)
+            # raw subscriptions whose messages the taker takes (the callback is never called);
+            # no message-lost event callback: it deadlocks (stream_gaps)
             subscriptions = [node.create_subscription(
                 message_class(msgtype), topic, _not_called, subscriber_qos(qos), raw=True)
                 for topic, msgtype, qos in selected]

@@ -1,7 +1,7 @@
 """
 Scheduling priority of a process whose loop, or whose answers, have a deadline.
 
-Linux sets the policy per thread, and a new thread inherits them from the
+Linux sets the policy per thread, and a new thread inherits it from the
 thread that creates it: called before ``rclpy.init``, :func:`raise_priority` reaches the DDS
 threads that receive the other processes' messages too, not only the thread that spins.
 Used by the nodes (``nodes.base.raise_priority``: the arm, the controller and the MPC

@@ -200,11 +200,11 @@ def run(report: list[str]) -> None:
                'three runs with the EventsExecutor (the default) show the run-to-run spread; '
                'rate = messages / recording time (receive times, the first second of each '
                'topic left out), deviation from nominal, receive-period percentiles (at the '
-               "recorder: the middleware's reception times). The arm runs at SCHED_FIFO 10 "
-               'and the controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at '
-               'SCHED_FIFO 3, the recorder at SCHED_FIFO 1 (record --priority) with its DDS '
-               'threads at 4, the planner and the recorder unpinned '
-               '(nodes/base.raise_priority, bringup.cpu_plan).', '',
+               'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO 10 and the '
+               'controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at SCHED_FIFO 3, '
+               'the recorder at SCHED_FIFO 1 (record --priority), the planner and the '
+               'recorder unpinned (nodes/base.raise_priority, '
+               'bringup.cpu_plan).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']
     in_process, loop, statuses = [], [], []

@@ -28,16 +28,3 @@ def raise_priority(realtime: int = 0) -> str | None:
     except (OSError, AttributeError) as error:
         return f'cannot raise the process priority: {error}'
     return None
-
-
-def set_thread_priority(realtime: int) -> None:
-    """
-    Run the calling thread alone at ``SCHED_FIFO`` ``realtime`` (0: the normal policy).
-
-    Threads it started before keep theirs (Linux sets the policy per thread). Raises
-    ``OSError`` without the permission to raise it; lowering needs none.
-    """
-    if realtime > 0:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
-    else:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))

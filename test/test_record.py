@@ -13,7 +13,6 @@ import queue
 import re
 import signal
 import subprocess
-import threading
 import time
 
 from conftest import ContextNode, python_module, read_lines, wait_for_line
@@ -21,7 +20,6 @@ import numpy as np
 import pytest
 from sclerp_mpc_ros import scheduling
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sclerp_mpc_ros.tools import bag, bag_metadata, record
 import yaml
 
@@ -244,11 +242,10 @@ def _thread_scheduling(pid: int) -> dict[int, tuple[int, int]]:
 
 @pytest.mark.parametrize('options, priority', [((), record.PRIORITY),
                                                (('--priority', '3'), 3),
-                                               (('--priority', '6'), 6),
                                                (('--priority', '0'), 0)])
 def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, publisher,
                                                          options, priority):
-    """The receiving thread at P, the DDS threads at dds_priority(P), the bag writer normal."""
+    """The receiving and the DDS threads at SCHED_FIFO, the bag writer at the normal policy."""
     if priority and not _may_use_fifo():
         pytest.skip('no permission for SCHED_FIFO here')
     process, lines, seen, _ = _start_recording(ros_popen, publisher, tmp_path / 'bag',
@@ -260,34 +257,11 @@ def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, pu
     if priority == 0:
         assert set(threads.values()) == {normal}
         return
-    fifo, dds = (os.SCHED_FIFO, priority), (os.SCHED_FIFO, record.dds_priority(priority))
-    assert threads[process.pid] == fifo, 'the receiving thread'
-    assert sum(1 for value in threads.values() if value == dds) >= 3, 'the DDS threads'
+    fifo = (os.SCHED_FIFO, priority)
+    assert threads[process.pid] == fifo, 'the thread that spins the executor'
+    assert sum(1 for value in threads.values() if value == fifo) >= 3, 'and the DDS threads'
     assert normal in threads.values(), 'the bag writer thread'
-    assert set(threads.values()) == {fifo, dds, normal}
-
-
-def test_the_dds_threads_run_above_the_mpc_unless_asked_higher_or_normal():
-    assert [record.dds_priority(p) for p in (0, 1, 3, 4, 6)] == [0, 4, 4, 4, 6]
-    assert record.DDS_PRIORITY > MpcNode.REALTIME_PRIORITY > record.PRIORITY
-
-
-def test_one_thread_steps_down_and_the_others_keep_their_policy():
-    if not _may_use_fifo():
-        pytest.skip('no permission for SCHED_FIFO here')
-    seen = {}
-
-    def raised_then_lowered():
-        scheduling.set_thread_priority(2)
-        seen['raised'] = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
-        scheduling.set_thread_priority(0)
-        seen['lowered'] = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
-    before = os.sched_getscheduler(0)
-    worker = threading.Thread(target=raised_then_lowered)
-    worker.start()
-    worker.join()
-    assert seen == {'raised': (os.SCHED_FIFO, 2), 'lowered': (os.SCHED_OTHER, 0)}
-    assert os.sched_getscheduler(0) == before, 'the calling thread only'
+    assert set(threads.values()) == {fifo, normal}
 
 
 def test_a_refused_priority_is_said_and_changes_nothing(monkeypatch):

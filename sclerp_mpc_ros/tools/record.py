@@ -12,10 +12,9 @@ the recording: what DDS has already delivered is still written (``_drain``), the
 closed. Gaps are reported (``tools/stream_gaps.py``): holes in the header stamps of the
 streams, each of 50 ms or more as it is written, and a summary per topic at the end.
 
-The receiving thread runs at ``SCHED_FIFO`` 1 by default (``--priority``, 0: normal
-scheduling) and the DDS threads, which stamp the reception, at 4 (:data:`DDS_PRIORITY`): a
-starved recorder stops the publishers of the cascade (:data:`PRIORITY`), and a busy writer
-thread hands the receiving thread the GIL within :data:`SWITCH_INTERVAL`.
+The receiving threads run at ``SCHED_FIFO`` 1 by default (``--priority``, 0: normal
+scheduling): a starved recorder stops the publishers of the cascade (:data:`PRIORITY`),
+and a busy writer thread hands them the GIL within :data:`SWITCH_INTERVAL`.
 
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """
@@ -31,7 +30,7 @@ import threading
 import time
 
 from sclerp_mpc_ros.middleware import apply_dds_defaults
-from sclerp_mpc_ros.scheduling import raise_priority, set_thread_priority
+from sclerp_mpc_ros.scheduling import raise_priority
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
 from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
@@ -44,15 +43,6 @@ recorder at the normal priority on a busy machine is starved by the 1 kHz pair; 
 answers late when a publisher opens its shared-memory port (Fast DDS's health check sleeps a
 third of the port's timeout, and every publisher of that process waits: docs/nodes.md,
 "Middleware"), and its receive times, the bag's, carry its own scheduling."""
-DDS_PRIORITY = 4
-"""``SCHED_FIFO`` priority of the recorder's DDS threads (:func:`dds_priority`).
-
-They take the samples in and stamp their reception, the bag's times: above the MPC (3),
-whose step preempted them at the receiving thread's priority (1), below the controller (5).
-Their work is small (a few microseconds a message). In six demos interleaved, three each:
-the /joint_velocity_command receive period p99 1.23, 1.35 and 1.14 ms with them at 4,
-1.90, 1.97 and 1.68 ms at 1; no gap over 5 ms in any; the controller's callback in its
-process p50 243-259 against 231-237 us (docs/tools.md, "record")."""
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
 SPIN_TIMEOUT = 0.05
@@ -85,11 +75,6 @@ def subscriber_qos(offered):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST,
                       depth=max(SUBSCRIBER_DEPTH, offered.depth),
                       reliability=offered.reliability, durability=offered.durability)
-
-
-def dds_priority(priority: int) -> int:
-    """``SCHED_FIFO`` priority of the DDS threads for ``--priority`` (0: normal scheduling)."""
-    return 0 if priority == 0 else max(priority, DDS_PRIORITY)
 
 
 def fifo_priority(text: str) -> int:
@@ -268,8 +253,8 @@ def command_record(args) -> int:
         print(f'error: cannot open bag {path}: {thread.error}', file=sys.stderr)
         return EXIT_FAILED
     # after the writer thread started (its disk I/O stays at the normal priority), before
-    # rclpy.init: the DDS threads get it; the receiving thread then steps down to --priority
-    refused = raise_priority(dds_priority(args.priority))
+    # rclpy.init: the receiving thread and the DDS threads get it
+    refused = raise_priority(args.priority)
     sys.setswitchinterval(SWITCH_INTERVAL)
     if refused:
         print(f'warning: {refused}; recording at the normal priority', file=sys.stderr)
@@ -318,8 +303,6 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
 
             with SubscriptionTaker(node.context, subscriptions,
                                    lambda: now().nanoseconds) as taker:
-                if dds_priority(args.priority) != args.priority:
-                    set_thread_priority(args.priority)   # this thread only; DDS's stay
                 freeze_start_up_objects()
                 print(f'recording {len(selected)} topics to {args.dir} '
                       f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
@@ -378,11 +361,10 @@ def register(subparsers) -> None:
     parser.add_argument('--duration', type=positive_float, metavar='S',
                         help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
     parser.add_argument('--priority', type=fifo_priority, default=PRIORITY, metavar='P',
-                        help=f'SCHED_FIFO priority of the receiving thread, 0: normal '
-                             f'scheduling (default {PRIORITY}: below the 1 kHz pair and the '
-                             f'MPC, above every normal process; the DDS threads at '
-                             f'{DDS_PRIORITY} or P if higher; without the permission: a '
-                             f'warning, normal scheduling)')
+                        help=f'SCHED_FIFO priority of the receiving threads, 0: normal '
+                             f'scheduling (default {PRIORITY}: below the 1 kHz pair, above '
+                             f'every normal process; without the permission: a warning, '
+                             f'normal scheduling)')
     add_namespace_argument(parser, 'record the cascade')
     parser.set_defaults(run=command_record)
 

@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import queue
 import re
+import shutil
 import signal
 import subprocess
 import time
@@ -262,6 +263,23 @@ def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, pu
     assert sum(1 for value in threads.values() if value == fifo) >= 3, 'and the DDS threads'
     assert normal in threads.values(), 'the bag writer thread'
     assert set(threads.values()) == {fifo, normal}
+
+
+def test_without_the_permission_it_records_at_the_normal_priority(tmp_path, ros_popen,
+                                                                  publisher):
+    """A recorder with CAP_SYS_NICE dropped (setpriv) warns, runs normally, closes its bag."""
+    if shutil.which('setpriv') is None:
+        pytest.skip('no setpriv (util-linux) here')
+    path = tmp_path / 'bag'
+    process = ros_popen(['setpriv', '--bounding-set=-sys_nice', '--inh-caps=-sys_nice',
+                         *python_module('sclerp_mpc_ros.tools.record', path, '--topics',
+                                        topics.JOINT_STATES, '--duration', '8')],
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 0, err
+    assert 'recording at the normal priority' in err
+    assert f'first message on {topics.JOINT_STATES}' in out, 'matched within the 8 s'
+    assert len(_sequences(path)) > RATE_HZ, out
 
 
 def test_a_refused_priority_is_said_and_changes_nothing(monkeypatch):

@@ -30,6 +30,7 @@ from sclerp_mpc_ros.tools import bag
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
 from sclerp_mpc_ros.tools.ros_node import tool_node
+from sclerp_mpc_ros.tools.subscription_taker import receive_time_ns
 
 WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
@@ -76,9 +77,7 @@ def _answered(data) -> dict:
     answered = np.isin(states.stamp_ns[steady], commands.stamp_ns)
     window = (commands.receive_ns >= states.receive_ns[steady][0]) & (commands.receive_ns < end)
     period = np.diff(commands.receive_ns[window])
-    return {'share': float(answered.mean()), 'gaps': int(np.sum(period > 5e6)),
-            'window_s': float((states.receive_ns[steady][-1] - states.receive_ns[steady][0])
-                              * 1e-9)}
+    return {'share': float(answered.mean()), 'gaps': int(np.sum(period > 5e6))}
 
 
 def measure(executor: str) -> dict:
@@ -125,10 +124,9 @@ class StatusProbe:
         self._thread.join(10.0)
 
     def _take(self, message: DiagnosticArray, info: dict) -> None:
-        # received on the wire: the DDS thread's reception time, as rosbag2 records it (the
-        # executor's own lag left out); the callback's time where the middleware gives none
-        received = info['received_timestamp'] or time.time_ns()
-        self.received.append((received, stamp_ns(message.header.stamp),
+        # received on the wire: the DDS thread's reception time, as the recorder takes it
+        self.received.append((receive_time_ns(info, time.time_ns),
+                              stamp_ns(message.header.stamp),
                               {s.name: {kv.key: kv.value for kv in s.values}
                                for s in message.status}))
 

@@ -47,6 +47,7 @@ class SubscriptionTaker:
         self._now_ns = now_ns
         self._stack = ExitStack()
         self._wait_set = None
+        self._pointers: list[int] = []   # the subscriptions' handles, valid while entered
         self._implementation = rclpy_implementation
 
     def __enter__(self) -> 'SubscriptionTaker':

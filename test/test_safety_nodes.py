@@ -189,10 +189,16 @@ def test_12_bad_commands_are_rejected(cascade):
     bad = [JointState(name=bad_names, velocity=velocity) for bad_names, velocity in (
         (names[:6], [0.5] * 6), (names[:6] + ['elbow'], [0.5] * 7),
         (names, [0.5] * 6 + [math.nan]))]
-    for message in bad * 5:          # best effort: some may be lost, each kind is sent 5 times
-        publisher.publish(message)
-        cascade.wait_for(lambda: False, 0.01)
-    assert cascade.wait_for(lambda: fake.rejected_commands >= 3, 5.0 * PATIENCE)
+    for message in bad:
+        # depth 1 at the arm: the controller's next command may replace a bad one before the
+        # arm takes it, so each kind is sent every 10 ms until the arm has refused one more
+        refused = fake.rejected_commands
+
+        def sent_and_refused(message=message, refused=refused):
+            publisher.publish(message)
+            return fake.rejected_commands > refused
+
+        assert cascade.wait_for(sent_and_refused, 5.0 * PATIENCE), message
     cascade.wait_for(lambda: False, 0.2)
     assert commands_legal(fake)
     np.testing.assert_allclose(fake.arm.q, q0, atol=1e-9)

@@ -200,7 +200,8 @@ def run(report: list[str]) -> None:
                'topic left out), deviation from nominal, receive-period percentiles (at the '
                'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO 10 and the '
                'controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at SCHED_FIFO 3, '
-               'the recorder at SCHED_FIFO 1 (record --priority), the planner and the '
+               'the recorder at SCHED_FIFO 1 (record --priority; its DDS reception threads at 4, '
+               'record.RECEPTION_PRIORITY), the planner and the '
                'recorder unpinned (nodes/base.raise_priority, '
                'bringup.cpu_plan).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',

@@ -6,11 +6,13 @@ thread that creates it: called before ``rclpy.init``, :func:`raise_priority` rea
 threads that receive the other processes' messages too, not only the thread that spins.
 Used by the nodes (``nodes.base.raise_priority``: the arm, the controller and the MPC
 at ``SCHED_FIFO`` 10, 5 and 3) and the recorder (``sclerp-mpc record
---priority``).
+--priority``), which raises its DDS reception threads by name (:func:`raise_threads`).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 import os
+from pathlib import Path
 
 
 def raise_priority(realtime: int = 0) -> str | None:
@@ -28,3 +30,22 @@ def raise_priority(realtime: int = 0) -> str | None:
     except (OSError, AttributeError) as error:
         return f'cannot raise the process priority: {error}'
     return None
+
+
+def raise_threads(named: Callable[[str], bool], realtime: int) -> list[str]:
+    """
+    Run this process's threads whose name ``named`` accepts at ``SCHED_FIFO`` ``realtime``.
+
+    A thread's name is its ``/proc/self/task/<tid>/comm`` (15 characters at most). Returns
+    the names of the threads raised; Linux only. Raises ``OSError`` without the permission.
+    """
+    raised = []
+    for task in Path('/proc/self/task').iterdir():
+        try:
+            name = (task / 'comm').read_text(encoding='utf-8').strip()
+        except FileNotFoundError:   # the thread ended meanwhile
+            continue
+        if named(name):
+            os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(realtime))
+            raised.append(name)
+    return raised

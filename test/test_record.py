@@ -14,6 +14,7 @@ import re
 import shutil
 import signal
 import subprocess
+import threading
 import time
 
 from conftest import ContextNode, python_module, read_lines, wait_for_line
@@ -21,7 +22,8 @@ import numpy as np
 import pytest
 from sclerp_mpc_ros import scheduling
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.tools import bag, bag_metadata, record
+from sclerp_mpc_ros.nodes.mpc import MpcNode
+from sclerp_mpc_ros.tools import bag, bag_metadata, record, stream_gaps
 import yaml
 
 RATE_HZ = 500.0
@@ -148,13 +150,21 @@ def test_a_silent_stream_is_reported_as_a_hole_in_its_stamps(tmp_path, ros_popen
     _drain(lines, seen)
     holes = [float(m.group(1)) for line in seen if (m := re.fullmatch(
         rf'hole of ([0-9.]+) ms in the header stamps of {topics.JOINT_STATES}', line))]
-    assert len(holes) == 1 and 290.0 <= holes[0] <= 600.0, seen
+    # the oracle: the holes of what was sent, after the recorder had the stream's period;
+    # besides the silence, the publisher (a thread of this process) may really stall
+    sent = dict(publisher.sent)
+    stamps = np.array([sent[sequence] for sequence in _sequences(path)], dtype=np.int64)
+    steps = np.diff(stamps[stream_gaps.PERIOD_SAMPLES:]) * 1e-6
+    expected = steps[steps >= 1e3 * stream_gaps.REPORTED_HOLE]
+    np.testing.assert_allclose(holes, expected, atol=0.06, err_msg=str(seen))
+    assert sum(1 for hole in holes if 290.0 <= hole <= 600.0) == 1, seen
     gaps = seen[seen.index('gaps (holes in the header stamps of a stream):'):]
     summary = next(line for line in gaps if line.startswith(f'  {topics.JOINT_STATES}: '))
     match = re.fullmatch(rf'  {topics.JOINT_STATES}: (\d+) stamp holes > 5 periods '
                          r'\(period ([0-9.]+) ms\), longest stamp step ([0-9.]+) ms', summary)
     assert match, summary
-    assert int(match.group(1)) >= 1 and float(match.group(3)) == pytest.approx(holes[0], abs=0.1)
+    assert int(match.group(1)) >= len(holes)
+    assert float(match.group(3)) == pytest.approx(max(holes), abs=0.1)
     assert float(match.group(2)) == pytest.approx(1e3 / RATE_HZ, rel=0.5)
     assert f'  {topics.PATH}: not a stream' in gaps, 'an event topic has no stamp holes'
 
@@ -232,21 +242,23 @@ def _may_use_fifo() -> bool:
     return probe.returncode == 0
 
 
-def _thread_scheduling(pid: int) -> dict[int, tuple[int, int]]:
-    """``{thread id: (policy, priority)}`` of every thread of ``pid``."""
+def _thread_scheduling(pid: int) -> dict[int, tuple[str, int, int]]:
+    """``{thread id: (name, policy, priority)}`` of every thread of ``pid``."""
     out = {}
     for task in Path(f'/proc/{pid}/task').iterdir():
         tid = int(task.name)
-        out[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+        out[tid] = ((task / 'comm').read_text().strip(), os.sched_getscheduler(tid),
+                    os.sched_getparam(tid).sched_priority)
     return out
 
 
 @pytest.mark.parametrize('options, priority', [((), record.PRIORITY),
                                                (('--priority', '3'), 3),
+                                               (('--priority', '6'), 6),
                                                (('--priority', '0'), 0)])
 def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, publisher,
                                                          options, priority):
-    """The receiving and the DDS threads at SCHED_FIFO, the bag writer at the normal policy."""
+    """At P the receiving and DDS threads, at reception_priority(P) the reception ones."""
     if priority and not _may_use_fifo():
         pytest.skip('no permission for SCHED_FIFO here')
     process, lines, seen, _ = _start_recording(ros_popen, publisher, tmp_path / 'bag',
@@ -254,15 +266,53 @@ def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, pu
     threads = _thread_scheduling(process.pid)
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=15) == 0
+    reception = {tid: value[1:] for tid, value in threads.items()
+                 if record.RECEPTION_THREAD.fullmatch(value[0])}
+    others = {tid: value[1:] for tid, value in threads.items() if tid not in reception}
+    assert any(name.startswith('dds.shm.') for name, _, _ in threads.values()), threads
     normal = (os.SCHED_OTHER, 0)
     if priority == 0:
-        assert set(threads.values()) == {normal}
+        assert {value[1:] for value in threads.values()} == {normal}
         return
     fifo = (os.SCHED_FIFO, priority)
-    assert threads[process.pid] == fifo, 'the thread that spins the executor'
-    assert sum(1 for value in threads.values() if value == fifo) >= 3, 'and the DDS threads'
-    assert normal in threads.values(), 'the bag writer thread'
-    assert set(threads.values()) == {fifo, normal}
+    assert others[process.pid] == fifo, 'the thread that takes the messages'
+    assert sum(1 for value in others.values() if value == fifo) >= 2, 'and DDS threads'
+    assert set(reception.values()) == {(os.SCHED_FIFO, record.reception_priority(priority))}
+    assert set(others.values()) == {fifo, normal}, 'the bag writer thread normal'
+
+
+def test_the_reception_threads_run_above_the_mpc_unless_asked_higher_or_normal():
+    assert [record.reception_priority(p) for p in (0, 1, 3, 4, 6)] == [0, 4, 4, 4, 6]
+    assert record.RECEPTION_PRIORITY > MpcNode.REALTIME_PRIORITY > record.PRIORITY
+    reception = [name for name in ('dds.shm.25415', 'dds.udp.7400', 'dds.tcp.5100',
+                                   'dds.shm.wdog', 'dds.ev.0', 'dds.asyn.0.0', 'python3')
+                 if record.RECEPTION_THREAD.fullmatch(name)]
+    assert reception == ['dds.shm.25415', 'dds.udp.7400', 'dds.tcp.5100']
+
+
+def test_threads_are_raised_by_name_and_the_others_keep_their_policy():
+    if not _may_use_fifo():
+        pytest.skip('no permission for SCHED_FIFO here')
+    named, done, seen = threading.Event(), threading.Event(), {}
+
+    def worker():
+        seen['tid'] = threading.get_native_id()
+        Path(f'/proc/self/task/{seen["tid"]}/comm').write_text('sclerp.test.1')
+        named.set()
+        done.wait(10.0)
+        seen['policy'] = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    thread = threading.Thread(target=worker)
+    thread.start()
+    try:
+        assert named.wait(10.0)
+        assert scheduling.raise_threads(lambda name: name == 'sclerp.test.1', 2) == [
+            'sclerp.test.1']
+    finally:
+        done.set()
+        thread.join()
+    assert seen['policy'] == (os.SCHED_FIFO, 2)
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
 
 
 def test_without_the_permission_it_records_at_the_normal_priority(tmp_path, ros_popen,

@@ -14,7 +14,9 @@ streams, each of 50 ms or more as it is written, and a summary per topic at the 
 
 The receiving threads run at ``SCHED_FIFO`` 1 by default (``--priority``, 0: normal
 scheduling): a starved recorder stops the publishers of the cascade (:data:`PRIORITY`),
-and a busy writer thread hands them the GIL within :data:`SWITCH_INTERVAL`.
+and a busy writer thread hands them the GIL within :data:`SWITCH_INTERVAL`. The DDS
+threads that take the samples in and stamp their reception, the bag's times, run at 4
+(:data:`RECEPTION_PRIORITY`).
 
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """
@@ -24,13 +26,14 @@ import argparse
 import importlib
 from pathlib import Path
 import queue
+import re
 import signal
 import sys
 import threading
 import time
 
 from sclerp_mpc_ros.middleware import apply_dds_defaults
-from sclerp_mpc_ros.scheduling import raise_priority
+from sclerp_mpc_ros.scheduling import raise_priority, raise_threads
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
 from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
@@ -43,6 +46,18 @@ recorder at the normal priority on a busy machine is starved by the 1 kHz pair; 
 answers late when a publisher opens its shared-memory port (Fast DDS's health check sleeps a
 third of the port's timeout, and every publisher of that process waits: docs/nodes.md,
 "Middleware"), and its receive times, the bag's, carry its own scheduling."""
+RECEPTION_PRIORITY = 4
+"""``SCHED_FIFO`` priority of the DDS reception threads (:data:`RECEPTION_THREAD`).
+
+They stamp each sample's reception, the bag's time: above the MPC (3), whose step preempted
+them at the recorder's priority (1), below the controller (5). Their work is a few
+microseconds a message. In ten pairs of demos interleaved, the /joint_velocity_command
+receive period p99 was 1.29-2.05 ms with them at 4 against 1.91-3.86 ms at 1, lower in
+every pair (docs/tools.md, "record")."""
+RECEPTION_THREAD = re.compile(r'dds\.(shm|udp|tcp)\.\d+')
+"""Fast DDS's names of its transports' reception threads, one per port
+(``dds.shm.<port>``, ``dds.udp.<port>``, ``dds.tcp.<port>``). Its other threads (timed
+events, the shared-memory watchdog, asynchronous writers) stay at ``--priority``."""
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
 SPIN_TIMEOUT = 0.05
@@ -75,6 +90,34 @@ def subscriber_qos(offered):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST,
                       depth=max(SUBSCRIBER_DEPTH, offered.depth),
                       reliability=offered.reliability, durability=offered.durability)
+
+
+def reception_priority(priority: int) -> int:
+    """``SCHED_FIFO`` priority of the reception threads for ``--priority`` (0: normal)."""
+    return 0 if priority == 0 else max(priority, RECEPTION_PRIORITY)
+
+
+def raise_reception_threads(priority: int) -> list[str]:
+    """
+    Raise the DDS reception threads to :func:`reception_priority` of ``priority``.
+
+    Called once they exist (after the node is created). Returns their names; says so on
+    stderr when there is none (another middleware than Fast DDS) or the permission is
+    missing.
+    """
+    realtime = reception_priority(priority)
+    if realtime == priority:   # 0, or they inherited it already
+        return []
+    try:
+        raised = raise_threads(lambda name: RECEPTION_THREAD.fullmatch(name) is not None,
+                               realtime)
+    except OSError as error:
+        print(f'warning: cannot raise the DDS reception threads: {error}', file=sys.stderr)
+        return []
+    if not raised:
+        print("warning: no Fast DDS reception thread found: the bag's times carry the "
+              "receiving threads' priority", file=sys.stderr)
+    return raised
 
 
 def fifo_priority(text: str) -> int:
@@ -259,7 +302,7 @@ def command_record(args) -> int:
     if refused:
         print(f'warning: {refused}; recording at the normal priority', file=sys.stderr)
     try:
-        failed = _spin(args, selected, thread, stop)
+        failed = _spin(args, selected, thread, stop, 0 if refused else args.priority)
     finally:
         backlog = thread.inbox.qsize()
         if backlog:
@@ -283,8 +326,12 @@ def command_record(args) -> int:
     return EXIT_FAILED if failed else EXIT_OK
 
 
-def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
-    """Subscribe and take messages until stopped; True if ROS failed."""
+def _spin(args, selected, thread: BagWriterThread, stop: _Stop, priority: int) -> bool:
+    """
+    Subscribe and take messages until stopped; True if ROS failed.
+
+    ``priority``: the receiving threads' ``SCHED_FIFO`` priority (0: normal scheduling).
+    """
     from sclerp_mpc_ros.nodes.garbage import freeze_start_up_objects
     from sclerp_mpc_ros.tools.ros_node import tool_node
     from sclerp_mpc_ros.tools.subscription_taker import SubscriptionTaker
@@ -303,6 +350,7 @@ def _spin(args, selected, thread: BagWriterThread, stop: _Stop) -> bool:
 
             with SubscriptionTaker(node.context, subscriptions,
                                    lambda: now().nanoseconds) as taker:
+                raise_reception_threads(priority)
                 freeze_start_up_objects()
                 print(f'recording {len(selected)} topics to {args.dir} '
                       f'({args.storage}, flush every {args.flush_period:g} s); Ctrl-C stops',
@@ -362,9 +410,10 @@ def register(subparsers) -> None:
                         help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
     parser.add_argument('--priority', type=fifo_priority, default=PRIORITY, metavar='P',
                         help=f'SCHED_FIFO priority of the receiving threads, 0: normal '
-                             f'scheduling (default {PRIORITY}: below the 1 kHz pair, above '
-                             f'every normal process; without the permission: a warning, '
-                             f'normal scheduling)')
+                             f'scheduling (default {PRIORITY}: below the 1 kHz pair and the '
+                             f'MPC, above every normal process; the DDS reception threads '
+                             f'at {RECEPTION_PRIORITY} or P if higher; without the '
+                             f'permission: a warning, normal scheduling)')
     add_namespace_argument(parser, 'record the cascade')
     parser.set_defaults(run=command_record)
 

@@ -51,9 +51,9 @@ RECEPTION_PRIORITY = 4
 
 They stamp each sample's reception, the bag's time: above the MPC (3), whose step preempted
 them at the recorder's priority (1), below the controller (5). Their work is a few
-microseconds a message. In ten pairs of demos interleaved, the /joint_velocity_command
-receive period p99 was 1.29-2.05 ms with them at 4 against 1.91-3.86 ms at 1, lower in
-every pair (docs/tools.md, "record")."""
+microseconds a message. In 16 pairs of demos interleaved, the /joint_velocity_command
+receive period p99 was 1.29-2.05 ms with them at 4 against 1.91-4.60 ms at 1, lower in
+every pair; the arm's own figures the same (docs/tools.md, "record")."""
 RECEPTION_THREAD = re.compile(r'dds\.(shm|udp|tcp)\.\d+')
 """Fast DDS's names of its transports' reception threads, one per port
 (``dds.shm.<port>``, ``dds.udp.<port>``, ``dds.tcp.<port>``). Its other threads (timed

@@ -26,7 +26,7 @@ from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
 from sclerp_mpc_ros.scheduling import raise_priority
-from sclerp_mpc_ros.tools import bag
+from sclerp_mpc_ros.tools import bag, record
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
 from sclerp_mpc_ros.tools.ros_node import tool_node
@@ -36,7 +36,9 @@ WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
 PROBE_PRIORITY = 1
 """SCHED_FIFO priority of the status probe's thread and of the DDS threads it starts: above
-every normal process, below the 1 kHz pair (the controller's 5, the arm's 10)."""
+every normal process, below the 1 kHz pair (the controller's 5, the arm's 10); its DDS
+reception threads, which stamp the receive times, at the recorder's
+``record.RECEPTION_PRIORITY`` (4, above the MPC's step)."""
 STATUS_LATENCY_TARGET = 0.020
 """Every status change on the wire within this [s] (issue 11)."""
 LATE_NAMED = 4
@@ -133,11 +135,13 @@ class StatusProbe:
     def _spin(self) -> None:
         # this thread only (Linux sets it per thread), and the DDS threads it starts; not
         # permitted: the probe runs at the normal priority
-        raise_priority(PROBE_PRIORITY)
+        refused = raise_priority(PROBE_PRIORITY)
         with tool_node('bench_status_probe') as node:
             for name in self.TOPICS:
                 node.create_subscription(DiagnosticArray, name, self._take,
                                          topics.TOPIC_TYPES[name][1])
+            if refused is None:   # the reception threads stamp the receive time, as the recorder's
+                record.raise_reception_threads(PROBE_PRIORITY)
             executor = SingleThreadedExecutor(context=node.context)
             executor.add_node(node)
             self._ready.set()
@@ -263,7 +267,8 @@ def run(report: list[str]) -> None:
                "the controller's 10 ms rate limit), and to the receive time at a subscriber "
                "(with what was lost on the way and the subscriber's own lag): an independent "
                f'probe in the bench process that takes only the statuses (`SCHED_FIFO` '
-               f'{PROBE_PRIORITY}, below the 1 kHz pair), and the recorder. Left out '
+               f'{PROBE_PRIORITY}, below the 1 kHz pair; its DDS reception threads at '
+               f"{record.RECEPTION_PRIORITY}, as the recorder's), and the recorder. Left out "
                '(`bag.change_latencies`): a change sent '
                'before the subscriber had received anything of that status, which it got in the '
                'transient-local history replayed when it matched the publisher late (the '

@@ -85,7 +85,7 @@ def _answered(data) -> dict:
 def measure(executor: str) -> dict:
     """Run the demo with ``executor`` in the node processes; rates and jitter per topic."""
     os.environ[EXECUTOR_VARIABLE] = executor
-    apply_dds_defaults()
+    apply_dds_defaults(joining=True)   # the probe's participant; the demo's nodes get theirs
     os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
     try:
         return _demo_figures()

@@ -5,14 +5,21 @@ Linux sets the policy per thread, and a new thread inherits it from the
 thread that creates it: called before ``rclpy.init``, :func:`raise_priority` reaches the DDS
 threads that receive the other processes' messages too, not only the thread that spins.
 Used by the nodes (``nodes.base.raise_priority``: the arm, the controller and the MPC
-at ``SCHED_FIFO`` 10, 5 and 3) and the recorder (``sclerp-mpc record
---priority``), which raises its DDS reception threads by name (:func:`raise_threads`).
+at ``SCHED_FIFO`` 10, 5 and 3; the planner's DDS reception threads only, at 2) and the
+recorder (``sclerp-mpc record --priority``), which raise their DDS reception threads by
+name (:func:`raise_reception_threads`).
 """
 from __future__ import annotations
 
 from collections.abc import Callable
 import os
 from pathlib import Path
+import re
+
+RECEPTION_THREAD = re.compile(r'dds\.(shm|udp|tcp)\.\d+')
+"""Fast DDS's names of its transports' reception threads, one per port
+(``dds.shm.<port>``, ``dds.udp.<port>``, ``dds.tcp.<port>``). Its other threads (timed
+events, the shared-memory watchdog, asynchronous writers) are not among them."""
 
 
 def raise_priority(realtime: int = 0) -> str | None:
@@ -49,3 +56,16 @@ def raise_threads(named: Callable[[str], bool], realtime: int) -> list[str]:
             os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(realtime))
             raised.append(name)
     return raised
+
+
+def raise_reception_threads(realtime: int) -> list[str]:
+    """
+    Run this process's DDS reception threads (:data:`RECEPTION_THREAD`) at ``SCHED_FIFO``.
+
+    A reception thread takes each sample in as it comes (and stamps its reception time); as
+    a shared-memory listener it must also wake within Fast DDS's health check, or a peer
+    that opens its port sleeps with every publisher of the peer waiting (docs/nodes.md,
+    "Middleware"). Called once they exist (after the node is created). Returns the names
+    raised; raises ``OSError`` without the permission.
+    """
+    return raise_threads(lambda name: RECEPTION_THREAD.fullmatch(name) is not None, realtime)

@@ -26,7 +26,7 @@ import time
 
 from _pytest.mark.expression import Expression
 import pytest
-from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults
+from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults, DEFAULTED_VARIABLE
 
 DOMAIN_ID = 1 + os.getpid() % 100
 ROS_IMPORTS = ('rclpy', 'launch', 'launch_ros', 'ros_cascade', 'sclerp_mpc_ros.nodes')
@@ -89,9 +89,10 @@ def python_module(module: str, *args: str) -> list[str]:
 def ros_environment():
     """Set the session's DDS defaults (where unset) and domain id in ``os.environ``."""
     with pytest.MonkeyPatch.context() as patch:
-        for name, value in dds_defaults().items():
-            if name not in os.environ:
-                patch.setenv(name, value)
+        defaults = apply_dds_defaults(dict(os.environ))   # marked, as the tools' parents do
+        for name in (*dds_defaults(), DEFAULTED_VARIABLE):
+            if name in defaults and defaults[name] != os.environ.get(name):
+                patch.setenv(name, defaults[name])
         patch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
         if 'RMW_IMPLEMENTATION' not in os.environ:
             patch.setenv('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')

@@ -78,7 +78,10 @@ def test_an_accepted_goal_succeeds_with_feedback_and_the_final_error_measured(ca
     assert result.success and result.message.startswith('reached')
     assert result.final_position_error <= metrics.POSITION_TOLERANCE
     assert result.final_orientation_error <= metrics.ORIENTATION_TOLERANCE
-    # the oracle: the probe's own TCP pose, the arm at rest on the goal
+    # the oracle: the probe's own TCP pose, the arm at rest on the goal, taken after the
+    # result (a pose the probe had before it may be from before the arm settled)
+    seen = len(cascade.ee)
+    assert cascade.wait_for(lambda: len(cascade.ee) > seen + 1, PATIENCE * 2.0)
     position, angle = metrics.pose_errors(cascade.last_ee(), goal)
     assert result.final_position_error == pytest.approx(float(position), abs=2e-4)
     assert result.final_orientation_error == pytest.approx(float(angle), abs=1e-3)

@@ -12,13 +12,17 @@ in the port's bytes: 60 and 20 ms with the cascade's default profile, 1000 and 3
 """
 from __future__ import annotations
 
+import os
+from pathlib import Path
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
 
 from conftest import DOMAIN_ID, ros_env
 import pytest
-from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults, DISCOVERY_RANGE_VARIABLE
+from sclerp_mpc_ros.middleware import apply_dds_defaults, dds_defaults, DEFAULTED_VARIABLE
+from sclerp_mpc_ros.middleware import DISCOVERY_RANGE_VARIABLE
 from sclerp_mpc_ros.middleware import PROFILES_VARIABLE, quick_shm_check_profile
 from sclerp_mpc_ros.middleware import udp_user_data_profile
 
@@ -57,6 +61,12 @@ while time.monotonic() < end:
 print('received', len(received))
 """
 
+JOINER = SUBSCRIBER + """
+import os
+tasks = os.listdir('/proc/self/task')
+print('threads', *sorted(open(f'/proc/self/task/{t}/comm').read().strip() for t in tasks))
+"""
+
 NEUTRAL_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="not_the_default"><rtps/></participant>
@@ -65,11 +75,25 @@ NEUTRAL_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 
 
 def test_defaults_fill_only_what_is_unset():
-    assert apply_dds_defaults({}) == {DISCOVERY_RANGE_VARIABLE: 'LOCALHOST',
-                                      PROFILES_VARIABLE: str(quick_shm_check_profile())}
+    assert apply_dds_defaults({}) == {
+        DISCOVERY_RANGE_VARIABLE: 'LOCALHOST', PROFILES_VARIABLE: str(quick_shm_check_profile()),
+        DEFAULTED_VARIABLE: f'{PROFILES_VARIABLE},{DISCOVERY_RANGE_VARIABLE}'}
     assert quick_shm_check_profile().is_file()
     mine = {DISCOVERY_RANGE_VARIABLE: 'SUBNET', PROFILES_VARIABLE: '/my/profile.xml'}
     assert apply_dds_defaults(dict(mine)) == mine
+    assert apply_dds_defaults(dict(mine), joining=True) == mine
+
+
+def test_a_joining_process_replaces_the_nodes_default_and_its_nodes_get_it_back():
+    nodes = apply_dds_defaults({})
+    joining = apply_dds_defaults(dict(nodes), joining=True)   # a tool started by the demo
+    assert joining[PROFILES_VARIABLE] == str(udp_user_data_profile())
+    assert joining[DISCOVERY_RANGE_VARIABLE] == 'LOCALHOST'
+    assert apply_dds_defaults(dict(joining)) == nodes   # the bringup a soak starts
+    mixed = {**apply_dds_defaults({}, joining=True), DISCOVERY_RANGE_VARIABLE: 'SUBNET',
+             DEFAULTED_VARIABLE: PROFILES_VARIABLE}   # the user's SUBNET, our profile
+    assert apply_dds_defaults(dict(mixed)) == {**mixed,
+                                               PROFILES_VARIABLE: str(quick_shm_check_profile())}
 
 
 def test_udp_profile_gives_user_data_udp_locators_only():
@@ -83,6 +107,23 @@ def test_udp_profile_gives_user_data_udp_locators_only():
     assert kinds == ['udpv4']
 
 
+def _remove_stale_pair_ports() -> None:
+    """
+    Remove the shared-memory ports of :data:`PAIR_DOMAIN_ID` that an earlier process left.
+
+    Called when no pair runs: the domain is this module's, so a port of it still in
+    /dev/shm is stale (a process killed before it could remove its port). A participant
+    that finds such a port opens it with its creator's health-check timeout, not its own
+    profile's, and the checks below would read the creator's.
+    """
+    first = 7400 + 250 * PAIR_DOMAIN_ID
+    numbers = range(first, first + 250)
+    for name in os.listdir('/dev/shm'):
+        match = re.fullmatch(r'(?:sem\.)?fastrtps_port(\d+)(?:_el|_mutex)?', name)
+        if match and int(match.group(1)) in numbers:
+            Path('/dev/shm', name).unlink(missing_ok=True)
+
+
 def _pair(ros_popen, profile: str, seconds: float = 4.0) -> tuple[list[str], int, list[str]]:
     """
     Run subscriber and publisher with ``profile``; the publisher's mapped ports, received, checks.
@@ -91,6 +132,7 @@ def _pair(ros_popen, profile: str, seconds: float = 4.0) -> tuple[list[str], int
     the profile (this process's, another test's) would be sent to over shared memory.
     """
     env = ros_env(**{PROFILES_VARIABLE: profile, 'ROS_DOMAIN_ID': str(PAIR_DOMAIN_ID)})
+    _remove_stale_pair_ports()
     subscriber = ros_popen([sys.executable, '-c', SUBSCRIBER, str(seconds + 1.0)], env=env,
                            stdout=subprocess.PIPE, text=True)
     publisher = ros_popen([sys.executable, '-c', PUBLISHER, str(seconds)], env=env,
@@ -143,3 +185,31 @@ def _pair_domain(checks: list[str]) -> dict[int, str]:
         if first <= number < first + 250:
             ports[number] = name
     return ports
+
+
+def _listeners(ros_popen, env: dict[str, str]) -> tuple[int, list[str]]:
+    """Run :data:`JOINER` with ``env`` against a publisher of the nodes' profile."""
+    nodes = ros_env(ROS_DOMAIN_ID=str(PAIR_DOMAIN_ID))
+    _remove_stale_pair_ports()
+    subscriber = ros_popen([sys.executable, '-c', JOINER, '5'], env=env,
+                           stdout=subprocess.PIPE, text=True)
+    publisher = ros_popen([sys.executable, '-c', PUBLISHER, '4'], env=nodes,
+                          stdout=subprocess.PIPE, text=True)
+    publisher.communicate(timeout=60)
+    heard, _ = subscriber.communicate(timeout=60)
+    received = int(heard.split('received', 1)[1].split()[0])
+    threads = heard.split('threads', 1)[1].split()
+    return received, [name for name in threads if name.startswith('dds.')]
+
+
+@pytest.mark.ros
+def test_a_joining_process_has_no_shared_memory_port_for_the_nodes_to_open(ros_popen):
+    """A node's sends to a joiner go over UDP: it has no shared-memory listener (port)."""
+    nodes = ros_env(ROS_DOMAIN_ID=str(PAIR_DOMAIN_ID))
+    received, threads = _listeners(ros_popen, apply_dds_defaults(dict(nodes), joining=True))
+    assert received > 10
+    assert not [name for name in threads if re.fullmatch(r'dds\.shm\.\d+', name)], threads
+    assert [name for name in threads if re.fullmatch(r'dds\.udp\.\d+', name)], threads
+    received, threads = _listeners(ros_popen, nodes)   # the control: a node has one
+    assert received > 10
+    assert [name for name in threads if re.fullmatch(r'dds\.shm\.\d+', name)], threads

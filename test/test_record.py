@@ -267,9 +267,12 @@ def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, pu
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=15) == 0
     reception = {tid: value[1:] for tid, value in threads.items()
-                 if record.RECEPTION_THREAD.fullmatch(value[0])}
+                 if scheduling.RECEPTION_THREAD.fullmatch(value[0])}
     others = {tid: value[1:] for tid, value in threads.items() if tid not in reception}
-    assert any(name.startswith('dds.shm.') for name, _, _ in threads.values()), threads
+    # a joining process (middleware): the nodes send to it over UDP, it has no shared-memory port
+    names = [threads[tid][0] for tid in reception]
+    assert any(name.startswith('dds.udp.') for name in names), threads
+    assert not any(name.startswith('dds.shm.') for name in names), threads
     normal = (os.SCHED_OTHER, 0)
     if priority == 0:
         assert {value[1:] for value in threads.values()} == {normal}
@@ -286,7 +289,7 @@ def test_the_reception_threads_run_above_the_mpc_unless_asked_higher_or_normal()
     assert record.RECEPTION_PRIORITY > MpcNode.REALTIME_PRIORITY > record.PRIORITY
     reception = [name for name in ('dds.shm.25415', 'dds.udp.7400', 'dds.tcp.5100',
                                    'dds.shm.wdog', 'dds.ev.0', 'dds.asyn.0.0', 'python3')
-                 if record.RECEPTION_THREAD.fullmatch(name)]
+                 if scheduling.RECEPTION_THREAD.fullmatch(name)]
     assert reception == ['dds.shm.25415', 'dds.udp.7400', 'dds.tcp.5100']
 
 

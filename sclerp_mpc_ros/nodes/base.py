@@ -193,11 +193,33 @@ def raise_priority(node_class: type) -> str | None:
     ``node_class.REALTIME_PRIORITY`` > 0 asks for ``SCHED_FIFO`` at that priority, like
     ros2_control's real-time thread, by deadline: the arm, which clocks the 1 kHz loop (it
     sleeps between ticks and must wake on time), then the controller, which answers each
-    tick, then the MPC (9 ms period); the planner runs at the normal priority. Called before
+    tick, then the MPC (9 ms period); the planner runs at the normal priority (its DDS
+    reception threads excepted: :func:`raise_reception_threads`). Called before
     ``rclpy.init`` (:func:`sclerp_mpc_ros.scheduling.raise_priority`); returns the reason when
     the permission is missing: the node then runs at the normal priority and says so.
     """
     return scheduling.raise_priority(getattr(node_class, 'REALTIME_PRIORITY', 0))
+
+
+def raise_reception_threads(node_class: type) -> str | None:
+    """
+    Run a node's DDS reception threads at ``SCHED_FIFO`` ``node_class.RECEPTION_PRIORITY``.
+
+    For a node whose own work stays at a lower priority (the planner's planning) while its
+    shared-memory listeners must wake in time: a listener starved past Fast DDS's health
+    check makes every peer that opens or verifies its port sleep, each with all its
+    publishers waiting (docs/nodes.md, "Middleware"). Their work is a few microseconds a
+    message. Called once the node exists; returns the reason when the permission is missing
+    or no such thread was found (another middleware).
+    """
+    realtime = getattr(node_class, 'RECEPTION_PRIORITY', 0)
+    if realtime <= getattr(node_class, 'REALTIME_PRIORITY', 0):
+        return None
+    try:
+        raised = scheduling.raise_reception_threads(realtime)
+    except OSError as error:
+        return f'cannot raise the DDS reception threads: {error}'
+    return None if raised else 'no Fast DDS reception thread found to raise'
 
 
 CPU_LATENCY_DEVICE = '/dev/cpu_dma_latency'
@@ -280,6 +302,7 @@ def run(node_class, args: list[str] | None = None) -> int:
         except (ParameterError, ValueError) as error:
             print(f'[{node_class.__name__}] invalid parameters: {error}', file=sys.stderr)
             return EXIT_BAD_PARAMETERS
+        refused += filter(None, [raise_reception_threads(node_class)])
         for reason in refused:
             node.get_logger().warning(reason)
         executor = make_executor()

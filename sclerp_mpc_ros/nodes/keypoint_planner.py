@@ -126,6 +126,13 @@ def request_targets(message: PoseArray | MultiDOFJointTrajectory) -> list[tuple]
 class KeypointPlannerNode(CascadeNode):
     """Plans a path for every valid keypoint request."""
 
+    RECEPTION_PRIORITY = 2
+    """
+    ``SCHED_FIFO`` of its DDS reception threads only (``nodes.base.raise_reception_threads``),
+    below the MPC (3): planning stays at the normal priority, and the listeners of its
+    shared-memory ports wake in time while it plans or a busy machine starves it.
+    """
+
     def __init__(self, **kwargs) -> None:
         super().__init__('keypoint_planner',
                          dynamic=frozenset({'nominal_linear_speed', 'nominal_angular_speed'}),

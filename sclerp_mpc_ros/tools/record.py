@@ -26,14 +26,14 @@ import argparse
 import importlib
 from pathlib import Path
 import queue
-import re
 import signal
 import sys
 import threading
 import time
 
+from sclerp_mpc_ros import scheduling
 from sclerp_mpc_ros.middleware import apply_dds_defaults
-from sclerp_mpc_ros.scheduling import raise_priority, raise_threads
+from sclerp_mpc_ros.scheduling import raise_priority
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
 from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
@@ -47,17 +47,15 @@ answers late when a publisher opens its shared-memory port (Fast DDS's health ch
 third of the port's timeout, and every publisher of that process waits: docs/nodes.md,
 "Middleware"), and its receive times, the bag's, carry its own scheduling."""
 RECEPTION_PRIORITY = 4
-"""``SCHED_FIFO`` priority of the DDS reception threads (:data:`RECEPTION_THREAD`).
+"""
+``SCHED_FIFO`` priority of the DDS reception threads (``scheduling.RECEPTION_THREAD``; the
+other DDS threads stay at ``--priority``).
 
 They stamp each sample's reception, the bag's time: above the MPC (3), whose step preempted
 them at the recorder's priority (1), below the controller (5). Their work is a few
 microseconds a message. In 16 pairs of demos interleaved, the /joint_velocity_command
 receive period p99 was 1.29-2.05 ms with them at 4 against 1.91-4.60 ms at 1, lower in
 every pair; the arm's own figures the same (docs/tools.md, "record")."""
-RECEPTION_THREAD = re.compile(r'dds\.(shm|udp|tcp)\.\d+')
-"""Fast DDS's names of its transports' reception threads, one per port
-(``dds.shm.<port>``, ``dds.udp.<port>``, ``dds.tcp.<port>``). Its other threads (timed
-events, the shared-memory watchdog, asynchronous writers) stay at ``--priority``."""
 SUBSCRIBER_DEPTH = 1000
 """History of the recorder's subscriptions: a burst at 1 kHz is queued, not dropped."""
 SPIN_TIMEOUT = 0.05
@@ -109,8 +107,7 @@ def raise_reception_threads(priority: int) -> list[str]:
     if realtime == priority:   # 0, or they inherited it already
         return []
     try:
-        raised = raise_threads(lambda name: RECEPTION_THREAD.fullmatch(name) is not None,
-                               realtime)
+        raised = scheduling.raise_reception_threads(realtime)
     except OSError as error:
         print(f'warning: cannot raise the DDS reception threads: {error}', file=sys.stderr)
         return []
@@ -265,7 +262,7 @@ def _parse_topics(names: list[str] | None, namespace: str = ''):
 
 def command_record(args) -> int:
     """Record until SIGINT/SIGTERM (or ``--duration``); print the counts; close the bag."""
-    apply_dds_defaults()
+    apply_dds_defaults(joining=True)
     from sclerp_mpc_ros.core import params
     from sclerp_mpc_ros.tools import bag
     path = Path(args.dir)

@@ -16,11 +16,12 @@ def tool_node(name: str, namespace: str = '', services: bool = True):
     ``services=False`` also leaves out rclpy's type description service, for a tool that runs
     no executor (the recorder: a service nobody answers would keep its clients waiting).
 
-    The cascade's DDS defaults (:mod:`~sclerp_mpc_ros.middleware`) where the user set none.
+    The DDS defaults of a process that joins the cascade (:mod:`~sclerp_mpc_ros.middleware`:
+    user data over UDP, no shared-memory port) where the user set none.
     rclpy installs no signal handlers: the tool handles SIGINT/SIGTERM itself (to close a bag,
     to return an exit code).
     """
-    apply_dds_defaults()
+    apply_dds_defaults(joining=True)
     import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter

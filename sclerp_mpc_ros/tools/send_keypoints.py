@@ -101,7 +101,7 @@ def _load(args):
 
 def command_send_keypoints(args) -> int:
     """Validate, publish once matched, optionally wait for the TCP to reach the goal."""
-    apply_dds_defaults()
+    apply_dds_defaults(joining=True)
     try:
         keypoints, values = _load(args)
     except ValueError as error:

@@ -244,7 +244,7 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
     """
     bursts = max(3, int(duration // 60) - 1) if bursts is None else bursts
     warm_up = min(30.0, duration / 4) if warm_up is None else warm_up
-    apply_dds_defaults()
+    apply_dds_defaults(joining=True)
     os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
     values = params.load_parameters([])
     planner = values['keypoint_planner']

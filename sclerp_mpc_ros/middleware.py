@@ -18,9 +18,9 @@ children, the benchmarks and the test fixtures; a value the user set always wins
   the recorder, send-keypoints and send-action, the soak's client, the benchmarks' probe):
   ``config/fastdds_udp_user_data.xml`` (:func:`udp_user_data_profile`). Such a process has
   no shared-memory port, so the nodes reach it over UDP and never open a port of it: its
-  join costs them no health check, not even the 20 ms one (the nodes' DDS threads were
-  caught sleeping 18-23 ms in one as a recorder or a client joined, with the arm's sends
-  held meanwhile, docs/nodes.md, "Middleware").
+  join costs them no health check, not even the 20 ms one (the arm's UDP reception thread
+  was caught sleeping 22.5 ms in one as a recorder joined, with the arm's sends held
+  meanwhile, docs/nodes.md, "Middleware").
 
 The value set here is marked in ``SCLERP_MPC_DDS_DEFAULTED`` (:data:`DEFAULTED_VARIABLE`), so
 that a child process that joins replaces the node profile its parent put in its environment

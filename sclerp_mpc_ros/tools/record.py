@@ -42,8 +42,9 @@ PRIORITY = 1
 """Default ``SCHED_FIFO`` priority of the recorder's receiving threads (``--priority``).
 
 Below the arm (10), the controller (5) and the MPC (3), above every normal process. A
-recorder at the normal priority on a busy machine is starved by the 1 kHz pair; it then
-answers late when a publisher opens its shared-memory port (Fast DDS's health check sleeps a
+recorder at the normal priority on a busy machine is starved by the 1 kHz pair; given a
+shared-memory profile (its default has no such port: middleware), it then answers late when
+a publisher opens its shared-memory port (Fast DDS's health check sleeps a
 third of the port's timeout, and every publisher of that process waits: docs/nodes.md,
 "Middleware"), and its receive times, the bag's, carry its own scheduling."""
 RECEPTION_PRIORITY = 4

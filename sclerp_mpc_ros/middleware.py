@@ -15,7 +15,7 @@ children, the benchmarks and the test fixtures; a value the user set always wins
   arm's and the controller's 333 ms stop when a recorder, a client or any participant
   joined; with the profile a failed check sleeps 20 ms.
 - ``FASTRTPS_DEFAULT_PROFILES_FILE`` of a process that joins a running cascade (``joining``:
-  the recorder, send-keypoints and send-action, the soak's client, the benchmarks' probe):
+  the recorder, send-keypoints (topic or action), the soak's client, the benchmarks' probe):
   ``config/fastdds_udp_user_data.xml`` (:func:`udp_user_data_profile`). Such a process has
   no shared-memory port, so the nodes reach it over UDP and never open a port of it: its
   join costs them no health check, not even the 20 ms one (the arm's UDP reception thread

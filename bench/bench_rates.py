@@ -21,7 +21,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from sclerp_mpc_ros.core import params
-from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
@@ -85,7 +84,6 @@ def _answered(data) -> dict:
 def measure(executor: str) -> dict:
     """Run the demo with ``executor`` in the node processes; rates and jitter per topic."""
     os.environ[EXECUTOR_VARIABLE] = executor
-    apply_dds_defaults(joining=True)   # the probe's participant; the demo's nodes get theirs
     os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
     try:
         return _demo_figures()

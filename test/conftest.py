@@ -80,6 +80,26 @@ def ros_env(**extra: str) -> dict[str, str]:
     return env
 
 
+def may_use_fifo() -> bool:
+    """Whether a process started from here may run at ``SCHED_FIFO`` (root, CAP_SYS_NICE)."""
+    probe = subprocess.run(['python3', '-c', 'import os; os.sched_setscheduler('
+                            '0, os.SCHED_FIFO, os.sched_param(1))'], capture_output=True)
+    return probe.returncode == 0
+
+
+def thread_scheduling(pid: int) -> dict[int, tuple[str, int, int]]:
+    """``{thread id: (name, policy, priority)}`` of every thread of ``pid`` (``/proc``)."""
+    out = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        tid = int(task.name)
+        try:
+            out[tid] = ((task / 'comm').read_text().strip(), os.sched_getscheduler(tid),
+                        os.sched_getparam(tid).sched_priority)
+        except (FileNotFoundError, ProcessLookupError):   # the thread ended meanwhile
+            continue
+    return out
+
+
 def python_module(module: str, *args: str) -> list[str]:
     """``python -m module args`` with the test interpreter (the venv's)."""
     return [sys.executable, '-m', module, *map(str, args)]

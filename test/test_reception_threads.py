@@ -6,12 +6,12 @@ shared-memory listeners, must wake within Fast DDS's health check) do not wait f
 Checked in a planner process of its own, thread by thread (``/proc/<pid>/task``).
 """
 import os
-from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
 
+from conftest import may_use_fifo, thread_scheduling
 import pytest
 from sclerp_mpc_ros import scheduling
 from sclerp_mpc_ros.nodes import base
@@ -22,25 +22,6 @@ from sclerp_mpc_ros.tools import record
 NORMAL = (os.SCHED_OTHER, 0)
 PLANNER = ('import sys; from sclerp_mpc_ros.nodes.keypoint_planner import main; '
            'sys.exit(main())')
-
-
-def _may_use_fifo() -> bool:
-    probe = subprocess.run(['python3', '-c', 'import os; os.sched_setscheduler('
-                            '0, os.SCHED_FIFO, os.sched_param(1))'], capture_output=True)
-    return probe.returncode == 0
-
-
-def _threads(pid: int) -> dict[int, tuple[str, tuple[int, int]]]:
-    """``{thread id: (name, (policy, priority))}`` of every thread of ``pid``."""
-    out = {}
-    for task in Path(f'/proc/{pid}/task').iterdir():
-        tid = int(task.name)
-        try:
-            out[tid] = ((task / 'comm').read_text().strip(),
-                        (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority))
-        except (FileNotFoundError, ProcessLookupError):   # the thread ended meanwhile
-            continue
-    return out
 
 
 def test_the_planners_reception_threads_sit_below_the_mpc_and_above_the_normal():
@@ -72,7 +53,7 @@ def test_a_refusal_or_no_thread_is_reported_not_raised(monkeypatch):
 
 
 def test_the_planner_process_runs_only_its_reception_threads_at_fifo(ros_popen):
-    if not _may_use_fifo():
+    if not may_use_fifo():
         pytest.skip('no permission for SCHED_FIFO here')
     process = ros_popen([sys.executable, '-c', PLANNER],
                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -80,19 +61,19 @@ def test_the_planner_process_runs_only_its_reception_threads_at_fifo(ros_popen):
     deadline = time.monotonic() + 60.0
     threads = {}
     while time.monotonic() < deadline and process.poll() is None:
-        threads = _threads(process.pid)
-        reception = [value for name, value in threads.values()
+        threads = thread_scheduling(process.pid)
+        reception = [tuple(value) for name, *value in threads.values()
                      if scheduling.RECEPTION_THREAD.fullmatch(name)]
         if reception and all(value == fifo for value in reception):
             break
         time.sleep(0.2)
     process.send_signal(signal.SIGINT)
     out, _ = process.communicate(timeout=30)
-    reception = {name: value for name, value in threads.values()
+    reception = {name: tuple(value) for name, *value in threads.values()
                  if scheduling.RECEPTION_THREAD.fullmatch(name)}
-    others = {name: value for tid, (name, value) in threads.items()
+    others = {name: tuple(value) for name, *value in threads.values()
               if not scheduling.RECEPTION_THREAD.fullmatch(name)}
     assert any(name.startswith('dds.shm.') for name in reception), (threads, out)
     assert set(reception.values()) == {fifo}, (threads, out)
-    assert threads[process.pid][1] == NORMAL, 'the thread that plans'
+    assert threads[process.pid][1:] == NORMAL, 'the thread that plans'
     assert set(others.values()) == {NORMAL}, threads

@@ -17,7 +17,8 @@ import subprocess
 import threading
 import time
 
-from conftest import ContextNode, python_module, read_lines, wait_for_line
+from conftest import ContextNode, may_use_fifo, python_module, read_lines
+from conftest import thread_scheduling, wait_for_line
 import numpy as np
 import pytest
 from sclerp_mpc_ros import scheduling
@@ -236,22 +237,6 @@ def test_a_stopped_recorder_takes_what_is_queued_then_closes():
     assert record.DRAIN_TIMEOUT <= time.monotonic() - began < record.DRAIN_TIMEOUT + 0.5
 
 
-def _may_use_fifo() -> bool:
-    probe = subprocess.run(['python3', '-c', 'import os; os.sched_setscheduler('
-                            '0, os.SCHED_FIFO, os.sched_param(1))'], capture_output=True)
-    return probe.returncode == 0
-
-
-def _thread_scheduling(pid: int) -> dict[int, tuple[str, int, int]]:
-    """``{thread id: (name, policy, priority)}`` of every thread of ``pid``."""
-    out = {}
-    for task in Path(f'/proc/{pid}/task').iterdir():
-        tid = int(task.name)
-        out[tid] = ((task / 'comm').read_text().strip(), os.sched_getscheduler(tid),
-                    os.sched_getparam(tid).sched_priority)
-    return out
-
-
 @pytest.mark.parametrize('options, priority', [((), record.PRIORITY),
                                                (('--priority', '3'), 3),
                                                (('--priority', '6'), 6),
@@ -259,11 +244,11 @@ def _thread_scheduling(pid: int) -> dict[int, tuple[str, int, int]]:
 def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, publisher,
                                                          options, priority):
     """At P the receiving and DDS threads, at reception_priority(P) the reception ones."""
-    if priority and not _may_use_fifo():
+    if priority and not may_use_fifo():
         pytest.skip('no permission for SCHED_FIFO here')
     process, lines, seen, _ = _start_recording(ros_popen, publisher, tmp_path / 'bag',
                                                *options)
-    threads = _thread_scheduling(process.pid)
+    threads = thread_scheduling(process.pid)
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=15) == 0
     reception = {tid: value[1:] for tid, value in threads.items()
@@ -294,7 +279,7 @@ def test_the_reception_threads_run_above_the_mpc_unless_asked_higher_or_normal()
 
 
 def test_threads_are_raised_by_name_and_the_others_keep_their_policy():
-    if not _may_use_fifo():
+    if not may_use_fifo():
         pytest.skip('no permission for SCHED_FIFO here')
     named, done, seen = threading.Event(), threading.Event(), {}
 

@@ -302,7 +302,9 @@ def run(node_class, args: list[str] | None = None) -> int:
         except (ParameterError, ValueError) as error:
             print(f'[{node_class.__name__}] invalid parameters: {error}', file=sys.stderr)
             return EXIT_BAD_PARAMETERS
-        refused += filter(None, [raise_reception_threads(node_class)])
+        reception = raise_reception_threads(node_class)
+        if reception:
+            refused.append(reception)
         for reason in refused:
             node.get_logger().warning(reason)
         executor = make_executor()

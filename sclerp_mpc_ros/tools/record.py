@@ -32,7 +32,6 @@ import threading
 import time
 
 from sclerp_mpc_ros import scheduling
-from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.scheduling import raise_priority
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
@@ -263,7 +262,6 @@ def _parse_topics(names: list[str] | None, namespace: str = ''):
 
 def command_record(args) -> int:
     """Record until SIGINT/SIGTERM (or ``--duration``); print the counts; close the bag."""
-    apply_dds_defaults(joining=True)
     from sclerp_mpc_ros.core import params
     from sclerp_mpc_ros.tools import bag
     path = Path(args.dir)

@@ -27,7 +27,6 @@ import time
 
 import numpy as np
 
-from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, EXIT_FAILED
 from sclerp_mpc_ros.tools.common import EXIT_INTERRUPTED, EXIT_OK, positive_float, tool_main
 
@@ -101,7 +100,6 @@ def _load(args):
 
 def command_send_keypoints(args) -> int:
     """Validate, publish once matched, optionally wait for the TCP to reach the goal."""
-    apply_dds_defaults(joining=True)
     try:
         keypoints, values = _load(args)
     except ValueError as error:

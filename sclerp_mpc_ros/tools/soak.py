@@ -30,7 +30,6 @@ from scipy.spatial.transform import Rotation
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.planning import PlannerStatus
-from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.tools.bringup import NODES
 from sclerp_mpc_ros.tools.processes import child_environment, stop_process
@@ -244,7 +243,6 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
     """
     bursts = max(3, int(duration // 60) - 1) if bursts is None else bursts
     warm_up = min(30.0, duration / 4) if warm_up is None else warm_up
-    apply_dds_defaults(joining=True)
     os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
     values = params.load_parameters([])
     planner = values['keypoint_planner']

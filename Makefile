@@ -25,10 +25,10 @@ IFACE_STAMP := $(VENV)/.interfaces
 .PHONY: setup demo simulate test bench soak clean
 
 setup: $(STAMP) $(IFACE_STAMP)
-	# numba compiles the 1 kHz kernels (controller law, joint shaper) into its cache beside
-	# the sources: once after a change (about 10-20 s on 2 cores), so that no node pays it at
-	# start-up; a second or so when the cache is fresh.
-	$(VPY) -c 'import sclerp_mpc_ros.core.controller'
+	# numba compiles the 1 kHz kernels (arm chain, controller law, joint shaper, desired
+	# motion) into its cache beside the sources: once after a change (about 10-20 s on 2
+	# cores), so that no node pays it at start-up; a second or so when the cache is fresh.
+	$(VPY) -c 'import sclerp_mpc_ros.core.controller, sclerp_mpc_ros.core.desired_motion'
 
 $(STAMP): requirements/requirements.txt requirements/constraints.txt setup.py setup.cfg package.xml Makefile
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)

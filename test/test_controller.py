@@ -2,9 +2,11 @@
 import numpy as np
 import pytest
 
+from sclerp_mpc_ros.core import controller as controller_module
 from sclerp_mpc_ros.core import dual_quaternion as dq, screw_maps as sm
 from sclerp_mpc_ros.core.controller import (ControllerConfig, ControllerStatus, damping_factor,
-                                            error_jacobian, KinematicController, TASK_RANK)
+                                            error_jacobian, KinematicController,
+                                            singularity_scale, TASK_RANK)
 from sclerp_mpc_ros.core.fake_arm import FakeArmConfig, FakePanda
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, READY_POSE
 from sclerp_mpc_ros.core.kinematics import ArmKinematics
@@ -379,12 +381,26 @@ def test_singular_value_derivative_probe_sees_approach_and_leaving(kinematics):
     x = kinematics.fk(q)
     stretch = np.zeros(7)
     stretch[3] = 1.0
-    sigma = controller.velocity_reference(q, x, np.zeros(6))[3]   # also sets J_e's H+ factor
+    sigma = controller.velocity_reference(q, x, np.zeros(6))[3]
     assert config.singularity_halt < sigma < config.singularity_slowdown
     expected = (sigma - config.singularity_halt) / (
         config.singularity_slowdown - config.singularity_halt)
-    assert controller._singularity_scale(q, stretch, sigma) == pytest.approx(expected)
-    assert controller._singularity_scale(q, -stretch, sigma) == 1.0
+    chain = kinematics.chain
+    h_plus = dq.hamilton_plus(dq.conj(x))   # J_e's factor: -J_e = H+8(x_d*) J
+
+    def scale(direction):
+        return singularity_scale(q, direction, sigma, h_plus, chain.rotations,
+                                 chain.translations, chain.axes, chain.frame_rotation,
+                                 chain.frame_translation, chain.frame_joints,
+                                 config.singularity_slowdown, config.singularity_halt)
+    assert scale(stretch) == pytest.approx(expected)
+    assert scale(-stretch) == 1.0
+    # the probe's sigma_6 moves as the numerical derivative says (the oracle: NumPy's SVD)
+    for direction, falls in ((stretch, True), (-stretch, False)):
+        probe = q + controller_module.SINGULARITY_PROBE_STEP * direction
+        probed = np.linalg.svd(h_plus @ kinematics.pose_jacobian(probe)[1],
+                               compute_uv=False)[5]
+        assert (probed < sigma) == falls
 
 
 def test_pulling_into_the_elbow_singularity_slows_down_halts_then_leaves(kinematics):

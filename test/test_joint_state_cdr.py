@@ -82,3 +82,31 @@ def test_decoder_refuses_bad_messages():
             decoder.decode(good[:cut])
     with pytest.raises(CdrError, match='little-endian'):
         decoder.decode(b'\x00\x00' + good[2:])
+
+
+@pytest.mark.parametrize('sec, nanosec', [(0, 0), (-1, 999_999_999), (-2**31, 5),
+                                          (2**31 - 1, 999_999_999)])
+def test_decoder_reads_every_stamp_and_random_values(sec, nanosec):
+    """int32 seconds (negative ones too) and uint32 nanoseconds, values bit for bit."""
+    rng = np.random.default_rng(sec & 0xffff)
+    decoder = JointStateDecoder(NAMES)
+    for frame in ('', 'abc', 'panda_link0_frame'):
+        state = message(NAMES, frame, position=rng.normal(size=7), velocity=rng.normal(size=7),
+                        effort=rng.normal(size=7) * 1e300)
+        state.header.stamp.sec, state.header.stamp.nanosec = sec, nanosec
+        stamp, fields = decoder.decode(serialize_message(state))
+        assert stamp == sec * 10**9 + nanosec
+        for field in ('position', 'velocity', 'effort'):
+            assert fields[field].tolist() == list(getattr(state, field))
+
+
+def test_decoder_truncated_names_and_frame():
+    decoder = JointStateDecoder(NAMES)
+    good = serialize_message(message(NAMES, 'base', position=np.zeros(7)))
+    for cut in (30, 40, 70):   # inside the names, before the known ones are cached
+        with pytest.raises(CdrError, match='truncated'):
+            JointStateDecoder(NAMES).decode(good[:cut])
+    decoder.decode(good)
+    huge_frame = good[:12] + (10**6).to_bytes(4, 'little') + good[16:]
+    with pytest.raises(CdrError, match='truncated'):
+        decoder.decode(huge_frame)

@@ -44,10 +44,10 @@ def smooth_joints(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def test_tcp_poses_are_the_forward_kinematics(kinematics):
     q, _ = smooth_joints(np.array([0.0, 0.4]))
     poses = tcp_motion.tcp_poses(kinematics, q)
+    data = kinematics.model.createData()
     for row, x in zip(q, poses):
-        pin.forwardKinematics(kinematics.model, kinematics._data, row)
-        placement = pin.updateFramePlacement(kinematics.model, kinematics._data,
-                                             kinematics.frame_id)
+        pin.forwardKinematics(kinematics.model, data, row)
+        placement = pin.updateFramePlacement(kinematics.model, data, kinematics.frame_id)
         np.testing.assert_allclose(dq.translation(x), placement.translation, atol=1e-12)
         angle = dq.rotation_angle(dq.mul(dq.conj(x), dq.from_se3(placement)))
         assert angle < 1e-9

@@ -99,3 +99,19 @@ def test_deselecting_ros_loads_no_ros_module():
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.splitlines()[-1] == '[]', done.stdout
+
+
+def test_tools_load_no_numba():
+    """The tools start fast and small: numba (about 1 s, 100+ MB) is for the node processes."""
+    tools = ['bringup', 'cli', 'record', 'send_keypoints', 'report', 'demo']
+    code = ('import sys\n'
+            + ''.join(f'import sclerp_mpc_ros.tools.{tool}\n' for tool in tools)
+            + 'print(sorted(m for m in sys.modules if m.split(".")[0] == "numba"))')
+    done = subprocess.run([sys.executable, '-c', code], cwd=PACKAGE.parent,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.splitlines()[-1] == '[]', done.stdout
+    control = subprocess.run([sys.executable, '-c', code.replace(
+        'import sys\n', 'import sys\nimport sclerp_mpc_ros.core.desired_motion\n')],
+        cwd=PACKAGE.parent, capture_output=True, text=True, timeout=300)
+    assert "'numba'" in control.stdout.splitlines()[-1], control.stdout + control.stderr

@@ -30,11 +30,12 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOutput
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
 from sclerp_mpc_ros.core.jacobi_svd import thin_svd
-from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
+from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper, shape_kernel
 from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
 from sclerp_mpc_ros.core.kinematics import ArmKinematics, compiled_hamilton_plus
 from sclerp_mpc_ros.core.kinematics import pose_jacobian_columns, twist_map
 from sclerp_mpc_ros.core.redundancy import null_space_velocity, NullSpaceTerm
+from sclerp_mpc_ros.core.serial_chain import frame_kinematics, TENSOR
 
 TASK_RANK = 6
 """Rank of the error Jacobian away from singularities (unit dual quaternions form a 6-manifold)."""
@@ -44,6 +45,7 @@ UNIT_TOLERANCE = 1e-6
 
 _NO_TWIST = np.zeros(6)
 _NO_XI = np.zeros(8)
+_NO_COLUMN = np.zeros(0)   # pose_jacobian_columns without the eighth column
 
 SINGULARITY_PROBE_STEP = 1e-4
 """Joint-space step [rad] along the law's velocity direction that probes ``d sigma_6``."""
@@ -150,7 +152,7 @@ def _resolve_kernel(x, p, twist_jacobian, x_d, xi, damping, threshold):
     Apply the damped inverse of ``J_e`` to the error and the feed-forward (compiled).
 
     Inputs: the measured pose ``x`` (8,), its translation ``p`` [m] and twist Jacobian ``J6``
-    (6, 7) (the Pinocchio pass), the desired pose ``x_d`` and the desired integration twist
+    (6, 7) (the chain pass), the desired pose ``x_d`` and the desired integration twist
     ``xi_d`` (8,), the damping and its threshold (:func:`damping_factor`).
 
     Returns ``(x, e, sigma_6, Δq_e, q̇_ff, n, H+8(x_d*))``: the measured pose (the
@@ -211,7 +213,7 @@ def feedback_scale(displacement: np.ndarray, inverse_linear_distance: np.ndarray
 def _law_kernel(q, x, p, twist_jacobian, x_d, p_d, twist, damping, threshold, gain,
                 inverse_linear_distance, null_joints, null_gain):
     """
-    eq:inner_control_law after the Pinocchio pass (compiled, the 1 kHz path).
+    eq:inner_control_law after the chain pass (compiled, the 1 kHz path).
 
     ``q̇ = K c Δq_e + q̇_ff + q̇_N``: :func:`_resolve_kernel` with the desired twist ``[p_dot;
     omega]`` (6,) at ``p_d`` [m] as ``xi_d = M(p_d) twist``, :func:`feedback_scale` and the
@@ -227,6 +229,85 @@ def _law_kernel(q, x, p, twist_jacobian, x_d, p_d, twist, damping, threshold, ga
     reference += null_space_velocity(q, null_vector, math.sqrt(feedforward @ feedforward),
                                      null_joints, null_gain)
     return reference, x, error, sigma_min, h_plus
+
+
+@numba.njit(FLOAT(VECTOR, VECTOR, FLOAT, MATRIX, TENSOR, MATRIX, MATRIX, MATRIX, VECTOR,
+                  numba.int64, FLOAT, FLOAT), cache=True)
+def singularity_scale(q, reference, sigma, h_plus, rotations, translations, axes,
+                      frame_rotation, frame_translation, frame_joints, sigma_slow, sigma_halt):
+    """
+    Return the factor ``s`` of the law's velocity near a singularity (``sigma < sigma_slow``).
+
+    ``s = clip((sigma - sigma_halt) / (sigma_slow - sigma_halt), 0, 1)`` if the motion along
+    ``reference`` [rad/s] decreases ``sigma_6``, else 1 (leaving is allowed). The rate is the
+    forward difference of ``sigma_6`` over :data:`SINGULARITY_PROBE_STEP` rad along the
+    direction of ``reference``: one more pass of the chain (the
+    :class:`~sclerp_mpc_ros.core.serial_chain.SerialChain` arguments) and an SVD of
+    ``H+8(x_d*) J`` at the probe (the sign of ``x`` and of ``J_e`` does not change singular
+    values).
+    """
+    speed = math.sqrt((reference * reference).sum())
+    if speed < 1e-12:
+        return 1.0
+    probe = q + (SINGULARITY_PROBE_STEP / speed) * reference
+    x, p, twist_jacobian = frame_kinematics(probe, rotations, translations, axes,
+                                            frame_rotation, frame_translation, frame_joints)
+    jacobian = pose_jacobian_columns(x, p, twist_jacobian, _NO_COLUMN)
+    probed = thin_svd(np.ascontiguousarray(h_plus) @ jacobian)[1][TASK_RANK - 1]
+    if probed >= sigma:
+        return 1.0
+    return min(1.0, max(0.0, (sigma - sigma_halt) / (sigma_slow - sigma_halt)))
+
+
+_FLAGS = numba.boolean[::1]
+
+
+_VALID, _LIMITED, _AT_BOUND = 1, 2, 4   # bits of _step_kernel's flags
+
+
+@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], _FLAGS, _FLAGS, FLOAT[::1], FLOAT[::1],
+                               FLOAT, FLOAT[::1], FLOAT, FLOAT, numba.int64))(
+    VECTOR, VECTOR, VECTOR, TENSOR, MATRIX, MATRIX, MATRIX, VECTOR, numba.int64, FLOAT, FLOAT,
+    FLOAT, VECTOR, MATRIX, FLOAT, FLOAT, FLOAT, VECTOR, VECTOR, MATRIX, FLOAT), cache=True)
+def _step_kernel(q, x_d, twist, rotations, translations, axes, frame_rotation,
+                 frame_translation, frame_joints, damping, threshold, gain,
+                 inverse_linear_distance, null_joints, null_gain, sigma_slow, sigma_halt,
+                 velocity, acceleration, constants, dt):
+    """
+    One control period in one compiled call: the chain, the law, the singularity scale, the shaper.
+
+    :func:`~sclerp_mpc_ros.core.serial_chain.frame_kinematics` at ``q``, :func:`_law_kernel`
+    toward ``x_d`` with the twist ``twist`` (zero without feed-forward), the law's velocity
+    times :func:`singularity_scale` below ``sigma_slow``, and the shaper's step
+    (:func:`~sclerp_mpc_ros.core.joint_shaper.shape_kernel`) from its state ``velocity``,
+    ``acceleration``, after :func:`_step_inputs_valid`. Returns the shaper's ``(v_new
+    [rad/s], a_new, limited, at_bound)``, ``(x, e, sigma_6, q̇_ref [rad/s], scale, |e|)`` and
+    the flags ``_VALID`` (else nothing was computed: the outputs are zeros), ``_LIMITED`` and
+    ``_AT_BOUND`` (some joint limited, at its position cap).
+    """
+    if not _step_inputs_valid(q, x_d, twist):
+        zero, none = np.zeros(q.size), np.zeros(q.size, dtype=np.bool_)
+        return zero, zero, none, none, np.zeros(8), np.zeros(8), 0.0, zero, 0.0, 0.0, 0
+    x, p, twist_jacobian = frame_kinematics(q, rotations, translations, axes, frame_rotation,
+                                            frame_translation, frame_joints)
+    rw, rx, ry, rz, dw, dx, dy, dz = x_d[0], x_d[1], x_d[2], x_d[3], x_d[4], x_d[5], x_d[6], x_d[7]
+    p_d = 2.0 * np.array((-dw * rx + dx * rw - dy * rz + dz * ry,     # p = 2 d r*
+                          -dw * ry + dx * rz + dy * rw - dz * rx,
+                          -dw * rz - dx * ry + dy * rx + dz * rw))
+    reference, x, error, sigma_min, h_plus = _law_kernel(
+        q, x, p, twist_jacobian, x_d, p_d, twist, damping, threshold, gain,
+        inverse_linear_distance, null_joints, null_gain)
+    scale = 1.0
+    if sigma_min < sigma_slow:
+        scale = singularity_scale(q, reference, sigma_min, h_plus, rotations, translations, axes,
+                                  frame_rotation, frame_translation, frame_joints, sigma_slow,
+                                  sigma_halt)
+    target = reference * scale if scale < 1.0 else reference
+    v_new, a_new, limited, at_bound = shape_kernel(velocity, acceleration, target, q, constants,
+                                                   dt)
+    flags = _VALID | (_LIMITED if limited.any() else 0) | (_AT_BOUND if at_bound.any() else 0)
+    return (v_new, a_new, limited, at_bound, x, error, sigma_min, reference, scale,
+            math.sqrt(error @ error), flags)
 
 
 class KinematicController:
@@ -264,7 +345,6 @@ class KinematicController:
         self._inverse_linear_distance = (self._gain * self._gain) / deceleration
         self._sigma_slow = float(config.singularity_slowdown)
         self._sigma_halt = float(config.singularity_halt)
-        self._h_plus = np.zeros((8, 8))
         self._null_space = NullSpaceTerm(config.redundancy)
         self._tolerance = float(config.tracking_tolerance)
         self._out_of_tolerance = 0      # consecutive periods above the tolerance
@@ -345,26 +425,32 @@ class KinematicController:
         q = np.asarray(q, dtype=float)
         x_d = np.asarray(x_desired, dtype=float)
         twist = np.asarray(twist_desired, dtype=float)
-        if q.ndim != 1 or x_d.ndim != 1 or twist.ndim != 1 or not _step_inputs_valid(
-                q, x_d, twist):
+        if q.ndim != 1 or x_d.ndim != 1 or twist.ndim != 1:
             _validated(q, x_d, twist)   # raises the ValueError that names the input
-        reference, x, error, sigma_min = self._law(q, x_d, twist)
-        scale = 1.0
+        chain, shaper = self._kinematics.chain, self._shaper
+        velocity, acceleration, constants, dt = shaper.kernel_state
+        null_space = self._null_space
+        result = _step_kernel(
+            q, x_d, twist if self._feedforward else _NO_TWIST, chain.rotations,
+            chain.translations, chain.axes, chain.frame_rotation, chain.frame_translation,
+            chain.frame_joints, self._damping, self._threshold, self._gain,
+            self._inverse_linear_distance, null_space.joints, null_space.gain,
+            self._sigma_slow, self._sigma_halt, velocity, acceleration, constants, dt)
+        x, error, sigma_min, reference, scale, error_norm, flags = result[4:]
+        if not flags & _VALID:
+            _validated(q, x_d, twist)   # raises the ValueError that names the input
+        shaper.commit(*result[:4])
         status = ControllerStatus.OK
-        if sigma_min < self._sigma_slow:
-            scale = self._singularity_scale(q, reference, sigma_min)
-            if scale <= 0.0:
-                status = ControllerStatus.SINGULARITY_HALT
-            elif scale < 1.0:
-                status = ControllerStatus.SINGULARITY_SLOWDOWN
-        target = reference * scale if scale < 1.0 else reference
-        command = self._shaper.step_unchecked(target, q)
-        if status != ControllerStatus.SINGULARITY_HALT and self._shaper.at_position_bound:
+        if scale <= 0.0:
+            status = ControllerStatus.SINGULARITY_HALT
+        elif flags & _AT_BOUND:
             status = ControllerStatus.JOINT_BOUND
-        if self._tracking_error(math.sqrt(error @ error)) and status == ControllerStatus.OK:
+        elif scale < 1.0:
+            status = ControllerStatus.SINGULARITY_SLOWDOWN
+        if self._tracking_error(error_norm) and status == ControllerStatus.OK:
             status = ControllerStatus.TRACKING_ERROR
-        return ControllerOutput(velocity_command=command, pose=x, error=error,
-                                min_singular_value=sigma_min, limited=self._shaper.limited,
+        return ControllerOutput(velocity_command=result[0].copy(), pose=x, error=error,
+                                min_singular_value=sigma_min, limited=bool(flags & _LIMITED),
                                 velocity_reference=reference, status=status,
                                 singularity_scale=scale)
 
@@ -376,40 +462,17 @@ class KinematicController:
             self._out_of_tolerance = 0
         return self._out_of_tolerance >= TRACKING_ERROR_PERIODS
 
-    def _singularity_scale(self, q: np.ndarray, reference: np.ndarray, sigma: float) -> float:
-        """
-        Return the factor ``s`` of the law's velocity near a singularity (``sigma < sigma_slow``).
-
-        ``s = clip((sigma - sigma_halt) / (sigma_slow - sigma_halt), 0, 1)`` if the motion
-        along ``reference`` decreases ``sigma_6``, else 1 (leaving is allowed). The rate is the
-        forward difference of ``sigma_6`` over :data:`SINGULARITY_PROBE_STEP` rad along the
-        direction of ``reference``: one extra pose Jacobian and singular-value decomposition.
-        """
-        speed = float(np.linalg.norm(reference))
-        if speed < 1e-12:
-            return 1.0
-        probe = q + (SINGULARITY_PROBE_STEP / speed) * reference
-        jacobian = self._kinematics.pose_jacobian_unchecked(probe)[1]
-        # the sign of x and of J_e does not change singular values
-        probed = np.linalg.svd(self._h_plus @ jacobian, compute_uv=False)[TASK_RANK - 1]
-        if probed >= sigma:
-            return 1.0
-        ratio = (sigma - self._sigma_halt) / (self._sigma_slow - self._sigma_halt)
-        return min(1.0, max(0.0, ratio))
-
     def _resolve(self, q: np.ndarray, x_d: np.ndarray):
         """:func:`_resolve_kernel` at ``q`` without feed-forward (validated inputs)."""
         x, j6 = self._kinematics.twist_jacobian_unchecked(q)
-        resolved = _resolve_kernel(x, self._kinematics.translation, j6, x_d, _NO_XI,
-                                   self._damping, self._threshold)
-        self._h_plus = resolved[6]
-        return resolved[:6]
+        return _resolve_kernel(x, self._kinematics.translation, j6, x_d, _NO_XI,
+                               self._damping, self._threshold)[:6]
 
     def _law(self, q: np.ndarray, x_d: np.ndarray, twist: np.ndarray):
         """eq:inner_control_law on validated inputs (:func:`_law_kernel`)."""
         x, j6 = self._kinematics.twist_jacobian_unchecked(q)
         null_space = self._null_space
-        reference, x, error, sigma_min, self._h_plus = _law_kernel(
+        reference, x, error, sigma_min, _ = _law_kernel(
             q, x, self._kinematics.translation, j6, x_d, dq.translation(x_d),
             twist if self._feedforward else _NO_TWIST, self._damping, self._threshold,
             self._gain, self._inverse_linear_distance, null_space.joints, null_space.gain)

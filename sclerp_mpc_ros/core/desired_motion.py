@@ -30,12 +30,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
+import numba
+from numba.extending import register_jitable
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import screw_maps as sm
+from sclerp_mpc_ros.core.kernel_types import FLOAT, VECTOR
 from sclerp_mpc_ros.core.sclerp import rotation_turns
-from sclerp_mpc_ros.core.segment import segment_at, segment_mean_twist
+from sclerp_mpc_ros.core.segment import mean_twist, segment_at, segment_mean_twist
 
 
 @dataclass(frozen=True)
@@ -72,26 +75,10 @@ class MotionSegment:
         Desired pose ``tau`` [s] after ``start_time`` (point: the twist's integral).
 
         ``R(τ) = exp(τ ω̄(τ)) R_i`` and ``p(τ) = p_i + τ v̄(τ)`` with the step's mean twist
-        ``[v̄; ω̄]`` over ``[0, τ]``.
+        ``[v̄; ω̄]`` over ``[0, τ]`` (:func:`pose_after`).
         """
-        return self._pose_after(tau, segment_mean_twist(self.twist, self.acceleration,
-                                                        self.jerk, tau))
-
-    def _pose_after(self, tau: float, mean: np.ndarray) -> np.ndarray:
-        """
-        Return :meth:`pose_at` from the mean twist over ``[0, τ]``.
-
-        In the scalar component arithmetic of :mod:`dual_quaternion`: the 1 kHz path evaluates
-        it at every joint state.
-        """
-        vx, vy, vz, wx, wy, wz = mean.tolist()
-        turn = (tau * wx, tau * wy, tau * wz)       # rotation vector of the step so far
-        parts = self.pose.tolist()
-        px, py, pz = dq.translation_parts(parts)
-        rotation = dq.quat_mul_parts(
-            sm.unit_quat_parts(turn, math.sqrt(turn[0] ** 2 + turn[1] ** 2 + turn[2] ** 2)),
-            parts[:4])
-        return np.array(dq.pose_parts(rotation, (px + tau * vx, py + tau * vy, pz + tau * vz)))
+        return pose_after(self.pose, segment_mean_twist(self.twist, self.acceleration,
+                                                        self.jerk, tau), float(tau))
 
     def sample(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired pose, twist and acceleration ``tau`` seconds after ``start_time``."""
@@ -119,12 +106,50 @@ class MotionSegment:
         """
         Return :meth:`pose_at` ``tau`` and :meth:`feedforward` over ``[τ, τ + period]``.
 
-        One evaluation of the mean twists for both: the controller's reference per joint state.
+        One compiled evaluation of the mean twists for both (:func:`reference_kernel`): the
+        controller's reference per joint state.
         """
-        ends = np.array((tau, tau + period))
-        means = segment_mean_twist(self.twist, self.acceleration, self.jerk, ends)
-        feedforward = (ends[1] * means[1] - tau * means[0]) / period
-        return self._pose_after(tau, means[0]), feedforward
+        return reference_kernel(self.pose, self.twist, self.acceleration, self.jerk,
+                                float(tau), float(period))
+
+
+# the plain scalar arithmetic the kernels below call, compiled where they call it
+for _function in (*dq.SCALAR_FUNCTIONS, *sm.SCALAR_FUNCTIONS, mean_twist):
+    register_jitable(_function)
+
+
+@numba.njit(FLOAT[::1](VECTOR, VECTOR, FLOAT), cache=True)
+def pose_after(pose: np.ndarray, mean: np.ndarray, tau: float) -> np.ndarray:
+    """
+    Return the pose ``tau`` [s] into a step from its start ``pose`` and mean twist ``mean``.
+
+    ``R(τ) = exp(τ ω̄) R_i`` (the unit quaternion of the rotation vector ``τ ω̄``) and
+    ``p(τ) = p_i + τ v̄``; compiled, in the scalar component arithmetic of
+    :mod:`dual_quaternion` (the same functions, compiled).
+    """
+    parts = (pose[0], pose[1], pose[2], pose[3], pose[4], pose[5], pose[6], pose[7])
+    px, py, pz = dq.translation_parts(parts)
+    wx, wy, wz = tau * mean[3], tau * mean[4], tau * mean[5]   # rotation vector so far
+    theta = math.sqrt(wx * wx + wy * wy + wz * wz)
+    half_sinc = sm.half_sinc(theta)
+    turn = (math.cos(0.5 * theta), half_sinc * wx, half_sinc * wy, half_sinc * wz)
+    rotation = dq.quat_mul_parts(turn, (parts[0], parts[1], parts[2], parts[3]))
+    out = dq.pose_parts(rotation, (px + tau * mean[0], py + tau * mean[1], pz + tau * mean[2]))
+    return np.array(out)
+
+
+@numba.njit(numba.types.UniTuple(FLOAT[::1], 2)(VECTOR, VECTOR, VECTOR, VECTOR, FLOAT, FLOAT),
+            cache=True)
+def reference_kernel(pose, twist, acceleration, jerk, tau, period):
+    """
+    :meth:`MotionSegment.reference`, compiled: ``(x_d(τ), feed-forward [m/s, rad/s])``.
+
+    The feed-forward is ``((τ + h) v̄(τ + h) - τ v̄(τ)) / h`` with the means ``v̄`` from the
+    start of the step (:func:`~sclerp_mpc_ros.core.segment.mean_twist`).
+    """
+    mean = mean_twist(twist, acceleration, jerk, tau)
+    after = mean_twist(twist, acceleration, jerk, tau + period)
+    return pose_after(pose, mean, tau), ((tau + period) * after - tau * mean) / period
 
 
 def plan_segments(first: MotionSegment, jerks: np.ndarray,

@@ -78,6 +78,11 @@ def pose_parts(r, p):
     return (r[0], r[1], r[2], r[3], 0.5 * dw, 0.5 * dx, 0.5 * dy, 0.5 * dz)
 
 
+SCALAR_FUNCTIONS = (quat_mul_parts, translation_parts, pose_parts)
+"""The component arithmetic that compiled code calls too (its modules register these with
+numba's ``register_jitable``; this module stays free of numba, for the tools)."""
+
+
 # --------------------------------------------------------------------------- quaternions
 def _bilinear_matrix(product, n: int, m: int) -> np.ndarray:
     """

@@ -63,14 +63,16 @@ _V_MAX, _A_MAX, _J_MAX, _J_DT, _Q_HI, _Q_LO, _FREE, _A_STOP, _J_STOP = range(9)
 @numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], _FLAGS, _FLAGS))(
     VECTOR, VECTOR, VECTOR, VECTOR, MATRIX, FLOAT),
     cache=True)
-def _shape(velocity, acceleration, target, q, constants, dt):
+def shape_kernel(velocity, acceleration, target, q, constants, dt):
     """
     One step of :class:`JointVelocityShaper` (its class docstring states the law).
 
     Inputs: the last command ``velocity`` [rad/s] and ``acceleration`` [rad/s^2], the
     ``target`` [rad/s] and the joint positions ``q`` [rad] (7,), the per-joint ``constants``
     (rows ``_V_MAX`` .. ``_J_STOP``) and the period ``dt`` [s]. Returns ``(v_new, a_new,
-    limited, at_bound)``. Compiled: the 1 kHz controller and the fake arm call it every period.
+    limited, at_bound)``. Compiled: the 1 kHz controller (inside its own kernel, with
+    :attr:`JointVelocityShaper.kernel_state` and :meth:`JointVelocityShaper.commit`) and the
+    fake arm call it every period.
     """
     n = target.size
     v_max, a_max, j_max, j_dt = (constants[_V_MAX], constants[_A_MAX], constants[_J_MAX],
@@ -356,7 +358,17 @@ class JointVelocityShaper:
 
     def step_unchecked(self, target: np.ndarray, q: np.ndarray) -> np.ndarray:
         """:meth:`step` without input validation (inputs are finite float (7,) arrays)."""
-        velocity, self._acceleration, self._limited, self._at_bound = _shape(
-            self._velocity, self._acceleration, target, q, self._constants, self._dt)
-        self._velocity = velocity
-        return velocity.copy()
+        self.commit(*shape_kernel(self._velocity, self._acceleration, target, q,
+                                  self._constants, self._dt))
+        return self._velocity.copy()
+
+    @property
+    def kernel_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """``(velocity, acceleration, constants, dt)``: :func:`shape_kernel`'s state arguments."""
+        return self._velocity, self._acceleration, self._constants, self._dt
+
+    def commit(self, velocity: np.ndarray, acceleration: np.ndarray, limited: np.ndarray,
+               at_bound: np.ndarray) -> None:
+        """Take the result of one :func:`shape_kernel` call made from :attr:`kernel_state`."""
+        self._velocity, self._acceleration = velocity, acceleration
+        self._limited, self._at_bound = limited, at_bound

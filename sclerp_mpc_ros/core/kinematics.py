@@ -1,9 +1,11 @@
 """
-Pinocchio kinematics of a seven-joint arm (default the Franka Emika Panda) as dual quaternions.
+Kinematics of a seven-joint arm (default the Franka Emika Panda) as dual quaternions.
 
 The model is a URDF (default example-robot-data's ``panda.urdf``) reduced to seven named arm
 joints, every other joint locked at its neutral position (``pinocchio.buildReducedModel``: the
 Panda's two fingers), default ``panda_joint1..7``; an FR3 is ``fr3_joint1..7`` of its URDF.
+Pinocchio reads the model; the 1 kHz queries evaluate its revolute chain in compiled code
+(:mod:`~sclerp_mpc_ros.core.serial_chain`, Pinocchio the oracle of the tests).
 The base frame is the URDF's root link (Pinocchio's universe: ``panda_link0``); poses are
 unit dual quaternions
 ``x = r + eps 1/2 p r`` of ``T_base_tcp`` (docs/conventions.md) and twists the 6-vectors
@@ -22,6 +24,7 @@ import pinocchio as pin
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES
 from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
+from sclerp_mpc_ros.core.serial_chain import ChainError, SerialChain
 
 
 _URDF_RELATIVE = Path('share', 'example-robot-data', 'robots', 'panda_description', 'urdf',
@@ -143,8 +146,10 @@ class ArmKinematics:
     """
     Forward kinematics and Jacobians of a frame of a seven-joint arm (default the Panda's TCP).
 
-    Every query runs one Pinocchio frame-Jacobian pass (forward kinematics along the support
-    of the frame and its placement) on preallocated ``Data``.
+    Pinocchio builds the model; every query is one compiled pass along the frame's chain
+    (:mod:`~sclerp_mpc_ros.core.serial_chain`, read from the model once: the joints must be
+    revolute), the same pose and ``LOCAL_WORLD_ALIGNED`` Jacobian as Pinocchio's
+    ``computeFrameJacobian`` without a Python object per query.
 
     Parameters
     ----------
@@ -197,8 +202,11 @@ class ArmKinematics:
             raise RobotModelError('tcp_frame',
                                   f'unknown frame {tcp_frame!r}; valid frames: {frames}')
         self._model = model
-        self._data = model.createData()
         self._frame_id = model.getFrameId(tcp_frame)
+        try:
+            self._chain = SerialChain.from_model(model, self._frame_id)
+        except ChainError as error:
+            raise RobotModelError('joint_names', f'{path}: {error}') from None
         self._tcp_frame = tcp_frame
         self._urdf_path = path
         self._joint_names = names
@@ -224,6 +232,11 @@ class ArmKinematics:
     def frame_id(self) -> int:
         """Pinocchio index of the controlled frame."""
         return self._frame_id
+
+    @property
+    def chain(self) -> SerialChain:
+        """Return the revolute chain of the frame (read-only constants) for compiled callers."""
+        return self._chain
 
     @property
     def urdf_path(self) -> Path:
@@ -254,8 +267,7 @@ class ArmKinematics:
 
         """
         q = _joint_vector(q)
-        pin.forwardKinematics(self._model, self._data, q)
-        return self._pose(pin.updateFramePlacement(self._model, self._data, self._frame_id))
+        return self.twist_jacobian_unchecked(q)[0]
 
     def twist_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         """
@@ -295,10 +307,10 @@ class ArmKinematics:
     # -------------------------------------------------------------- internals
     def twist_jacobian_unchecked(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`twist_jacobian` of a ``q`` the caller has validated (finite float (7,))."""
-        model, data, fid = self._model, self._data, self._frame_id
-        jacobian = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-        # computeFrameJacobian runs the forward kinematics of the frame's support.
-        return self._pose(pin.updateFramePlacement(model, data, fid)), jacobian
+        x, translation, jacobian = self._chain.pose_jacobian(q)
+        translation.setflags(write=False)
+        self._translation = translation
+        return x, jacobian
 
     def pose_jacobian_unchecked(self, q: np.ndarray, xi: np.ndarray | None = None
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -312,11 +324,3 @@ class ArmKinematics:
         x, j6 = self.twist_jacobian_unchecked(q)
         return x, pose_jacobian_columns(x, self._translation, j6,
                                         _NO_XI if xi is None else xi)
-
-    def _pose(self, placement: 'pin.SE3') -> np.ndarray:
-        """``vec8`` of an SE3: ``r``, ``p`` by Pinocchio's ``SE3ToXYZQUAT``, ``d = 1/2 p r``."""
-        px, py, pz, qx, qy, qz, qw = pin.SE3ToXYZQUAT(placement).tolist()
-        translation = np.array((px, py, pz))
-        translation.setflags(write=False)
-        self._translation = translation
-        return np.array(dq.pose_parts((qw, qx, qy, qz), (px, py, pz)))

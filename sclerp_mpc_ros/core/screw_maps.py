@@ -89,6 +89,17 @@ def _half_sinc_exact(t, xp):
     return xp.sin(0.5 * t) / t
 
 
+def half_sinc(theta: float) -> float:
+    """``sin(θ/2) / θ`` of one angle [rad] >= 0: :func:`unit_quat_parts`' coefficient."""
+    return (_half_sinc_series(theta) if theta < _SMALL_ANGLE
+            else math.sin(0.5 * theta) / theta)
+
+
+SCALAR_FUNCTIONS = (half_sinc, _half_sinc_series)
+"""Plain scalar arithmetic that compiled code calls too (registered with numba's
+``register_jitable`` by the compiled modules; this module stays free of numba)."""
+
+
 def unit_quat_parts(w, theta):
     """
     Return the unit quaternion ``cos(theta/2) + sin(theta/2) l`` of a rotation vector.

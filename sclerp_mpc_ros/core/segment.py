@@ -60,7 +60,11 @@ def segment_mean_twist(twist0: np.ndarray, acceleration0: np.ndarray, jerk: np.n
     ``tau`` times the mean is the exact displacement of each component over [0, tau].
     """
     t = tau if isinstance(tau, float) else _tau_columns(tau)
-    v0, a0, j = (np.asarray(x, dtype=float) for x in (twist0, acceleration0, jerk))
+    return mean_twist(*(np.asarray(x, dtype=float) for x in (twist0, acceleration0, jerk)), t)
+
+
+def mean_twist(v0, a0, j, t):
+    """``v0 + a0 t/2 + j t²/6``, broadcast (plain arithmetic: compiled code calls it too)."""
     return v0 + 0.5 * a0 * t + j * t * t / 6.0
 
 

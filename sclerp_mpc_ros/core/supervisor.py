@@ -27,9 +27,11 @@ from __future__ import annotations
 import enum
 import math
 
+import numba
 import numpy as np
 
 from sclerp_mpc_ros.core.controller import ControllerStatus
+from sclerp_mpc_ros.core.kernel_types import FLOAT, VECTOR
 
 TRAJECTORY_TIMEOUT = 0.03
 """
@@ -296,6 +298,17 @@ class Supervisor:
         return self.stopping and now - self._stop_started > STOP_DEADLINE
 
 
+@numba.njit(FLOAT(VECTOR, VECTOR, VECTOR, FLOAT), cache=True)
+def unexplained_displacement(q: np.ndarray, last_q: np.ndarray, last_velocity: np.ndarray,
+                             dt: float) -> float:
+    """``|q - q' - v' dt|_2`` [rad]: the displacement the last velocity does not explain."""
+    total = 0.0
+    for k in range(q.size):
+        d = q[k] - last_q[k] - last_velocity[k] * dt
+        total += d * d
+    return math.sqrt(total)
+
+
 class JointStateCheck:
     r"""
     Whether a joint state comes from the same arm as the last one (cheap: runs at 1 kHz).
@@ -322,7 +335,6 @@ class JointStateCheck:
         self._gap_ns = gap * 1e9
         self._stamp: int | None = None
         self._q = self._v = np.zeros(7)
-        self._d = np.empty(7)
         self.last_jump = 0.0
         """The unexplained displacement [rad] of the last POSITION_JUMP."""
 
@@ -337,13 +349,9 @@ class JointStateCheck:
                 fault = Mode.STAMP_BACKWARDS
             elif step <= self._gap_ns:
                 dt = step * 1e-9
-                d = self._d
-                np.multiply(self._v, -dt, out=d)
-                d += q
-                d -= self._q
-                bound = self._tolerance + self._acceleration * dt * dt
-                if d @ d > bound * bound:
-                    self.last_jump = math.sqrt(d @ d)
+                jump = unexplained_displacement(q, self._q, self._v, dt)
+                if jump > self._tolerance + self._acceleration * dt * dt:
+                    self.last_jump = jump
                     fault = Mode.POSITION_JUMP
         self._q, self._v = q, velocity
         return fault

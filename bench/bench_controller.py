@@ -1,8 +1,10 @@
 """
 Timing of the 1 kHz kinematic-controller path: FK + pose Jacobian + law + shaper.
 
-The node-callback row times what ``kinematic_controller`` does per joint state besides the
-publishes: joint matching, ``MotionSegment.sample``, ``controller.step`` and ``fill_pose``.
+The node-callback row times what ``kinematic_controller`` does per joint state besides
+rclpy and the publish: decoding the CDR bytes, the jump check, ``MotionSegment.reference``,
+``controller.step`` and encoding the command; once back to back (warm caches) and once at the
+loop's cadence, each call 1 ms after the last (what the node sees: docs/benchmarks.md).
 
 ``run(report)`` appends markdown lines (used by ``make bench``); ``python bench_controller.py``
 prints them. The closed loop tracks a constant screw motion from the ready pose, so the timed
@@ -21,9 +23,13 @@ from sclerp_mpc_ros.core.desired_motion import MotionSegment
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS, PANDA_JOINT_NAMES, READY_POSE
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.kinematics import ArmKinematics
-from sclerp_mpc_ros.nodes.conversions import fill_pose, joint_values
+from sclerp_mpc_ros.core.supervisor import JointStateCheck
+from sclerp_mpc_ros.nodes.conversions import fill_pose
+from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 
 STEPS = 6000
+CADENCE_STEPS = 3000
+"""Calls at the loop's cadence (a 1 ms sleep before each: 3 s)."""
 TWIST = np.array([0.03, -0.02, 0.01, 0.05, -0.03, 0.1])
 
 
@@ -69,45 +75,64 @@ def _tracking(kinematics: ArmKinematics, feedforward: bool, steps: int):
     return (_stats(samples), max(position_error[tail:]), max(rotation_error[tail:]))
 
 
-def _callback(kinematics: ArmKinematics, steps: int):
+def _callback(kinematics: ArmKinematics, steps: int, pause: float = 0.0):
     """
-    Time the node-callback equivalent and its pieces on a moving MPC segment.
+    Time the node-callback equivalent on a moving MPC segment, ``pause`` [s] before each call.
 
-    Returns ``(rows, callback_stats)``: per-piece rows and the whole callback's statistics.
+    Returns ``(callback_stats, step_stats)``: the whole callback and its ``controller.step``.
     """
     controller = KinematicController(kinematics, ControllerConfig())
-    q = READY_POSE.copy()
-    x0 = kinematics.fk(q)
+    period = controller.config.period
+    x0 = kinematics.fk(READY_POSE)
     segment = MotionSegment(0.0, x0, TWIST.copy(), np.array([0.1, 0.2, -0.1, 0.3, 0.1, -0.2]),
                             np.array([1.0, -2.0, 3.0, -1.0, 2.0, 1.0]))
-    names = list(PANDA_JOINT_NAMES)
-    state = {'q': q}
-    pose = Pose()
-
-    def callback():
-        measured = joint_values(names, state['q'].tolist(), PANDA_JOINT_NAMES)
-        tau = 0.001 * (len(samples) % 10)
-        pose_d, twist_d, _ = segment.sample(tau)
-        output = controller.step(measured, pose_d, twist_d)
-        fill_pose(pose, output.pose)
-        state['q'] = measured + output.velocity_command * controller.config.period
-
-    samples: list[float] = []
+    states = JointStateEncoder(PANDA_JOINT_NAMES, ('position', 'velocity', 'effort'))
+    decoder = JointStateDecoder(PANDA_JOINT_NAMES)
+    commands = JointStateEncoder(PANDA_JOINT_NAMES, ('velocity',))
+    check = JointStateCheck(0.05, float(PANDA_JOINT_LIMITS.acceleration.max()), 0.1)
+    q, velocity = READY_POSE.copy(), np.zeros(7)
+    callbacks, steps_ = [], []
     clock = time.perf_counter
-    for _ in range(steps):
+    for k in range(steps):
+        message = states.encode(k * 1_000_000, q, velocity, np.zeros(7))
+        if pause:
+            time.sleep(pause)
         start = clock()
-        callback()
-        samples.append(clock() - start)
+        stamp, fields = decoder.decode(message)
+        check.sample(stamp, fields['position'], fields['velocity'])
+        desired, feedforward = segment.reference(period * (k % 10), period)
+        before = clock()
+        output = controller.step(fields['position'], desired, feedforward)
+        steps_.append(clock() - before)
+        commands.encode(stamp, output.velocity_command)
+        callbacks.append(clock() - start)
+        velocity = output.velocity_command
+        q = q + velocity * period
+    return _stats(callbacks), _stats(steps_)
+
+
+def _pieces(kinematics: ArmKinematics, steps: int) -> list[tuple[str, tuple]]:
+    """Rows of the callback's pieces and of the screw maps, back to back."""
+    x0 = kinematics.fk(READY_POSE)
+    segment = MotionSegment(0.0, x0, TWIST.copy(), np.array([0.1, 0.2, -0.1, 0.3, 0.1, -0.2]),
+                            np.array([1.0, -2.0, 3.0, -1.0, 2.0, 1.0]))
+    message = JointStateEncoder(PANDA_JOINT_NAMES, ('position', 'velocity', 'effort')).encode(
+        1, READY_POSE, np.zeros(7), np.zeros(7))
+    decoder = JointStateDecoder(PANDA_JOINT_NAMES)
+    commands = JointStateEncoder(PANDA_JOINT_NAMES, ('velocity',))
+    pose = Pose()
     x_d, twist_d, _ = segment.sample(0.005)
     h = sm.log(dq.mul(dq.conj(x0), x_d))
-    rows = [
-        ('MotionSegment.sample', _time(lambda: segment.sample(0.005), steps)),
+    return [
+        ('JointStateDecoder.decode (CDR bytes)', _time(lambda: decoder.decode(message), steps)),
+        ('MotionSegment.reference', _time(lambda: segment.reference(0.005, 0.001), steps)),
+        ('JointStateEncoder.encode (command)',
+         _time(lambda: commands.encode(1, READY_POSE), steps)),
         ('fill_pose', _time(lambda: fill_pose(pose, x_d), steps)),
         ('screw_maps.exp', _time(lambda: sm.exp(h), steps)),
         ('screw_maps.log', _time(lambda: sm.log(x_d), steps)),
         ('screw_maps.integrate', _time(lambda: sm.integrate(x0, twist_d, 0.005), steps)),
     ]
-    return rows, _stats(samples)
 
 
 def run(report: list[str]) -> None:
@@ -126,9 +151,12 @@ def run(report: list[str]) -> None:
         results[feedforward] = _tracking(kinematics, feedforward, STEPS)
     rows.append(('controller.step, feed-forward (FK + J + law + shaper)', results[True][0]))
     rows.append(('controller.step, no feed-forward', results[False][0]))
-    piece_rows, callback_stats = _callback(kinematics, STEPS)
-    rows.extend(piece_rows)
-    rows.append(('node callback (joint_values + sample + step + fill_pose)', callback_stats))
+    rows.extend(_pieces(kinematics, STEPS))
+    callback, _ = _callback(kinematics, STEPS)
+    rows.append(('node callback (decode + check + reference + step + encode)', callback))
+    cadence, step = _callback(kinematics, CADENCE_STEPS, pause=0.001)
+    rows.append(('node callback, each 1 ms after the last (the cadence of the loop)', cadence))
+    rows.append(('controller.step, each 1 ms after the last', step))
     report.append('## Kinematic controller (1 kHz path)')
     report.append('')
     version = '.'.join(map(str, sys.version_info[:3]))

@@ -163,6 +163,7 @@ def _demo_figures() -> dict:
             return {'status': status, 'failed': f'demo exit {status}, a stream not recorded'}
         out = {'status': status,
                'step_us': bag.diagnostic_values(data, 'step_us'),
+               'publish_us': bag.diagnostic_values(data, 'publish_us'),
                'solve_us': bag.diagnostic_values(data, 'solve_us'),
                'violations': _largest(data, 'joint_limit_violations'),
                'missed_violations': _largest(data, 'violations_at_missed_commands'),
@@ -214,7 +215,7 @@ def run(report: list[str]) -> None:
         if 'failed' in figures:   # reported, not hidden: the run did not complete
             report.append(f'| {executor} | (run failed: {figures["failed"]}) | | | | | |')
             loop.append(f'| {executor} | (run failed) | | | | | | | | | | |')
-            in_process.append(f'| {executor} | (run failed) | | | | |')
+            in_process.append(f'| {executor} | (run failed) | | | | | |')
             statuses.append(f'| {executor} | (run failed) | | | | | | |')
             continue
         for name, nominal in NOMINAL.items():
@@ -230,17 +231,21 @@ def run(report: list[str]) -> None:
                     f'{figures["violations"]} | {figures["missed_violations"]} | '
                     f'{figures["late_ticks"]} | {figures["late_violations"]} |')
         in_process.append(
-            f'| {executor} | {np.nanpercentile(step, 50):.0f} | {np.nanmax(step):.0f} | '
+            f'| {executor} | {np.nanpercentile(step, 50):.0f} | '
+            f'{np.nanpercentile(figures["publish_us"], 50):.0f} | {np.nanmax(step):.0f} | '
             f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
             f'{np.max(solve):.0f} |')
         statuses.append(_status_row(executor, figures))
     report += ['', 'Inside the running processes (from /sclerp/mpc_status in the same bags): the '
                "controller's wall time per joint state (median of its 100 ms windows, and the "
-               'largest median) and the MPC solve time, in µs. Compare the controller with the '
-               'isolated node callback above: the other core is shared by four more processes '
-               'and the DDS threads.', '',
-               '| executor | controller step p50 | controller step max | MPC solve p50 | '
-               'MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|', *in_process, '',
+               'largest median), of which the publish of the command (Fast DDS: to the arm over '
+               'shared memory, to the recorder and the probe over UDP), and the MPC solve time, '
+               'in µs. Compare the controller with the isolated node callback above (at the '
+               "loop's cadence): the other core is shared by four more processes and the DDS "
+               'threads.', '',
+               '| executor | controller step p50 | of which publish p50 | controller step max | '
+               'MPC solve p50 | MPC solve p99 | MPC solve max |', '|---|---|---|---|---|---|---|',
+               *in_process, '',
                'The 1 kHz loop in the same bags: joint states answered by a command with their '
                'stamp (as recorded: a recorder that drops commands lowers it), the command '
                'receive period p99 and the gaps over 5 ms at the recorder (its own lag '

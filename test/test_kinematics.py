@@ -12,7 +12,7 @@ from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import screw_maps as sm
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_LIMITS
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES, READY_POSE
-from sclerp_mpc_ros.core.kinematics import ArmKinematics, panda_urdf_path
+from sclerp_mpc_ros.core.kinematics import ArmKinematics, panda_urdf_path, RobotModelError
 
 RNG_SEED = 20240611
 
@@ -182,3 +182,15 @@ def test_bad_configuration_raises(kinematics, bad):
         kinematics.fk(bad)
     with pytest.raises(ValueError):
         kinematics.pose_jacobian(bad)
+
+
+def test_prismatic_arm_joint_is_refused(tmp_path):
+    """The compiled chain takes revolute joints only: a prismatic one is named at start."""
+    urdf = panda_urdf_path().read_text(encoding='utf-8')
+    start = urdf.index('<joint name="panda_joint4"')
+    end = urdf.index('</joint>', start)
+    joint = urdf[start:end].replace('type="revolute"', 'type="prismatic"')
+    path = tmp_path / 'panda_prismatic.urdf'
+    path.write_text(urdf[:start] + joint + urdf[end:], encoding='utf-8')
+    with pytest.raises(RobotModelError, match='panda_joint4 .* is not revolute'):
+        ArmKinematics(urdf_path=path)

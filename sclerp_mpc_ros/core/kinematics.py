@@ -164,8 +164,9 @@ class ArmKinematics:
     ------
     RobotModelError
         If the URDF does not exist or cannot be parsed, ``joint_names`` are not seven distinct
-        single-axis joints of it (the message names the missing ones), or ``tcp_frame`` is not
-        a frame of the model (the message lists the valid ones).
+        revolute joints of one chain of it (the message names the missing ones or the joint
+        that is not), or ``tcp_frame`` is not a frame of the model (the message lists the
+        valid ones).
     FileNotFoundError
         If no URDF is given and example-robot-data's cannot be found.
 

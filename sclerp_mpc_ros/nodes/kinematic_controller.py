@@ -115,6 +115,7 @@ class KinematicControllerNode(CascadeNode):
         self._sigma = float('nan')
         self._tracking: tuple[np.ndarray, np.ndarray] | None = None
         self._step_times: list[float] = []
+        self._publish_times: list[float] = []   # [s] of the command's publish, in the steps
         self._status_sent = 0.0
         self._status_dirty = False
         self._status_changed_ns: int | None = None   # [ns] when the status to send changed
@@ -215,7 +216,9 @@ class KinematicControllerNode(CascadeNode):
             status, self._sigma = (mode, output.status), output.min_singular_value
         else:
             command, pose, status = self._brake(q), None, (mode, None)
+        published = time.perf_counter()
         self._publish(command, stamp)
+        self._publish_times.append(time.perf_counter() - published)
         self._answered_ns = stamp
         if t >= self._pose_due:
             self._pose_due = t + self.values['ee_pose_period'] - 0.5 * self.values['period']
@@ -375,7 +378,8 @@ class KinematicControllerNode(CascadeNode):
             self._finish()
         level = LEVELS[severity(*self._status)]
         times = np.array(self._step_times) * 1e6
-        self._step_times = []
+        publish = np.array(self._publish_times) * 1e6
+        self._step_times, self._publish_times = [], []
         position_error, angle = (pose_errors(*self._tracking) if self._tracking is not None
                                  else (float('nan'), float('nan')))
         values = {'status': self.status,
@@ -383,7 +387,8 @@ class KinematicControllerNode(CascadeNode):
                   'tracking_error_rad': f'{float(angle):.5f}',
                   'min_singular_value': f'{self._sigma:.4f}',
                   'step_us': f'{np.percentile(times, 50):.1f}' if times.size else 'nan',
-                  'step_us_max': f'{times.max():.1f}' if times.size else 'nan'}
+                  'step_us_max': f'{times.max():.1f}' if times.size else 'nan',
+                  'publish_us': f'{np.percentile(publish, 50):.1f}' if publish.size else 'nan'}
         self._status_sent = time.monotonic()
         self._status_dirty = False
         array = status_array('kinematic_controller', level, self.status, values,

@@ -77,3 +77,6 @@ soak: setup
 
 clean:
 	rm -rf $(VENV) out build *.egg-info .pytest_cache
+	# numba's cache: a cached kernel keeps the code of the compiled functions it calls from
+	# other files, so after editing one of those, `make clean` (or delete these) recompiles
+	find sclerp_mpc_ros -name '*.nbi' -delete -o -name '*.nbc' -delete

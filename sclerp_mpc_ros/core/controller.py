@@ -31,11 +31,11 @@ from sclerp_mpc_ros.core.controller_types import ControllerConfig, ControllerOut
 from sclerp_mpc_ros.core.controller_types import ControllerStatus, TRACKING_ERROR_PERIODS
 from sclerp_mpc_ros.core.jacobi_svd import thin_svd
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper, shape_kernel
-from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
+from sclerp_mpc_ros.core.kernel_types import FLAGS, FLOAT, MATRIX, TENSOR, VECTOR
 from sclerp_mpc_ros.core.kinematics import ArmKinematics, compiled_hamilton_plus
 from sclerp_mpc_ros.core.kinematics import pose_jacobian_columns, twist_map
 from sclerp_mpc_ros.core.redundancy import null_space_velocity, NullSpaceTerm
-from sclerp_mpc_ros.core.serial_chain import frame_kinematics, TENSOR
+from sclerp_mpc_ros.core.serial_chain import frame_kinematics
 
 TASK_RANK = 6
 """Rank of the error Jacobian away from singularities (unit dual quaternions form a 6-manifold)."""
@@ -259,13 +259,10 @@ def singularity_scale(q, reference, sigma, h_plus, rotations, translations, axes
     return min(1.0, max(0.0, (sigma - sigma_halt) / (sigma_slow - sigma_halt)))
 
 
-_FLAGS = numba.boolean[::1]
-
-
 _VALID, _LIMITED, _AT_BOUND = 1, 2, 4   # bits of _step_kernel's flags
 
 
-@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], _FLAGS, _FLAGS, FLOAT[::1], FLOAT[::1],
+@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], FLAGS, FLAGS, FLOAT[::1], FLOAT[::1],
                                FLOAT, FLOAT[::1], FLOAT, FLOAT, numba.int64))(
     VECTOR, VECTOR, VECTOR, TENSOR, MATRIX, MATRIX, MATRIX, VECTOR, numba.int64, FLOAT, FLOAT,
     FLOAT, VECTOR, MATRIX, FLOAT, FLOAT, FLOAT, VECTOR, VECTOR, MATRIX, FLOAT), cache=True)
@@ -290,10 +287,8 @@ def _step_kernel(q, x_d, twist, rotations, translations, axes, frame_rotation,
         return zero, zero, none, none, np.zeros(8), np.zeros(8), 0.0, zero, 0.0, 0.0, 0
     x, p, twist_jacobian = frame_kinematics(q, rotations, translations, axes, frame_rotation,
                                             frame_translation, frame_joints)
-    rw, rx, ry, rz, dw, dx, dy, dz = x_d[0], x_d[1], x_d[2], x_d[3], x_d[4], x_d[5], x_d[6], x_d[7]
-    p_d = 2.0 * np.array((-dw * rx + dx * rw - dy * rz + dz * ry,     # p = 2 d r*
-                          -dw * ry + dx * rz + dy * rw - dz * rx,
-                          -dw * rz - dx * ry + dy * rx + dz * rw))
+    p_d = np.array(dq.translation_parts((x_d[0], x_d[1], x_d[2], x_d[3], x_d[4], x_d[5],
+                                         x_d[6], x_d[7])))
     reference, x, error, sigma_min, h_plus = _law_kernel(
         q, x, p, twist_jacobian, x_d, p_d, twist, damping, threshold, gain,
         inverse_linear_distance, null_joints, null_gain)

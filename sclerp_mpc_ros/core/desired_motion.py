@@ -31,7 +31,6 @@ from dataclasses import dataclass
 import math
 
 import numba
-from numba.extending import register_jitable
 import numpy as np
 
 from sclerp_mpc_ros.core import dual_quaternion as dq
@@ -113,11 +112,6 @@ class MotionSegment:
                                 float(tau), float(period))
 
 
-# the plain scalar arithmetic the kernels below call, compiled where they call it
-for _function in (*dq.SCALAR_FUNCTIONS, *sm.SCALAR_FUNCTIONS, mean_twist):
-    register_jitable(_function)
-
-
 @numba.njit(FLOAT[::1](VECTOR, VECTOR, FLOAT), cache=True)
 def pose_after(pose: np.ndarray, mean: np.ndarray, tau: float) -> np.ndarray:
     """
@@ -125,7 +119,7 @@ def pose_after(pose: np.ndarray, mean: np.ndarray, tau: float) -> np.ndarray:
 
     ``R(τ) = exp(τ ω̄) R_i`` (the unit quaternion of the rotation vector ``τ ω̄``) and
     ``p(τ) = p_i + τ v̄``; compiled, in the scalar component arithmetic of
-    :mod:`dual_quaternion` (the same functions, compiled).
+    :mod:`dual_quaternion` (the same functions: :mod:`kernel_types`).
     """
     parts = (pose[0], pose[1], pose[2], pose[3], pose[4], pose[5], pose[6], pose[7])
     px, py, pz = dq.translation_parts(parts)

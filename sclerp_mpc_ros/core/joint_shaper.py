@@ -16,10 +16,7 @@ import numpy as np
 
 from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS, bridged_velocity, JointLimits
 from sclerp_mpc_ros.core.joint_limits import N_JOINTS
-from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
-
-
-_FLAGS = numba.boolean[::1]
+from sclerp_mpc_ros.core.kernel_types import FLAGS, FLOAT, MATRIX, VECTOR
 
 
 @numba.njit(FLOAT(FLOAT, FLOAT, FLOAT), cache=True)
@@ -60,7 +57,7 @@ def stopping_speed(distance: float, acceleration: float, jerk: float) -> float:
 _V_MAX, _A_MAX, _J_MAX, _J_DT, _Q_HI, _Q_LO, _FREE, _A_STOP, _J_STOP = range(9)
 
 
-@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], _FLAGS, _FLAGS))(
+@numba.njit(numba.types.Tuple((FLOAT[::1], FLOAT[::1], FLAGS, FLAGS))(
     VECTOR, VECTOR, VECTOR, VECTOR, MATRIX, FLOAT),
     cache=True)
 def shape_kernel(velocity, acceleration, target, q, constants, dt):

@@ -29,9 +29,8 @@ import math
 import numba
 import numpy as np
 
-from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, VECTOR
-
-TENSOR = numba.types.Array(FLOAT, 3, 'A', readonly=True)
+from sclerp_mpc_ros.core import dual_quaternion as dq
+from sclerp_mpc_ros.core.kernel_types import FLOAT, MATRIX, TENSOR, VECTOR
 
 
 class ChainError(ValueError):
@@ -200,12 +199,5 @@ def frame_kinematics(q, rotations, translations, axes, frame_rotation, frame_tra
         jacobian[1, i] = z[2] * r[0] - z[0] * r[2]
         jacobian[2, i] = z[0] * r[1] - z[1] * r[0]
         jacobian[3:, i] = z
-    w, x, y, z = rotation_quaternion(rotation)
-    pose = np.empty(8)
-    pose[0], pose[1], pose[2], pose[3] = w, x, y, z
-    # d = 1/2 (0, p) r
-    pose[4] = 0.5 * (-p[0] * x - p[1] * y - p[2] * z)
-    pose[5] = 0.5 * (p[0] * w + p[1] * z - p[2] * y)
-    pose[6] = 0.5 * (-p[0] * z + p[1] * w + p[2] * x)
-    pose[7] = 0.5 * (p[0] * y - p[1] * x + p[2] * w)
+    pose = np.array(dq.pose_parts(rotation_quaternion(rotation), (p[0], p[1], p[2])))
     return pose, p, jacobian

@@ -73,7 +73,7 @@ kinematic_controller:
     period: 0.001  # control period [s]
     gain: 50.0  # K of eq:inner_control_law [1/s]
     robot_description_file: ''  # path of the arm's URDF (empty: the Panda of example-robot-data); published on /robot_description by the kinematic_controller
-    joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]  # the seven arm joints of the URDF, base to tip, in the order of q and of the joint vectors (other joints, e.g. fingers, are locked)
+    joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]  # the seven revolute arm joints of the URDF, base to tip, in the order of q and of the joint vectors (other joints, e.g. fingers, are locked)
     joint_position_min: [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]  # lower joint position limits [rad], per joint of joint_names (default: the Panda's manufacturer values), each < joint_position_max
     joint_position_max: [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]  # upper joint position limits [rad], per joint
     joint_velocity_limit: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]  # bound on |joint velocity| [rad/s], per joint (the shaper keeps a margin inside it)

@@ -171,7 +171,7 @@ _ROBOT_DESCRIPTION_FILE = ParameterSpec(
     '/robot_description by the kinematic_controller')
 _JOINT_NAMES = ParameterSpec(
     'joint_names', list(PANDA_JOINT_NAMES),
-    'the seven arm joints of the URDF, base to tip, in the order of q and of the joint '
+    'the seven revolute arm joints of the URDF, base to tip, in the order of q and of the joint '
     'vectors (other joints, e.g. fingers, are locked)', length=7, pattern=URDF_NAME)
 _ROBOT_MODEL = (_ROBOT_DESCRIPTION_FILE, _JOINT_NAMES)
 """The arm the controller moves; the planner checks paths with the same model."""

@@ -69,3 +69,17 @@ def raise_reception_threads(realtime: int) -> list[str]:
     raised; raises ``OSError`` without the permission.
     """
     return raise_threads(lambda name: RECEPTION_THREAD.fullmatch(name) is not None, realtime)
+
+
+def reception_threads_refusal(realtime: int) -> str | None:
+    """
+    :func:`raise_reception_threads`, reporting instead of raising: None once they run at it.
+
+    Else the reason: the permission is missing, or no such thread was found (another
+    middleware than Fast DDS), for the caller to log as a warning.
+    """
+    try:
+        raised = raise_reception_threads(realtime)
+    except OSError as error:
+        return f'cannot raise the DDS reception threads: {error}'
+    return None if raised else 'no Fast DDS reception thread found to raise'

@@ -215,11 +215,7 @@ def raise_reception_threads(node_class: type) -> str | None:
     realtime = getattr(node_class, 'RECEPTION_PRIORITY', 0)
     if realtime <= getattr(node_class, 'REALTIME_PRIORITY', 0):
         return None
-    try:
-        raised = scheduling.raise_reception_threads(realtime)
-    except OSError as error:
-        return f'cannot raise the DDS reception threads: {error}'
-    return None if raised else 'no Fast DDS reception thread found to raise'
+    return scheduling.reception_threads_refusal(realtime)
 
 
 CPU_LATENCY_DEVICE = '/dev/cpu_dma_latency'

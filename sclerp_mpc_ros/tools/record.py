@@ -95,26 +95,20 @@ def reception_priority(priority: int) -> int:
     return 0 if priority == 0 else max(priority, RECEPTION_PRIORITY)
 
 
-def raise_reception_threads(priority: int) -> list[str]:
+def raise_reception_threads(priority: int) -> None:
     """
     Raise the DDS reception threads to :func:`reception_priority` of ``priority``.
 
-    Called once they exist (after the node is created). Returns their names; says so on
-    stderr when there is none (another middleware than Fast DDS) or the permission is
-    missing.
+    Called once they exist (after the node is created). Says so on stderr when there is none
+    (another middleware than Fast DDS) or the permission is missing.
     """
     realtime = reception_priority(priority)
     if realtime == priority:   # 0, or they inherited it already
-        return []
-    try:
-        raised = scheduling.raise_reception_threads(realtime)
-    except OSError as error:
-        print(f'warning: cannot raise the DDS reception threads: {error}', file=sys.stderr)
-        return []
-    if not raised:
-        print("warning: no Fast DDS reception thread found: the bag's times carry the "
-              "receiving threads' priority", file=sys.stderr)
-    return raised
+        return
+    refusal = scheduling.reception_threads_refusal(realtime)
+    if refusal is not None:
+        print(f"warning: {refusal}: the bag's receive times carry the receiving threads' "
+              'priority', file=sys.stderr)
 
 
 def fifo_priority(text: str) -> int:

@@ -172,6 +172,10 @@ def test_a_newer_goal_aborts_the_older_and_is_followed(cascade):
     assert status == GoalStatus.STATUS_ABORTED and 'replaced by a newer request' in result.message
     status, result = result_of(cascade, newer, PATIENCE * 30.0)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.final_position_error <= metrics.POSITION_TOLERANCE
+    # the arm ends on the newer goal: at rest, by the probe's own TCP pose (a starved one-process
+    # cascade can still swing about it for a moment after the hold: the rest is waited for)
+    assert cascade.wait_for(cascade.settled, PATIENCE * 10.0), 'not at rest'
     assert float(metrics.pose_errors(cascade.last_ee(), goal)[0]) <= metrics.POSITION_TOLERANCE
 
 

@@ -8,13 +8,14 @@ request's). The goal callback hands it to the planner's one request path
 (:meth:`~sclerp_mpc_ros.nodes.keypoint_planner.KeypointPlannerNode.answer`): a request the
 topics refuse is rejected (nothing moves; the reason is logged and published as REFUSED on
 the planner's status), a planned one is published on /sclerp/path and accepted. Then, every
-:data:`FEEDBACK_PERIOD`, the newest MPC statuses and measured TCP pose are taken (from the
-planner's unspun input node, like the joint states) and fed to a
+:data:`FEEDBACK_PERIOD`, the MPC statuses and measured TCP poses queued since the last take
+are taken (from the planner's unspun input node, like the joint states) and fed to a
 :class:`~sclerp_mpc_ros.core.goal_monitor.FollowWatch`; feedback carries the progress, the
-TCP pose and MOVING / SETTLING. The goal ends SUCCEEDED when the TCP holds the last keypoint
-within the tolerances, ABORTED when the MPC loses the tracking, a newer request (goal or
-topic) is planned, or the deadline passes, CANCELED after a cancel: the MPC's /sclerp/stop
-service brakes the arm to rest inside the limits.
+newest TCP pose and MOVING / SETTLING. The goal ends SUCCEEDED when the TCP holds the last
+keypoint within the tolerances (every pose published over the hold, not one a tick),
+ABORTED when the MPC loses the tracking, a newer request (goal or topic) is planned, or the
+deadline passes, CANCELED after a cancel: the MPC's /sclerp/stop service brakes the arm to
+rest inside the limits.
 """
 from __future__ import annotations
 
@@ -45,6 +46,12 @@ STATUS_QUEUE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
 """The MPC statuses (about 111 Hz) kept between two takes, every :data:`FEEDBACK_PERIOD`."""
+POSE_QUEUE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                            reliability=ReliabilityPolicy.BEST_EFFORT,
+                            durability=DurabilityPolicy.VOLATILE)
+"""The TCP poses (``ee_pose_period``, 100 Hz by default) kept between two takes: the hold of
+the goal is tested on each of them, so a TCP passing through the tolerance between two takes
+does not count as held (best effort, as the controller publishes them)."""
 
 
 @dataclass(frozen=True)
@@ -89,7 +96,7 @@ class FollowKeypointsServer:
                                     cancel_callback=self._on_cancel)
         self._stop = node.create_client(Trigger, relative(topics.STOP))
         self._poses = inputs.create_subscription(PoseStamped, relative(topics.EE_POSE),
-                                                 ignore_message, topics.CONTROL_QOS)
+                                                 ignore_message, POSE_QUEUE_QOS)
         self._statuses = inputs.create_subscription(
             DiagnosticArray, relative(topics.MPC_STATUS), ignore_message, STATUS_QUEUE_QOS)
         self._timer = node.create_timer(FEEDBACK_PERIOD, self._tick)
@@ -116,7 +123,8 @@ class FollowKeypointsServer:
     def _on_accepted(self, handle: ServerGoalHandle) -> None:
         """Watch the goal just planned, from its path's publication on."""
         planned, self._planned = self._planned, None
-        self._take_statuses()   # the statuses queued so far are the previous motion's
+        self._take_statuses()   # the statuses and poses queued so far are the previous motion's
+        self._take_poses()
         watch = FollowWatch(planned.goal, planned.samples, self._period, planned.path_stamp,
                             self._now())
         self._current = _Goal(handle, watch)
@@ -178,6 +186,13 @@ class FollowKeypointsServer:
             arrays.append(taken[0])
         return arrays
 
+    def _take_poses(self) -> list[PoseStamped]:
+        """Take every TCP pose queued since the last take, oldest first."""
+        poses = []
+        while (taken := self._poses.handle.take_message(PoseStamped, False)) is not None:
+            poses.append(taken[0])
+        return poses
+
     def _tick(self) -> None:
         """Feed the watch the new MPC statuses and TCP pose; end the goal or send feedback."""
         current = self._current
@@ -189,9 +204,7 @@ class FollowKeypointsServer:
             name, message, values = first_status(array)
             if name == 'mpc':
                 watch.mpc_status(message, values, now)
-        taken = self._poses.handle.take_message(PoseStamped, False)
-        if taken is not None:
-            self._pose = taken[0]
+        for self._pose in self._take_poses():
             p, q = self._pose.pose.position, self._pose.pose.orientation
             watch.tcp_pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), now)
         if current.stopping is not None and current.stopping.done():

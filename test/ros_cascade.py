@@ -5,6 +5,7 @@ Each :class:`Cascade` has its own Context (and the session's ROS_DOMAIN_ID, see 
 spins a :class:`~sclerp_mpc_ros.nodes.executors.MultiThreadedExecutor` in a daemon thread,
 and has a probe node that records what the tests look at.
 """
+import bisect
 import os
 import threading
 import time
@@ -84,6 +85,7 @@ class Cascade:
         self.probe = rclpy.create_node('probe', context=self.context)
         self.lock = threading.Lock()
         self.twists, self.twist_stamps, self.ee, self.statuses = [], [], [], []
+        self.ee_times = []   # time.monotonic() of each TCP pose's reception
         self.commands, self.command_stamps = [], []
         self.desired = None
         ns = self.namespace
@@ -132,6 +134,7 @@ class Cascade:
     def _on_ee(self, message):
         with self.lock:
             self.ee.append(pose_to_dq(message.pose))
+            self.ee_times.append(time.monotonic())
 
     def _on_desired(self, message):
         self.desired = pose_to_dq(message.pose)   # one assignment: no lock
@@ -213,6 +216,12 @@ class Cascade:
     def send_raw(self, message):
         """Publish a PoseArray as given (for bad input)."""
         self.keypoints.publish(message)
+
+    def ee_since(self, since):
+        """Return the measured TCP poses received since ``since`` (time.monotonic [s])."""
+        with self.lock:
+            first = bisect.bisect_left(self.ee_times, since)
+            return self.ee[first:]
 
     def last_ee(self):
         """Return the newest measured TCP pose."""

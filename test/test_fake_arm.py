@@ -201,6 +201,26 @@ def test_a_late_command_is_advanced_to_the_period_it_is_applied_in():
         arm.step(SIGNAL[12] * JOINT1, lag=-1)
 
 
+def test_a_command_later_than_the_bridged_periods_is_applied_bridged_not_ignored():
+    """Late by n > BRIDGED_PERIODS: u + BRIDGED_PERIODS a_u dt, a_u from the command before."""
+    arm = make_arm()
+    for k in range(4):
+        arm.step(SIGNAL[k] * JOINT1)
+    lost = BRIDGED_PERIODS + 3
+    for _ in range(lost):
+        arm.hold()
+    held = arm.dq[0]
+    late = SIGNAL[3] + 0.5 * (SIGNAL[4] - SIGNAL[3])    # the signal slowed down meanwhile
+    lag = lost                                         # it answers the state before the loss
+    arm.step(late * JOINT1, lag=lag)
+    acceleration = (late - SIGNAL[3]) / ((lost + 1 - lag) * DT)   # due one period after u_3
+    expected = late + BRIDGED_PERIODS * DT * acceleration
+    assert expected != pytest.approx(held)                # not the velocity held before it
+    np.testing.assert_allclose(arm.dq[0], expected, rtol=1e-12)
+    arm.hold()                                          # and held there after it
+    np.testing.assert_allclose(arm.dq[0], expected, rtol=1e-12)
+
+
 def test_violations_of_a_late_or_missed_command_are_told_apart():
     arm = make_arm()
     arm.step(5.0 * DT * JOINT1)

@@ -5,6 +5,7 @@ One cascade in one process (test/ros_cascade.py), an rclpy ActionClient on its p
 client tool against the nodes as processes: test_send_keypoints_action.py.
 """
 import math
+import time
 
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Pose
@@ -74,17 +75,22 @@ def test_an_accepted_goal_succeeds_with_feedback_and_the_final_error_measured(ca
     handle = send(cascade, make_goal(cascade, [goal]), feedback)
     assert handle.accepted
     status, result = result_of(cascade, handle, PATIENCE * 30.0)
+    answered = time.monotonic()
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.success and result.message.startswith('reached')
     assert result.final_position_error <= metrics.POSITION_TOLERANCE
     assert result.final_orientation_error <= metrics.ORIENTATION_TOLERANCE
-    # the oracle: the probe's own TCP pose, the arm at rest on the goal, taken after the
-    # result (a pose the probe had before it may be from before the arm settled)
-    seen = len(cascade.ee)
-    assert cascade.wait_for(lambda: len(cascade.ee) > seen + 1, PATIENCE * 2.0)
+    # the oracle: the probe's own TCP poses. The result's errors are those of the last pose
+    # the server took, one the probe received too, within the server's take before the result
+    # (a starved one-process cascade can move the arm on after it: so not a pose after it)
+    errors = np.array([metrics.pose_errors(x, goal) for x in cascade.ee_since(answered - 1.0)])
+    assert errors.size, 'no TCP pose received before the result'
+    gaps = np.abs(errors - [result.final_position_error, result.final_orientation_error])
+    assert np.min(np.max(gaps / [2e-4, 1e-3], axis=1)) <= 1.0, (gaps, result)
+    # and the arm ends on the goal: at rest, by the probe's own pose
+    assert cascade.wait_for(cascade.settled, PATIENCE * 10.0), 'not at rest'
     position, angle = metrics.pose_errors(cascade.last_ee(), goal)
-    assert result.final_position_error == pytest.approx(float(position), abs=2e-4)
-    assert result.final_orientation_error == pytest.approx(float(angle), abs=1e-3)
+    assert position <= metrics.POSITION_TOLERANCE and angle <= metrics.ORIENTATION_TOLERANCE
     progress = [f.progress for f in feedback]
     assert progress and progress == sorted(progress) and 0.0 <= progress[0]
     assert progress[-1] == 1.0 and feedback[-1].status == 'SETTLING'

@@ -319,15 +319,17 @@ class FakePanda:
         """
         Return the command of this period by the constant-acceleration model.
 
-        ``u + n clip(a_u) dt`` for the ``n = steps - due`` periods since the newest command
-        ``u`` was due (its signal acceleration ``a_u`` clipped to the limit), zero for a joint
-        whose velocity would change sign, clipped to the velocity limit; the last applied
-        velocity after :data:`BRIDGED_PERIODS`.
+        ``u + n clip(a_u) dt`` for the ``n = min(steps - due, BRIDGED_PERIODS)`` periods since
+        the newest command ``u`` was due (its signal acceleration ``a_u`` clipped to the limit),
+        zero for a joint whose velocity would change sign, clipped to the velocity limit: held
+        at its value after :data:`BRIDGED_PERIODS`. For periods without a command that is the
+        velocity last applied; a command that comes more than :data:`BRIDGED_PERIODS` late is
+        applied at it too (before, such a command was ignored and the velocity before it held:
+        in a starved process whose commands all came 4 or more periods late, the arm drove on
+        at that velocity while the controller asked it to turn back).
         """
         command, acceleration, due = self._signal
-        periods = self._steps - due
-        if periods > BRIDGED_PERIODS:
-            return self._command
+        periods = min(self._steps - due, BRIDGED_PERIODS)
         return bridged_velocity(command, acceleration, periods, self._config.limits,
                                 self._config.period)
 

@@ -3,10 +3,11 @@ fake_panda: a simulated Panda that clocks the control loop at ``period`` (1 kHz)
 
 Every period it publishes /joint_states stamped on the arm's tick grid ``t_0 + k dt`` (a
 late timer callback still gets the next tick of the grid; a skipped tick is integrated like
-a tick without a command); the controller answers each state with a velocity command stamped
-with that state's stamp (or, with ``command_type: float64_multi_array``, a
-``std_msgs/Float64MultiArray`` in joint order, as ros2_control's forward controllers take
-it; without a stamp a late command cannot be told apart). At each tick the arm applies the
+a tick without a command at its own time: bridged, or ramped once the command is stale);
+the controller answers each state with a velocity command stamped with that state's stamp
+(or, with ``command_type: float64_multi_array``, a ``std_msgs/Float64MultiArray`` in joint
+order, as ros2_control's forward controllers take it; without a stamp a late command cannot
+be told apart). At each tick the arm applies the
 newest command (matched by joint name) once, advanced by the periods it is late; a tick
 without a new command is bridged with the command signal's last acceleration, the Franka
 Control Interface's model of a lost packet (core.fake_arm). Every tick is checked against
@@ -122,11 +123,17 @@ class FakePandaNode(CascadeNode):
         answered = round((stamp - self._t0) / self._period_ns)
         return max(0, self._tick - 1 - answered)
 
-    def _apply(self, now: float) -> None:
-        """Apply the newest command (on time: it answers the state of the tick before)."""
+    def _apply(self, now: float, take: bool = True) -> None:
+        """
+        Step the arm by one tick at ``now`` [s]: the newest command, bridged, or the ramp.
+
+        ``take``: the newest command may be applied (on time: it answers the state of the
+        tick before); False for a tick the timer skipped, which is stepped as a tick without
+        a new command at its own time (the command comes at the tick that takes it, late).
+        """
         fresh = (self._last_command_time is not None
                  and now - self._last_command_time <= self._command_timeout)
-        if self._pending is not None and fresh:
+        if take and self._pending is not None and fresh:
             self._ramping = False
             command, stamp = self._pending
             self.arm.step(command, lag=self._lag(stamp))
@@ -171,11 +178,10 @@ class FakePandaNode(CascadeNode):
         if self._t0 is None:
             self._t0 = now_ns   # [ns]: the tick grid is exact integer nanoseconds
         tick = max(self._tick + 1, round((now_ns - self._t0) / self._period_ns))
-        skipped = tick - self._tick - 1    # ticks this timer was late for: bridged
+        skipped = tick - self._tick - 1    # ticks this timer was late for
         before = self.arm.total_violations
-        for _ in range(skipped):
-            self.missed_commands += 1
-            self.arm.hold()
+        for late in range(self._tick + 1, tick):   # as on time: bridged, or ramped once stale
+            self._apply((self._t0 + late * self._period_ns) * 1e-9, take=False)
         if skipped:
             self.late_ticks += skipped
             self._late_until = tick + BRIDGED_PERIODS

@@ -15,7 +15,7 @@ from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from ros_cascade import Cascade, commands_legal, offset_goal
+from ros_cascade import Cascade, commands_legal, offset_goal, PATIENCE
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES
@@ -110,8 +110,11 @@ def test_a_gain_far_too_small_loses_the_tracking_and_a_restored_gain_does_not_ju
         [Parameter('gain', value=1e-6), Parameter('feedforward', value=False)]))
     goal = offset_goal(start, [0.1, 0.05, 0.0])
     cascade.send([goal])
-    assert cascade.wait_for(lambda: 'TRACKING_LOST' in cascade.status_messages('mpc'), 10.0)
-    assert cascade.wait_for(lambda: arm_speed(fake) < REST, 10.0)
+    # (deadlines scaled: once, in a slow phase of make test, the MPC took the path 5.9 s after
+    # the planner published it, and had not lost the tracking 4 s later)
+    assert cascade.wait_for(lambda: 'TRACKING_LOST' in cascade.status_messages('mpc'),
+                            PATIENCE * 10.0)
+    assert cascade.wait_for(lambda: arm_speed(fake) < REST, PATIENCE * 10.0)
     cascade.wait_for(lambda: False, 0.3)
     stopped = cascade.last_ee()
     # the desired pose was re-seeded on the TCP: within arm_tolerance of it

@@ -323,10 +323,8 @@ class FakePanda:
         the newest command ``u`` was due (its signal acceleration ``a_u`` clipped to the limit),
         zero for a joint whose velocity would change sign, clipped to the velocity limit: held
         at its value after :data:`BRIDGED_PERIODS`. For periods without a command that is the
-        velocity last applied; a command that comes more than :data:`BRIDGED_PERIODS` late is
-        applied at it too (before, such a command was ignored and the velocity before it held:
-        in a starved process whose commands all came 4 or more periods late, the arm drove on
-        at that velocity while the controller asked it to turn back).
+        velocity last applied; a command more than :data:`BRIDGED_PERIODS` late is applied at
+        that value too, never ignored (docs/math.md §5.7).
         """
         command, acceleration, due = self._signal
         periods = min(self._steps - due, BRIDGED_PERIODS)

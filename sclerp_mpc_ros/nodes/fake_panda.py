@@ -7,15 +7,15 @@ a tick without a command at its own time: bridged, or ramped once the command is
 the controller answers each state with a velocity command stamped with that state's stamp
 (or, with ``command_type: float64_multi_array``, a ``std_msgs/Float64MultiArray`` in joint
 order, as ros2_control's forward controllers take it; without a stamp a late command cannot
-be told apart). At each tick the arm applies the
-newest command (matched by joint name) once, advanced by the periods it is late; a tick
-without a new command is bridged with the command signal's last acceleration, the Franka
-Control Interface's model of a lost packet (core.fake_arm). Every tick is checked against
-the joint limits like the real arm: against the velocity applied at the tick before, over
-one period. A command older than ``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest
-inside its limits instead of integrating it forever. The status carries the command stream as
-the arm saw it come, in periods of its own clock (``FakePanda.command_periods``: p99 and
-longest span between two commands, spans over 5 ms).
+be told apart). At each tick the arm applies the newest command (matched by joint name)
+once, advanced by the periods it is late; a tick without a new command is bridged with the
+command signal's last acceleration, the Franka Control Interface's model of a lost packet
+(core.fake_arm). Every tick is checked against the joint limits like the real arm: against
+the velocity applied at the tick before, over one period. A command older than
+``COMMAND_TIMEOUT_PERIODS`` is stale: the arm ramps to rest inside its limits instead of
+integrating it forever. The status carries the command stream as the arm saw it come, in
+periods of its own clock (``FakePanda.command_periods``: p99 and longest span between two
+commands, spans over 5 ms).
 """
 from __future__ import annotations
 

@@ -73,6 +73,14 @@ def goal_targets(goal: FollowKeypoints.Goal) -> list[tuple]:
     return [(*pose_arrays(pose), duration) for pose, duration in zip(poses, durations)]
 
 
+def _take_queued(subscription, message_type) -> list:
+    """Take every message queued in ``subscription`` (of a node never spun), oldest first."""
+    messages = []
+    while (taken := subscription.handle.take_message(message_type, False)) is not None:
+        messages.append(taken[0])
+    return messages
+
+
 @dataclass
 class _Goal:
     """An accepted goal: its handle, its watch, the stop call of a cancel, its ending."""
@@ -181,17 +189,11 @@ class FollowKeypointsServer:
     # ------------------------------------------------------------------- the watch
     def _take_statuses(self) -> list[DiagnosticArray]:
         """Take every MPC status queued since the last take."""
-        arrays = []
-        while (taken := self._statuses.handle.take_message(DiagnosticArray, False)) is not None:
-            arrays.append(taken[0])
-        return arrays
+        return _take_queued(self._statuses, DiagnosticArray)
 
     def _take_poses(self) -> list[PoseStamped]:
         """Take every TCP pose queued since the last take, oldest first."""
-        poses = []
-        while (taken := self._poses.handle.take_message(PoseStamped, False)) is not None:
-            poses.append(taken[0])
-        return poses
+        return _take_queued(self._poses, PoseStamped)
 
     def _tick(self) -> None:
         """Feed the watch the new MPC statuses and TCP pose; end the goal or send feedback."""
@@ -204,9 +206,11 @@ class FollowKeypointsServer:
             name, message, values = first_status(array)
             if name == 'mpc':
                 watch.mpc_status(message, values, now)
-        for self._pose in self._take_poses():
-            p, q = self._pose.pose.position, self._pose.pose.orientation
+        poses = self._take_poses()
+        for pose in poses:
+            p, q = pose.pose.position, pose.pose.orientation
             watch.tcp_pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), now)
+        self._pose = poses[-1] if poses else self._pose   # the feedback's: the newest
         if current.stopping is not None and current.stopping.done():
             response = current.stopping.result()
             watch.end(Outcome.CANCELED, f'canceled: {response.message}')

@@ -73,10 +73,10 @@ def goal_targets(goal: FollowKeypoints.Goal) -> list[tuple]:
     return [(*pose_arrays(pose), duration) for pose, duration in zip(poses, durations)]
 
 
-def _take_queued(subscription, message_type) -> list:
+def _take_queued(subscription) -> list:
     """Take every message queued in ``subscription`` (of a node never spun), oldest first."""
     messages = []
-    while (taken := subscription.handle.take_message(message_type, False)) is not None:
+    while (taken := subscription.handle.take_message(subscription.msg_type, False)) is not None:
         messages.append(taken[0])
     return messages
 
@@ -131,8 +131,8 @@ class FollowKeypointsServer:
     def _on_accepted(self, handle: ServerGoalHandle) -> None:
         """Watch the goal just planned, from its path's publication on."""
         planned, self._planned = self._planned, None
-        self._take_statuses()   # the statuses and poses queued so far are the previous motion's
-        self._take_poses()
+        _take_queued(self._statuses)   # what is queued so far is the previous motion's
+        _take_queued(self._poses)
         watch = FollowWatch(planned.goal, planned.samples, self._period, planned.path_stamp,
                             self._now())
         self._current = _Goal(handle, watch)
@@ -187,14 +187,6 @@ class FollowKeypointsServer:
             current.handle.execute()
 
     # ------------------------------------------------------------------- the watch
-    def _take_statuses(self) -> list[DiagnosticArray]:
-        """Take every MPC status queued since the last take."""
-        return _take_queued(self._statuses, DiagnosticArray)
-
-    def _take_poses(self) -> list[PoseStamped]:
-        """Take every TCP pose queued since the last take, oldest first."""
-        return _take_queued(self._poses, PoseStamped)
-
     def _tick(self) -> None:
         """Feed the watch the new MPC statuses and TCP pose; end the goal or send feedback."""
         current = self._current
@@ -202,11 +194,11 @@ class FollowKeypointsServer:
             self._timer.cancel()
             return
         watch, now = current.watch, self._now()
-        for array in self._take_statuses():   # the mpc's and the controller's, one each
+        for array in _take_queued(self._statuses):   # the mpc's and the controller's, one each
             name, message, values = first_status(array)
             if name == 'mpc':
                 watch.mpc_status(message, values, now)
-        poses = self._take_poses()
+        poses = _take_queued(self._poses)
         for pose in poses:
             p, q = pose.pose.position, pose.pose.orientation
             watch.tcp_pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), now)

@@ -8,7 +8,9 @@ Every figure is measured on the arm (TCP by forward kinematics of the joint posi
 the arm took, under the controller's shaped joint limits and the MPC's Cartesian limits
 (:mod:`sclerp_mpc_ros.core.optimality`); for the straight line, Ruckig's jerk-limited
 time-optimal motion under the Cartesian limits alone is shown too (a lower bound: it ignores
-the joints). The planner's time and the classes it refuses are listed.
+the joints). The planner's time and the classes it refuses are listed. Each class runs once
+more with ``hold_safe_acceleration: false`` (the full joint accelerations, on the planner and
+the controller): what the default's cap costs in time (docs/math.md §5.7).
 
 ``run(report)`` appends markdown (``make bench``); ``python bench_motions.py`` prints it.
 """
@@ -35,9 +37,13 @@ def motion_files() -> list[Path]:
     return [CONFIG / 'keypoints_default.yaml'] + sorted((CONFIG / 'motions').glob('*.yaml'))
 
 
-def _values(timing: str) -> dict:
+def _values(timing: str, hold_safe: bool | None = None) -> dict:
+    """Return the installed parameters with ``timing`` (and ``hold_safe_acceleration``)."""
     values = params.load_parameters()
     values['keypoint_planner']['timing'] = timing
+    if hold_safe is not None:
+        for node in ('keypoint_planner', 'kinematic_controller'):
+            values[node]['hold_safe_acceleration'] = hold_safe
     return values
 
 
@@ -78,12 +84,17 @@ def _row(name: str, timing: str) -> tuple[str, dict]:
     arm = run.metrics['arm']
     optimal = run_optimal_time(run, values, keypoints.keypoints)
     at_limits = run_optimal_time(run, values, keypoints.keypoints, requested_speeds=False)
+    full = simulate(keypoints, _values(timing, hold_safe=False), TIME_LIMIT).metrics['arm']
     figures = dict(arm, reached=run.metrics['reached'], optimal=optimal, at_limits=at_limits,
-                   planning=planning,
+                   planning=planning, full_limits=full['time_to_goal_s'],
                    ruckig=_ruckig_line(values, keypoints.keypoints),
                    violations=run.metrics['joint_limit_violations'],
                    solve_p99=run.metrics['mpc_solve_us']['p99'])
     return 'ok', figures
+
+
+def _seconds(value: float | None) -> str:
+    return 'not reached' if value is None else f'{value:.3f}'
 
 
 def run(report: list[str]) -> None:
@@ -101,11 +112,13 @@ def run(report: list[str]) -> None:
         'limits (0.95), the Cartesian limits and, with `timing: nominal`, the nominal speeds '
         'on the segments without a duration (what the user asked for there: |v| <= 0.5 m/s, '
         '|w| <= 1 rad/s), dwells added; at the limits alone = the same without the nominal '
-        'speeds.', '',
+        'speeds; full joint limits = the time to the goal with `hold_safe_acceleration: '
+        "false` (the default caps the joint accelerations at jerk x 1 ms, half the Panda's, "
+        'so that a held command stays legal: docs/math.md §5.7).', '',
         '| motion | timing | tracking [mm / mrad] | deviation [mm] | miss [mm] '
         '| TCP v / a / j | joints v / a / j | violations | time [s] | optimal [s] | ratio '
-        '| at the limits alone [s] | ratio | planning [s] |',
-        '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+        '| at the limits alone [s] | ratio | full joint limits [s] | planning [s] |',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     refusals, peers = [], []
     for path in motion_files():
         name = str(path.relative_to(CONFIG))
@@ -118,7 +131,8 @@ def run(report: list[str]) -> None:
             if f['ruckig'] is not None and timing == 'fastest':
                 peers.append(f'- `{name}`: Ruckig (Cartesian limits only) {f["ruckig"]:.3f} s; '
                              f'TOPP-RA on the joint path of the arm {f["optimal"]:.3f} s; the arm '
-                             f'{f["time_to_goal_s"]:.3f} s')
+                             f'{f["time_to_goal_s"]:.3f} s (at the full joint limits '
+                             f'{_seconds(f["full_limits"])} s)')
             time_to_goal = f['time_to_goal_s']
             ratio = time_to_goal / f['optimal'] if time_to_goal else float('nan')
             limits_ratio = time_to_goal / f['at_limits'] if time_to_goal else float('nan')
@@ -130,7 +144,8 @@ def run(report: list[str]) -> None:
                 f'{f["max_jerk_ratio"]:.3f} | {f["max_joint_velocity_ratio"]:.3f} / '
                 f'{f["max_joint_acceleration_ratio"]:.3f} / {f["max_joint_jerk_ratio"]:.3f} | '
                 f'{f["violations"]} | {time_to_goal:.3f} | {f["optimal"]:.3f} | {ratio:.3f} | '
-                f'{f["at_limits"]:.3f} | {limits_ratio:.3f} | {f["planning"]:.2f} |')
+                f'{f["at_limits"]:.3f} | {limits_ratio:.3f} | {_seconds(f["full_limits"])} | '
+                f'{f["planning"]:.2f} |')
             print(report[-1], flush=True)
     report += ['', 'With `timing: nominal` the segments without a duration keep the nominal '
                'speeds (0.5 m/s, 1 rad/s) where the limits allow more, so the time-optimal '

@@ -26,7 +26,7 @@ keypoint_planner:
     table_height: 0.0  # top of the table, z in the base frame [m] (0: the plane the arm stands on): no link but panda_link0 and panda_link1 may reach below it
     replan_fraction: 0.5  # after planning, a desired pose that moved farther than this fraction of max_start_gap from the start used is planned from again
     max_replans: 2  # most re-plans of one request from a newer desired pose (0: none); a start still farther than max_start_gap after them is refused
-    # copies of the mpc's bounds and of the controller's robot model, joint limits and redundancy parameters: must be equal
+    # copies of the mpc's bounds and of the controller's robot model, joint limits, hold_safe_acceleration and redundancy parameters: must be equal
     max_start_gap: [0.1, 0.4]
     twist_limit: [0.9814, 0.9814, 0.9814, 1.4433, 1.4433, 1.4433]
     acceleration_limit: [7.5055, 7.5055, 7.5055, 14.4337, 14.4337, 14.4337]
@@ -38,6 +38,7 @@ keypoint_planner:
     joint_velocity_limit: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]
     joint_acceleration_limit: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]
     joint_jerk_limit: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]
+    hold_safe_acceleration: true
     tcp_frame: panda_hand_tcp
     null_space_gain: 1.0  # null-space joint motion per unit of the path joint motion [rad/rad] (joint-limit avoidance and posture pull; 0: off)
     joint_limit_band: 0.4  # distance inside each joint limit where the avoidance acts [rad]
@@ -79,6 +80,7 @@ kinematic_controller:
     joint_velocity_limit: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]  # bound on |joint velocity| [rad/s], per joint (the shaper keeps a margin inside it)
     joint_acceleration_limit: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # bound on |joint acceleration| [rad/s^2], per joint
     joint_jerk_limit: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]  # bound on |joint jerk| [rad/s^3], per joint
+    hold_safe_acceleration: true  # shape the commands within joint accelerations of at most joint_jerk_limit x period (half the Panda's limits at 1 kHz), so that the arm holding a command when the next is lost stays inside its jerk limit (false: the full limits, faster where the joint accelerations bind; for a link that loses no command)
     tcp_frame: panda_hand_tcp  # controlled frame of the URDF
     feedforward: true  # add the desired twist as feed-forward
     tracking_tolerance: 0.0025  # |vec8(e)| above which, for 20 periods, the status is TRACKING_ERROR (about half the position error [m] plus half the angle [rad])

@@ -108,7 +108,7 @@ def test_large_error_feedback_is_scaled_along_the_linear_law(kinematics):
     # the tightest joint asks exactly the speed from which it stops at the allowed deceleration
     config = shaped.config
     a = config.feedback_deceleration_fraction * config.shaper_margin \
-        * PANDA_JOINT_LIMITS.acceleration
+        * config.command_limits.acceleration   # the limits it shapes within
     distance = np.abs(q_dot_linear) / config.gain
     far = distance > a / config.gain ** 2
     stop_speed = np.sqrt(a[far] * (2.0 * distance[far] - a[far] / config.gain ** 2))
@@ -156,7 +156,7 @@ def test_the_compiled_law_is_the_law_in_numpy_for_any_array_layout(kinematics):
     redundancy = config.redundancy
     limits = redundancy.limits
     deceleration = (config.feedback_deceleration_fraction * config.shaper_margin
-                    * limits.acceleration)
+                    * config.command_limits.acceleration)
     rng = np.random.default_rng(11)
     for _ in range(6):
         q = READY_POSE + rng.normal(0.0, 0.2, 7)
@@ -330,6 +330,7 @@ def test_lists_and_a_pose_inside_the_unit_tolerance_are_taken(kinematics):
 
 @pytest.mark.parametrize('kwargs', [{'gain': 0.0}, {'period': -1.0}, {'damping': np.nan},
                                     {'singular_value_threshold': 0.0}, {'feedforward': 1},
+                                    {'hold_safe': 'yes'},
                                     {'feedback_deceleration_fraction': 0.0},
                                     {'singularity_halt': -0.01}, {'singularity_slowdown': np.inf},
                                     {'singularity_halt': 0.05, 'singularity_slowdown': 0.05},
@@ -337,6 +338,17 @@ def test_lists_and_a_pose_inside_the_unit_tolerance_are_taken(kinematics):
 def test_bad_config_raises(kwargs):
     with pytest.raises(ValueError):
         ControllerConfig(**kwargs)
+
+
+def test_hold_safe_caps_the_shaped_accelerations_at_jerk_times_period():
+    limits = PANDA_JOINT_LIMITS
+    assert ControllerConfig(hold_safe=False).command_limits is limits
+    capped = ControllerConfig().command_limits   # the default
+    np.testing.assert_array_equal(capped.acceleration, [7.5, 3.75, 5.0, 6.25, 7.5, 10.0, 10.0])
+    for name in ('position_min', 'position_max', 'velocity', 'jerk'):
+        np.testing.assert_array_equal(getattr(capped, name), getattr(limits, name))
+    slow = ControllerConfig(hold_safe=True, period=0.004).command_limits   # J dt above A
+    np.testing.assert_array_equal(slow.acceleration, limits.acceleration)
 
 
 # ------------------------------------------------------------------------ safety
@@ -466,8 +478,9 @@ def test_a_tcp_that_cannot_keep_up_reports_tracking_error():
     twist = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
     xi = dq.twist_to_dq(twist, dq.translation(x0))
     for gain, expected in ((1e-6, ControllerStatus.TRACKING_ERROR), (50.0, None)):
-        controller = KinematicController(kinematics, ControllerConfig(gain=gain,
-                                                                      feedforward=False))
+        # the target starts at 0.1 m/s at once: the full joint accelerations catch it up
+        controller = KinematicController(kinematics, ControllerConfig(
+            gain=gain, feedforward=False, hold_safe=False))
         q, statuses = q0.copy(), []
         for i in range(400):     # the target moves 0.1 m/s; without feed-forward only K e
             x_d = dq.mul(sm.exp(0.5 * i * 0.001 * xi), x0)

@@ -20,7 +20,7 @@ def kinematics():
 
 def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):
     """
-    Run the 20 cm static goal (shaped at the joint limits) over a lossy link.
+    Run the 20 cm static goal (shaped at the full joint limits) over a lossy link.
 
     The link loses a command every 29 ticks and delivers one a tick late every 41.
     ``bridged``: the arm's own model
@@ -28,7 +28,7 @@ def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):
     comes (a velocity-holding arm). Returns the arm and the final position error [m].
     """
     arm = FakePanda(FakeArmConfig(period=DT))
-    controller = KinematicController(kinematics, ControllerConfig())
+    controller = KinematicController(kinematics, ControllerConfig(hold_safe=False))
     q = arm.q
     direction = np.array([1.0, 1.0, -0.6])
     x_d = sm.integrate(kinematics.fk(q), np.concatenate(
@@ -59,7 +59,7 @@ def test_lost_and_late_commands_are_bridged_without_a_violation(kinematics):
 
 def unanswered_states_run(kinematics, bridge: bool, goal=0.2, ticks=2000):
     """
-    Run the 20 cm static goal with joint states that the controller leaves unanswered.
+    Run the 20 cm static goal (at the full joint limits) with joint states left unanswered.
 
     Every 23rd state gets no command, and every 37th with the one after it (never more than
     three in a row: then the arm holds the velocity, a violation of its own), so the arm
@@ -68,7 +68,7 @@ def unanswered_states_run(kinematics, bridge: bool, goal=0.2, ticks=2000):
     last command. Returns the arm and the final position error [m].
     """
     arm = FakePanda(FakeArmConfig(period=DT))
-    controller = KinematicController(kinematics, ControllerConfig())
+    controller = KinematicController(kinematics, ControllerConfig(hold_safe=False))
     direction = np.array([1.0, 1.0, -0.6])
     x_d = sm.integrate(kinematics.fk(arm.q), np.concatenate(
         (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
@@ -91,6 +91,63 @@ def test_unanswered_joint_states_are_bridged_by_the_controller_without_a_violati
     unbridged, error = unanswered_states_run(kinematics, bridge=False)
     assert unbridged.violations['jerk'] > 30
     assert error < 1e-9
+
+
+def long_losses_run(kinematics, hold_safe: bool, seed: int, goal=0.2, ticks=2500):
+    """
+    Run the 20 cm static goal with runs of 4 to 20 unanswered joint states.
+
+    A run starts at 1 % of the ticks; the arm bridges 3 ticks and holds the rest (its own
+    model), and the controller bridges its shaper over them before the next answer. With
+    ``hold_safe`` the commands are shaped within accelerations of ``jerk * dt``. Returns the
+    arm, the final position error [m] and the commands.
+    """
+    rng = np.random.default_rng(seed)
+    arm = FakePanda(FakeArmConfig(period=DT))
+    controller = KinematicController(kinematics, ControllerConfig(hold_safe=hold_safe))
+    direction = np.array([1.0, 1.0, -0.6])
+    x_d = sm.integrate(kinematics.fk(arm.q), np.concatenate(
+        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
+    missed, k, commands = 0, 0, [np.zeros(7)]
+    while k < ticks:
+        if rng.random() < 0.01:
+            run = int(rng.integers(BRIDGED_PERIODS + 1, 21))
+            for _ in range(run):
+                arm.hold()
+            missed, k = missed + run, k + run
+            commands.append(None)   # no command: the next one starts a new run
+            continue
+        controller.shaper.bridge(missed)
+        missed = 0
+        command = controller.step(arm.q, x_d, np.zeros(6)).velocity_command
+        arm.step(command)
+        commands.append(command)
+        k += 1
+    return arm, pose_errors(kinematics.fk(arm.q), x_d)[0], commands
+
+
+def test_hold_safe_commands_keep_the_arm_inside_its_limits_across_long_losses(kinematics):
+    """
+    A loss longer than the bridged ticks makes the arm hold: a jerk of ``a / dt``.
+
+    Shaped within ``|a| <= J dt`` (the Panda's ``J dt`` is half its acceleration limit at
+    1 kHz) the hold is inside the jerk limit: no violation, by the arm's own count; without,
+    the same losses cost some.
+    """
+    cap = PANDA_JOINT_LIMITS.jerk * DT
+    np.testing.assert_allclose(cap, PANDA_JOINT_LIMITS.acceleration / 2)
+    unsafe = 0
+    for seed in range(4):
+        arm, error, commands = long_losses_run(kinematics, True, seed)
+        assert arm.total_violations == 0 and error < 1e-9, seed
+        # the commands' own acceleration (finite differences of consecutive ones) in the cap
+        steps = [b - a for a, b in zip(commands, commands[1:]) if a is not None and b is not None]
+        assert len(steps) > 2000
+        assert np.all(np.abs(np.array(steps)) / DT <= cap * (1 + 1e-9)), seed
+        arm, error, _ = long_losses_run(kinematics, False, seed)
+        assert error < 1e-9, seed
+        unsafe += arm.total_violations
+    assert unsafe >= 4
 
 
 def test_the_shaper_bridges_like_the_arm_then_holds():

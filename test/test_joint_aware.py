@@ -154,7 +154,11 @@ def test_a_feasible_duration_is_met(values, durations):
                                          blend_position=0.0, blend_angle=0.0), keypoints, READY)
     assert not plan.warnings
     period = plan.path.sample_period
-    assert plan.path.duration == pytest.approx(sum(durations), abs=2 * period)
+    # each stretch fits its duration within one period (docs/math.md §6.4), rounded up to
+    # whole periods in the path
+    met = [end - begin for begin, end in plan.timing.stretch_times]
+    assert all(time <= duration + period + 1e-9 for time, duration in zip(met, durations))
+    assert plan.path.duration == pytest.approx(sum(durations), abs=2 * period * len(durations))
 
 
 def test_infeasible_durations_can_be_refused(values):
@@ -164,7 +168,9 @@ def test_infeasible_durations_can_be_refused(values):
 
 
 def test_fastest_timing_is_faster_than_nominal(values):
-    keypoints = motion('corners_square.yaml')
+    # a motion the nominal speeds bind (the square's corners are bound by the joints'
+    # accelerations with hold_safe_acceleration: both timings take about the same there)
+    keypoints = motion('half_turn_screw.yaml')
     nominal = plan_for_cascade(values, keypoints, READY)
     fastest = plan_for_cascade(with_planner(values, timing='fastest'), keypoints, READY)
     assert fastest.path.duration < 0.9 * nominal.path.duration

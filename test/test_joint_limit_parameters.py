@@ -126,3 +126,44 @@ def test_copies_of_the_joint_limits_must_agree(tmp_path):
     with pytest.raises(ParameterError, match=r'fake_panda\.joint_velocity_limit .* must equal '
                                              r'kinematic_controller\.joint_velocity_limit'):
         params.load_parameters([path])
+
+
+def test_the_planner_and_the_controller_agree_on_hold_safe_acceleration(tmp_path):
+    path = tmp_path / 'controller_only.yaml'
+    path.write_text(yaml.safe_dump({'kinematic_controller': {'ros__parameters': {
+        'hold_safe_acceleration': False}}}))
+    with pytest.raises(ParameterError, match=r'keypoint_planner\.hold_safe_acceleration True '
+                                             r'must equal kinematic_controller\.'):
+        params.load_parameters([path])
+    values = params.load_parameters()   # the default: capped, on both
+    capped = params.controller_config(values['kinematic_controller']).command_limits
+    planned = params.planning_configs(values['keypoint_planner'])[1].command_limits
+    np.testing.assert_array_equal(capped.acceleration, planned.acceleration)
+    np.testing.assert_array_equal(capped.acceleration, PANDA_JOINT_LIMITS.jerk * 1e-3)
+    both = tmp_path / 'both.yaml'
+    both.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'hold_safe_acceleration': False}}}))
+    values = params.load_parameters([both])
+    for config in (params.controller_config(values['kinematic_controller']),
+                   params.planning_configs(values['keypoint_planner'])[1]):
+        assert config.command_limits is config.joint_limits
+
+
+def test_hold_safe_acceleration_slows_the_simulated_arm_to_the_capped_accelerations(tmp_path):
+    """The arm's joint accelerations stay within ``J dt`` (half the Panda's): slower, in time."""
+    requested = load_keypoints(DEFAULT_KEYPOINTS.parent / 'motions' / 'translation_fast.yaml',
+                               'panda_link0')
+    full = params.load_parameters([_wildcard(tmp_path, hold_safe_acceleration=False)])
+    capped = params.load_parameters()   # the default
+    fast, slow = simulate(requested, full, 10.0), simulate(requested, capped, 10.0)
+    for run in (fast, slow):
+        assert run.metrics['reached'] and run.metrics['joint_limit_violations'] == 0
+    # measured on the arm against its own (full) limits: the cap binds, and holds
+    assert 0.8 < fast.metrics['arm']['max_joint_acceleration_ratio'] <= 0.95 + 1e-9
+    assert 0.4 < slow.metrics['arm']['max_joint_acceleration_ratio'] <= 0.5
+    time_fast, time_slow = (run.metrics['arm']['time_to_goal_s'] for run in (fast, slow))
+    assert time_slow > 1.2 * time_fast
+    # in good time for the capped limits (the yardstick is timed within them)
+    optimal = run_optimal_time(slow, capped, requested.keypoints)
+    assert optimal > run_optimal_time(fast, full, requested.keypoints)
+    assert time_slow <= 1.10 * optimal

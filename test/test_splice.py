@@ -160,15 +160,23 @@ def test_antipodal_one_sample_and_zero_gaps():
     assert np.all(np.isfinite(held.twists)) and not held.twists.any()
 
 
-def test_a_path_planned_from_a_stale_pose_does_not_run_the_desired_pose_back():
+@pytest.mark.parametrize('hold_safe, bound', [(False, 1.5e-3), (True, 4e-3)])
+def test_a_path_planned_from_a_stale_pose_does_not_run_the_desired_pose_back(
+        tmp_path, hold_safe, bound):
     """
     A path planned from a stale desired pose does not run the desired pose back.
 
     The MPC's desired pose along A -> B; a request beyond B planned from where it was 8 ticks
     before the path is set (planning time): its progress toward the new goal never reverses
-    by more than the braking from the old motion. Without the splice it runs back the gap.
+    by more than the braking from the old motion (measured 0.56 mm; 3.6 mm with
+    ``hold_safe_acceleration``: the new path then starts from rest at half the acceleration,
+    1.1 m/s^2 against 2.2, and the MPC, braking at its Cartesian bound, runs past its slow
+    start further before it is taken back). Without the splice it runs back the gap (28-36 mm).
     """
-    values = params.load_parameters()
+    override = tmp_path / 'hold_safe.yaml'
+    override.write_text(f'/**:\n  ros__parameters:\n    hold_safe_acceleration: '
+                        f'{str(hold_safe).lower()}\n')
+    values = params.load_parameters([override])
     config = params.mpc_config(values['mpc'])
     start = ArmKinematics(values['kinematic_controller']['tcp_frame']).fk(
         np.array(values['fake_panda']['initial_positions']))
@@ -193,7 +201,7 @@ def test_a_path_planned_from_a_stale_pose_does_not_run_the_desired_pose_back():
     toward = -np.linalg.norm(dq.translation(np.array(poses[47:])) - dq.translation(goal), axis=1)
     back = np.max(np.maximum.accumulate(toward) - toward)
     print(f'\nstale start {gap}: the desired pose ran back {back * 1e3:.2f} mm')
-    assert back < 1.5e-3
+    assert back < bound
     assert start_gap(poses[-1], goal).position < 1e-4
 
 

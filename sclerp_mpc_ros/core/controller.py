@@ -327,7 +327,8 @@ class KinematicController:
             raise TypeError(f'config must be a ControllerConfig, got {config!r}')
         self._kinematics = kinematics
         self._config = config
-        self._shaper = JointVelocityShaper(config.joint_limits, config.period,
+        limits = config.command_limits
+        self._shaper = JointVelocityShaper(limits, config.period,
                                            margin=config.shaper_margin,
                                            position_margin=config.position_margin)
         self._gain = float(config.gain)
@@ -336,7 +337,7 @@ class KinematicController:
         self._feedforward = config.feedforward
         # Deceleration [rad/s^2] per joint that the error feedback may ask for (sqrt law).
         deceleration = (config.feedback_deceleration_fraction * config.shaper_margin
-                        * np.asarray(config.joint_limits.acceleration))
+                        * np.asarray(limits.acceleration))
         self._inverse_linear_distance = (self._gain * self._gain) / deceleration
         self._sigma_slow = float(config.singularity_slowdown)
         self._sigma_halt = float(config.singularity_halt)

@@ -8,7 +8,7 @@ shaped command and the values it came from) of
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import enum
 
 import numpy as np
@@ -62,7 +62,11 @@ class ControllerConfig:
     feedforward : bool
         Add the desired-twist feed-forward term.
     joint_limits : JointLimits
-        Limits the velocity command is shaped to.
+        The arm's limits; the velocity command is shaped to :attr:`command_limits`.
+    hold_safe : bool
+        Shape within accelerations of at most ``jerk * period`` per joint
+        (:attr:`command_limits`), so that an arm holding a command (one lost) stays inside
+        its jerk limit (docs/math.md §5.7); False: within ``joint_limits``.
     shaper_margin : float
         Safety factor of the shaper on velocity, acceleration and jerk.
     position_margin : float
@@ -92,6 +96,7 @@ class ControllerConfig:
     singular_value_threshold: float = 0.04
     feedforward: bool = True
     joint_limits: JointLimits = field(default=PANDA_JOINT_LIMITS)
+    hold_safe: bool = True
     shaper_margin: float = 0.95
     position_margin: float = 0.02
     feedback_deceleration_fraction: float = 0.8
@@ -114,12 +119,31 @@ class ControllerConfig:
         if not halt < slow:
             raise ValueError(f'singularity_halt ({halt!r}) must be < singularity_slowdown '
                              f'({slow!r})')
-        if not isinstance(self.feedforward, bool):
-            raise ValueError(f'feedforward must be a bool, got {self.feedforward!r}')
+        for name in ('feedforward', 'hold_safe'):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f'{name} must be a bool, got {getattr(self, name)!r}')
         if not isinstance(self.joint_limits, JointLimits):
             raise ValueError(f'joint_limits must be a JointLimits, got {self.joint_limits!r}')
         if not isinstance(self.redundancy, RedundancyConfig):
             raise ValueError(f'redundancy must be a RedundancyConfig, got {self.redundancy!r}')
+
+    @property
+    def command_limits(self) -> JointLimits:
+        r"""
+        Limits the commands are shaped within, and the planner times paths within.
+
+        ``joint_limits``; with ``hold_safe`` the acceleration bounds are capped,
+        :math:`\bar A_i = \min(A_i, J_i\,dt)` (``dt = period``). An arm that holds a
+        command (a lost one: FCI's hold after its bridged ticks) steps its acceleration from
+        ``a`` to zero within one period, a jerk of ``a / dt``: inside ``J`` only if ``|a| <=
+        J dt``. The Panda's ``J / A`` is 500/s, so at 1 kHz the cap is half its acceleration
+        limits.
+        """
+        if not self.hold_safe:
+            return self.joint_limits
+        limits = self.joint_limits
+        return replace(limits, acceleration=np.minimum(limits.acceleration,
+                                                       limits.jerk * self.period))
 
 
 @dataclass

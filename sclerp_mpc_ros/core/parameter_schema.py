@@ -203,6 +203,14 @@ _JOINT_LIMITS = (
 JOINT_LIMIT_NAMES = tuple(spec.name for spec in _JOINT_LIMITS)
 """The names of the joint-limit parameters, in the order of :class:`JointLimits`' fields."""
 
+_HOLD_SAFE = ParameterSpec(
+    'hold_safe_acceleration', True,
+    'shape the commands within joint accelerations of at most joint_jerk_limit x period '
+    "(half the Panda's limits at 1 kHz), so that the arm holding a command when the next is "
+    'lost stays inside its jerk limit (false: the full limits, faster where the joint '
+    'accelerations bind; for a link that loses no command)')
+"""The controller shapes its commands with it; the planner times its paths with the same."""
+
 _MAX_START_GAP = ParameterSpec(
     'max_start_gap', [0.1, 0.4],
     '[position m, angle rad]: a new path whose first pose is farther than this from the '
@@ -214,7 +222,7 @@ SHARED = {'keypoint_planner': {'mpc': tuple(spec.name for spec in _CARTESIAN_LIM
                                + (_MAX_START_GAP.name,),
                                'kinematic_controller': ('tcp_frame',) + tuple(
                                    spec.name for spec in
-                                   _ROBOT_MODEL + _JOINT_LIMITS + _REDUNDANCY)},
+                                   _ROBOT_MODEL + _JOINT_LIMITS + (_HOLD_SAFE,) + _REDUNDANCY)},
           'fake_panda': {'kinematic_controller': tuple(
               s.name for s in _COMMAND_INTERFACE + (_JOINT_NAMES,) + _JOINT_LIMITS)}}
 """Parameters a node holds as copies of another node's: they must be equal."""
@@ -283,6 +291,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
         *_CARTESIAN_LIMITS,
         *_ROBOT_MODEL,
         *_JOINT_LIMITS,
+        _HOLD_SAFE,
         _TCP_FRAME,
         *_REDUNDANCY,
     ),
@@ -332,6 +341,7 @@ SCHEMA: dict[str, tuple[ParameterSpec, ...]] = {
                       exclusive_minimum=True),
         *_ROBOT_MODEL,
         *_JOINT_LIMITS,
+        _HOLD_SAFE,
         _TCP_FRAME,
         ParameterSpec('feedforward', True, 'add the desired twist as feed-forward'),
         ParameterSpec('tracking_tolerance', 0.0025,

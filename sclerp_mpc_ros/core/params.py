@@ -245,6 +245,7 @@ def controller_config(values: Mapping):
     config = ControllerConfig(period=values['period'], gain=values['gain'],
                               feedforward=values['feedforward'],
                               joint_limits=joint_limits(values),
+                              hold_safe=values['hold_safe_acceleration'],
                               redundancy=redundancy_config(values),
                               tracking_tolerance=values['tracking_tolerance'])
     return config
@@ -288,6 +289,7 @@ def planning_configs(values: Mapping):
     from sclerp_mpc_ros.core.mpc import MpcConfig
     return (planner_config(values),
             ControllerConfig(joint_limits=joint_limits(values),
+                             hold_safe=values['hold_safe_acceleration'],
                              redundancy=redundancy_config(values)),
             MpcConfig(period=values['sample_period'],
                       twist_limit=np.array(values['twist_limit']),

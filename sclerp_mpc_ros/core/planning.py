@@ -194,7 +194,7 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
         start = controller.kinematics.fk(q0)
     geometry, joints, warnings = feasible_geometry(start, q0, keypoints, config, controller)
     cc = controller.config
-    limits = TimingLimits.of(cc.joint_limits, cc.shaper_margin, mpc_config.qp_twist_limit,
+    limits = TimingLimits.of(cc.command_limits, cc.shaper_margin, mpc_config.qp_twist_limit,
                              mpc_config.acceleration_limit, config.velocity_margin,
                              config.acceleration_margin)
     timing = time_path(geometry, joints, limits, config.sample_period,

@@ -282,7 +282,9 @@ def planning_configs(values: Mapping):
     ``(PlannerConfig, ControllerConfig, MpcConfig)`` of the keypoint_planner values.
 
     The planner checks paths with the controller's joint limits and redundancy and times them
-    inside those joint limits and the MPC's bounds; it holds copies of those parameters
+    inside those joint limits (``command_limits``: with ``hold_safe_acceleration`` the
+    accelerations capped at the jerk times the default 1 ms control period, the Panda's) and
+    the MPC's bounds; it holds copies of those parameters
     (:data:`~sclerp_mpc_ros.core.parameter_schema.SHARED`).
     """
     from sclerp_mpc_ros.core.controller_types import ControllerConfig

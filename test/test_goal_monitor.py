@@ -110,3 +110,16 @@ def test_the_path_refused_by_the_mpc_aborts_with_its_reason():
     follow.mpc_status('PATH_REFUSED', {**refusal, 'refused_path_stamp': str(STAMP)}, 10.1)
     assert follow.ending.outcome is Outcome.ABORTED
     assert follow.ending.message == f'the mpc refused the path: {refusal["detail"]}'
+
+
+def test_a_refusal_whose_own_status_was_lost_is_learnt_from_the_next_step_status():
+    follow = watch()
+    why = 'the path starts 120.0 mm, 0.1000 rad from the desired pose'
+    follow.mpc_status('SOLVED', {'path_stamp': '0', 'path_refusals': '1',
+                                 'refused_path_stamp': str(STAMP + 1), 'last_refusal': why},
+                      10.0)
+    assert follow.ending is None                    # another path's refusal
+    follow.mpc_status('SOLVED', {'path_stamp': '0', 'path_refusals': '2',
+                                 'refused_path_stamp': str(STAMP), 'last_refusal': why}, 10.1)
+    assert follow.ending.outcome is Outcome.ABORTED
+    assert follow.ending.message == f'the mpc refused the path: {why}'

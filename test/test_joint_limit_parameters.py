@@ -119,22 +119,20 @@ def test_initial_positions_outside_the_limits_are_refused(tmp_path):
         params.load_parameters([path])
 
 
-def test_copies_of_the_joint_limits_must_agree(tmp_path):
+@pytest.mark.parametrize('node, name, value, message', [
+    ('fake_panda', 'joint_velocity_limit', HALF_VELOCITY,
+     r'fake_panda\.joint_velocity_limit .* must equal kinematic_controller\.joint_velocity_limit'),
+    ('kinematic_controller', 'hold_safe_acceleration', False,
+     r'keypoint_planner\.hold_safe_acceleration True must equal '
+     r'kinematic_controller\.hold_safe_acceleration False')])
+def test_copies_of_the_joint_limits_must_agree(tmp_path, node, name, value, message):
     path = tmp_path / 'one_node.yaml'
-    path.write_text(yaml.safe_dump({'fake_panda': {'ros__parameters': {
-        'joint_velocity_limit': HALF_VELOCITY}}}))
-    with pytest.raises(ParameterError, match=r'fake_panda\.joint_velocity_limit .* must equal '
-                                             r'kinematic_controller\.joint_velocity_limit'):
+    path.write_text(yaml.safe_dump({node: {'ros__parameters': {name: value}}}))
+    with pytest.raises(ParameterError, match=message):
         params.load_parameters([path])
 
 
-def test_the_planner_and_the_controller_agree_on_hold_safe_acceleration(tmp_path):
-    path = tmp_path / 'controller_only.yaml'
-    path.write_text(yaml.safe_dump({'kinematic_controller': {'ros__parameters': {
-        'hold_safe_acceleration': False}}}))
-    with pytest.raises(ParameterError, match=r'keypoint_planner\.hold_safe_acceleration True '
-                                             r'must equal kinematic_controller\.'):
-        params.load_parameters([path])
+def test_the_planner_and_the_controller_cap_alike_with_hold_safe_acceleration(tmp_path):
     values = params.load_parameters()   # the default: capped, on both
     capped = params.controller_config(values['kinematic_controller']).command_limits
     planned = params.planning_configs(values['keypoint_planner'])[1].command_limits

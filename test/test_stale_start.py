@@ -82,11 +82,26 @@ class Probe(ContextNode):
                          if who == name and c == code), None)
 
     def publish(self, publisher, poses):
+        """Publish the poses as a PoseArray; return its stamp [ns] (as a status names it)."""
         message = PoseArray()
         message.header.frame_id = 'panda_link0'
-        message.header.stamp = self.node.get_clock().now().to_msg()
+        stamp = self.node.get_clock().now()
+        message.header.stamp = stamp.to_msg()
         message.poses = [fill_pose(Pose(), x) for x in poses]
         publisher.publish(message)
+        return stamp.nanoseconds
+
+    def refusal(self, stamp, since):
+        """
+        Return the values of an mpc status since ``since`` naming the path ``stamp`` refused.
+
+        The PATH_REFUSED status itself, or a later step status that repeats the refusal (the
+        one message can be lost to a starved subscriber).
+        """
+        with self.lock:
+            return next((values for t, who, _, values in self.statuses
+                         if who == 'mpc' and t >= since
+                         and values.get('refused_path_stamp') == str(stamp)), None)
 
 
 def start_cascade(ros_popen, tmp_path, max_replans, delay):
@@ -206,10 +221,10 @@ def test_a_start_too_stale_is_refused_by_the_planner_and_the_mpc(ros_popen, tmp_
         assert wait_for(lambda: on(probe, first), 30.0 * PATIENCE), 'the first goal was lost'
         time.sleep(0.5)
         here, asked = probe.last_ee(), time.monotonic()
-        probe.publish(probe.path, [offset_goal(probe.desired, [0.0, 0.2, 0.0])] * 2)
-        assert wait_for(lambda: probe.status('mpc', ('PATH_REFUSED',), asked), 5.0 * PATIENCE)
-        _, refused = probe.status('mpc', ('PATH_REFUSED',), asked)
-        assert 'more than max_start_gap' in refused['detail'], refused
+        stamp = probe.publish(probe.path, [offset_goal(probe.desired, [0.0, 0.2, 0.0])] * 2)
+        assert wait_for(lambda: probe.refusal(stamp, asked), 5.0 * PATIENCE)
+        refused = probe.refusal(stamp, asked)
+        assert 'more than max_start_gap' in refused['last_refusal'], refused
         time.sleep(1.0)
         poses = probe.poses_since(asked)
         assert np.max(np.linalg.norm(position(poses) - position(here), axis=1)) < 1e-5

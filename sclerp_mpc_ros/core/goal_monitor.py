@@ -97,7 +97,8 @@ class FollowWatch:
     :class:`~sclerp_mpc_ros.core.tracker.Loss`, or a step status whose ``last_loss`` names
     one) is this motion's and aborts the goal, as does the path dropped without a loss (a
     stop) unless :attr:`stopping`, and the path refused by the MPC (``PATH_REFUSED`` naming it
-    in ``refused_path_stamp``, e.g. its start too far from the desired pose). Progress is
+    in ``refused_path_stamp``, e.g. its start too far from the desired pose; the step statuses
+    after it repeat ``refused_path_stamp`` and ``last_refusal``). Progress is
     ``path_tick`` over the path's last sample; at 1 the :class:`GoalMonitor` starts, and the
     goal succeeds once the TCP holds the last keypoint. Not reached :data:`SETTLE_TIMEOUT`
     after the planned duration, it is aborted.
@@ -138,8 +139,9 @@ class FollowWatch:
         if self.ending is not None:
             return
         self.last_status = code
-        if values.get('refused_path_stamp') == self.path_stamp:
-            self.end(Outcome.ABORTED, f'the mpc refused the path: {values.get("detail", code)}')
+        if values.get('refused_path_stamp') == self.path_stamp:   # in any later status too
+            why = values.get('detail') or values.get('last_refusal') or code
+            self.end(Outcome.ABORTED, f'the mpc refused the path: {why}')
             return
         ours = values.get('path_stamp') == self.path_stamp
         self.engaged = self.engaged or ours

@@ -116,6 +116,7 @@ class MpcNode(CascadeNode):
         self._tracker = MpcTracker(TwistMpc(self._config), watch_config(self.values),
                                    splice_config(self.values))
         self.path_refusals = 0
+        self._last_refusal = {'refused_path_stamp': 0, 'last_refusal': ''}
         self._seed_refusals = 0   # the tracker's refusals (at a re-seed) reported so far
         self._period_ns = int(round(self._config.period * 1e9))
         self._segment: MotionSegment | None = None
@@ -302,13 +303,17 @@ class MpcNode(CascadeNode):
 
         The status names the refused path by its stamp (``refused_path_stamp`` [ns], 0 for
         the tracker's own refusal at a re-seed), so that an action goal that follows it ends.
+        Every later step status repeats the last refusal (``refused_path_stamp``,
+        ``last_refusal``): a subscriber that lost this one message (a reliable history of 10
+        overwritten while it was starved for some 90 ms) still learns it.
         """
         self.path_refusals += 1
         self.get_logger().error(f'path refused, current motion unchanged: {why}')
         refused = 0 if path is None else stamp_ns(path.header.stamp)
+        self._last_refusal = {'refused_path_stamp': refused, 'last_refusal': why}
         array = status_array('mpc', ERROR, 'PATH_REFUSED',
                              {'detail': why, 'path_refusals': self.path_refusals,
-                              'refused_path_stamp': refused},
+                              **self._last_refusal},
                              self.get_clock().now().to_msg())
         self.report_status(self._status_pub, array)
 
@@ -363,7 +368,7 @@ class MpcNode(CascadeNode):
                   'path_stamp': self._path_stamp if self._tracker.tracking else 0,
                   'losses': self._tracker.losses,
                   'last_loss': self._tracker.loss.name,
-                  'path_refusals': self.path_refusals}
+                  'path_refusals': self.path_refusals, **self._last_refusal}
         gap = self._tracker.gap if self._tracker.tracking else None
         if gap is not None:   # the start gap the path tracked was spliced over
             values['start_gap_m'] = f'{gap.position:.6f}'

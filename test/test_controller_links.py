@@ -18,6 +18,13 @@ def kinematics():
     return ArmKinematics()
 
 
+def static_goal(kinematics, q, goal):
+    """Return the goal of these runs: ``goal`` [m] along (1, 1, -0.6), 0.3 rad about z."""
+    direction = np.array([1.0, 1.0, -0.6])
+    return sm.integrate(kinematics.fk(q), np.concatenate(
+        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
+
+
 def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):
     """
     Run the 20 cm static goal (shaped at the full joint limits) over a lossy link.
@@ -30,9 +37,7 @@ def lossy_link_run(kinematics, bridged: bool, goal=0.2, ticks=2000):
     arm = FakePanda(FakeArmConfig(period=DT))
     controller = KinematicController(kinematics, ControllerConfig(hold_safe=False))
     q = arm.q
-    direction = np.array([1.0, 1.0, -0.6])
-    x_d = sm.integrate(kinematics.fk(q), np.concatenate(
-        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
+    x_d = static_goal(kinematics, q, goal)
     applied, late = np.zeros(7), None
     for k in range(ticks):
         command = controller.step(q, x_d, np.zeros(6)).velocity_command
@@ -69,9 +74,7 @@ def unanswered_states_run(kinematics, bridge: bool, goal=0.2, ticks=2000):
     """
     arm = FakePanda(FakeArmConfig(period=DT))
     controller = KinematicController(kinematics, ControllerConfig(hold_safe=False))
-    direction = np.array([1.0, 1.0, -0.6])
-    x_d = sm.integrate(kinematics.fk(arm.q), np.concatenate(
-        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
+    x_d = static_goal(kinematics, arm.q, goal)
     missed = 0
     for k in range(ticks):
         if k % 23 == 5 or k % 37 in (9, 10):
@@ -105,9 +108,7 @@ def long_losses_run(kinematics, hold_safe: bool, seed: int, goal=0.2, ticks=2500
     rng = np.random.default_rng(seed)
     arm = FakePanda(FakeArmConfig(period=DT))
     controller = KinematicController(kinematics, ControllerConfig(hold_safe=hold_safe))
-    direction = np.array([1.0, 1.0, -0.6])
-    x_d = sm.integrate(kinematics.fk(arm.q), np.concatenate(
-        (goal * direction / np.linalg.norm(direction), [0.0, 0.0, 0.3])), 1.0)
+    x_d = static_goal(kinematics, arm.q, goal)
     missed, k, commands = 0, 0, [np.zeros(7)]
     while k < ticks:
         if rng.random() < 0.01:

@@ -139,9 +139,9 @@ class ControllerConfig:
         J dt``. The Panda's ``J / A`` is 500/s, so at 1 kHz the cap is half its acceleration
         limits.
         """
-        if not self.hold_safe:
-            return self.joint_limits
         limits = self.joint_limits
+        if not self.hold_safe:
+            return limits
         return replace(limits, acceleration=np.minimum(limits.acceleration,
                                                        limits.jerk * self.period))
 

@@ -28,6 +28,7 @@ from sclerp_mpc_ros.scheduling import raise_priority
 from sclerp_mpc_ros.tools import bag, record
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
+from sclerp_mpc_ros.tools.host_witness import HostWitness, Witnessed
 from sclerp_mpc_ros.tools.ros_node import tool_node
 from sclerp_mpc_ros.tools.subscription_taker import receive_time_ns
 
@@ -44,6 +45,11 @@ LATE_NAMED = 4
 """How many late changes of a run the table names (the largest first)."""
 NOMINAL = {topics.JOINT_STATES: 1000.0, topics.TWIST: 1.0 / 0.009,
            topics.JOINT_VELOCITY_COMMAND: 1000.0}
+HOST_SHARE = 0.5
+"""A gap or a late status is the machine's when witnessed stalls cover this share of it."""
+ARM_COUNTERS = {'command_gaps_over_5ms': 'a gap > 5 ms', 'joint_limit_violations': 'a violation',
+                'late_ticks': 'a late tick'}
+"""The arm's counters (/fake_panda/status) whose increases are set against the stalls."""
 
 
 def _largest(data, key: str) -> int:
@@ -77,8 +83,46 @@ def _answered(data) -> dict:
     steady = (states.receive_ns >= begin) & (states.receive_ns < end)
     answered = np.isin(states.stamp_ns[steady], commands.stamp_ns)
     window = (commands.receive_ns >= states.receive_ns[steady][0]) & (commands.receive_ns < end)
-    period = np.diff(commands.receive_ns[window])
-    return {'share': float(answered.mean()), 'gaps': int(np.sum(period > 5e6))}
+    receive = commands.receive_ns[window]
+    gap = np.nonzero(np.diff(receive) > 5e6)[0]
+    return {'share': float(answered.mean()), 'gaps': len(gap),
+            'gap_spans': list(zip(receive[gap].tolist(), receive[gap + 1].tolist()))}
+
+
+def _in_stalls(witnessed: Witnessed, spans) -> int:
+    """Count the ``(begin_ns, end_ns)`` spans that witnessed stalls cover by :data:`HOST_SHARE`."""
+    return sum(witnessed.covered_ns(begin, end) >= HOST_SHARE * (end - begin)
+               for begin, end in spans)
+
+
+def _arm_windows(data, witnessed: Witnessed) -> dict[str, tuple[int, int]]:
+    """
+    Count, per arm counter, the status windows (100 ms) in which it grew, and those with a stall.
+
+    A window runs from one /fake_panda/status header stamp to the next (the arm's clock);
+    "with a stall": a witnessed stall of either CPU overlaps it.
+    """
+    status = data.topic(topics.FAKE_PANDA_STATUS)
+    if status is None or len(status) < 2:
+        return {}
+    out = {}
+    for key in ARM_COUNTERS:
+        values = np.array([float(message.get('fake_panda', {}).get(key, 'nan'))
+                           for message in status.diagnostics])
+        grew = np.nonzero(np.diff(values) > 0)[0]
+        out[key] = (len(grew), sum(witnessed.covered_ns(int(status.stamp_ns[i]),
+                                                        int(status.stamp_ns[i + 1])) > 0
+                                   for i in grew))
+    return out
+
+
+def _late_changes_in_stalls(changes: bag.StatusChanges, witnessed: Witnessed) -> tuple[int, int]:
+    """Count the changes over the target, and those whose way stalls cover by HOST_SHARE."""
+    spans = [(int(changed), int(changed + latency * 1e9))
+             for name, latencies in changes.latency.items()
+             for changed, latency in zip(changes.changed_ns[name], latencies)
+             if latency > STATUS_LATENCY_TARGET]
+    return len(spans), _in_stalls(witnessed, spans)
 
 
 def measure(executor: str) -> dict:
@@ -152,7 +196,8 @@ def _demo_figures() -> dict:
     """One demo run and the figures of its bag (the ``failed`` reason if it has none)."""
     keypoints = params.default_config_path().parent / 'keypoints_default.yaml'
     with tempfile.TemporaryDirectory() as folder, StatusProbe() as probe:
-        status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
+        with HostWitness() as witness:
+            status = run_demo(str(keypoints), Path(folder), [], timeout=40.0)
         try:
             data = bag.read_bag(Path(folder) / 'bag', [*NOMINAL, topics.MPC_STATUS,
                                                        topics.FAKE_PANDA_STATUS,
@@ -177,7 +222,13 @@ def _demo_figures() -> dict:
                'status_latency': bag.status_change_latencies(data),
                'probe_latency': bag.change_latencies(probe.received),
                'send_latency': bag.change_latencies(
-                   (stamp, stamp, message) for _, stamp, message in probe.received)}
+                   (stamp, stamp, message) for _, stamp, message in probe.received),
+               'witnessed': witness.result}
+        out['host'] = {'recorder_gaps': _in_stalls(witness.result,
+                                                   out['answered']['gap_spans']),
+                       'arm': _arm_windows(data, witness.result),
+                       'late_changes': _late_changes_in_stalls(out['probe_latency'],
+                                                               witness.result)}
         for name, nominal in NOMINAL.items():
             receive = data.topic(name).receive_ns * 1e-9
             steady = receive >= receive[0] + WARM_UP   # the processes' start-up excluded
@@ -209,7 +260,7 @@ def run(report: list[str]) -> None:
                'bringup.cpu_plan).', '',
                '| executor | topic | rate [Hz] | vs nominal | p50 [ms] | p99 [ms] | max [ms] |',
                '|---|---|---|---|---|---|---|']
-    in_process, loop, statuses = [], [], []
+    in_process, loop, statuses, hosts = [], [], [], []
     for executor in ('events', 'events', 'events', 'single'):
         figures = measure(executor)
         if 'failed' in figures:   # reported, not hidden: the run did not complete
@@ -217,6 +268,7 @@ def run(report: list[str]) -> None:
             loop.append(f'| {executor} | (run failed) | | | | | | | | | | |')
             in_process.append(f'| {executor} | (run failed) | | | | | |')
             statuses.append(f'| {executor} | (run failed) | | | | | | |')
+            hosts.append(f'| {executor} | (run failed) | | | | | | | |')
             continue
         for name, nominal in NOMINAL.items():
             f = figures[name]
@@ -236,6 +288,7 @@ def run(report: list[str]) -> None:
             f'{np.percentile(solve, 50):.0f} | {np.percentile(solve, 99):.0f} | '
             f'{np.max(solve):.0f} |')
         statuses.append(_status_row(executor, figures))
+        hosts.append(_host_row(executor, figures))
     report += ['', 'Inside the running processes (from /sclerp/mpc_status in the same bags): the '
                "controller's wall time per joint state (median of its 100 ms windows, and the "
                'largest median), of which the publish of the command (Fast DDS: to the arm over '
@@ -280,7 +333,45 @@ def run(report: list[str]) -> None:
                '', '| executor | changes seen by the probe | sent: max [ms] | probe: p50 [ms] | '
                'probe: max [ms] | probe: over the target | recorder: p50 [ms] | '
                'recorder: max [ms] | replayed at a late match: probe / recorder |',
-               '|---|---|---|---|---|---|---|---|---|', *statuses, '']
+               '|---|---|---|---|---|---|---|---|---|', *statuses, '',
+               'The machine in the same runs (`sclerp_mpc_ros.tools.host_witness`, what '
+               'cyclictest measures): on each CPU a process that only sleeps 1 ms at a time at '
+               '`SCHED_FIFO` 99, above every thread of the cascade, so that only the kernel and '
+               'the host (a virtual CPU the hypervisor does not run) can make it wake late; its '
+               'wake-ups later than 2 ms, per CPU, the longest, and its own cost. Set against '
+               "the cascade's misses: the recorder's command gaps over 5 ms and the late status "
+               f'changes at the probe that witnessed stalls cover by at least {HOST_SHARE:.0%} '
+               '(either CPU: with the arm on one and the controller on the other, either '
+               "stalled stops the loop), and the arm's 100 ms status windows in which its "
+               'count of gaps over 5 ms, of violations or of its own late ticks grew, with '
+               'those in which a witnessed stall overlaps.', '',
+               '| executor | witness stalls > 2 ms per CPU | of which > 5 ms | longest per CPU '
+               '[ms] | witness cost [% of a CPU] | recorder gaps > 5 ms in stalls | '
+               + ' | '.join(f'arm windows with {what}: with a stall'
+                            for what in ARM_COUNTERS.values())
+               + ' | late status changes in stalls |',
+               '|---|---|---|---|---|---|---|---|---|---|', *hosts, '']
+
+
+def _host_row(executor: str, figures: dict) -> str:
+    """Return the row of the witnessed stalls of one run and the misses they cover."""
+    witnessed, host = figures['witnessed'], figures['host']
+    cpus = sorted(witnessed.wakes)
+    if any(witnessed.priority[cpu] is None for cpu in cpus):
+        return f'| {executor} | (no SCHED_FIFO for the witness: no evidence) | | | | | | | | |'
+
+    def per_cpu(value) -> str:
+        return ' / '.join(value(cpu) for cpu in cpus)
+
+    longest = per_cpu(lambda cpu: '{:.1f}'.format(
+        1e-6 * max((stall.duration_ns for stall in witnessed.on(cpu)), default=0)))
+    cost = per_cpu(lambda cpu: '{:.1f}'.format(
+        100.0 * witnessed.cpu_seconds[cpu] / witnessed.seconds[cpu]))
+    arm = ' | '.join('{} / {}'.format(*host['arm'].get(key, ('-', '-'))) for key in ARM_COUNTERS)
+    return (f'| {executor} | {per_cpu(lambda cpu: str(len(witnessed.on(cpu))))} | '
+            f'{per_cpu(lambda cpu: str(sum(s.duration_ns > 5e6 for s in witnessed.on(cpu))))} | '
+            f'{longest} | {cost} | {host["recorder_gaps"]} of {figures["answered"]["gaps"]} | '
+            f'{arm} | {host["late_changes"][1]} of {host["late_changes"][0]} |')
 
 
 def _every_ms(changes: bag.StatusChanges) -> np.ndarray:

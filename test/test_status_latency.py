@@ -62,6 +62,8 @@ def test_latency_is_counted_once_per_change_and_per_node():
     np.testing.assert_allclose(latencies['mpc'], [0.006])
     np.testing.assert_allclose(latencies['kinematic_controller'], [0.025])
     np.testing.assert_allclose(latencies['keypoint_planner'], [0.001])
+    assert {name: list(moments) for name, moments in changes.changed_ns.items()} == {
+        'mpc': [112 * MS], 'kinematic_controller': [105 * MS], 'keypoint_planner': [299 * MS]}
 
 
 def test_statuses_without_the_key_give_no_latency():
@@ -69,15 +71,16 @@ def test_statuses_without_the_key_give_no_latency():
                     receive_ns=np.array([1, 2], dtype=np.int64),
                     diagnostics=[{'fake_panda': {}}, {'fake_panda': {}}])
     old.stamp_ns = np.array([0, 1], dtype=np.int64)
-    assert bag.status_change_latencies(_bag(old)) == bag.StatusChanges(latency={}, replayed={})
+    assert bag.status_change_latencies(_bag(old)) == bag.StatusChanges(
+        latency={}, replayed={}, changed_ns={})
 
 
 def test_a_status_topic_with_no_message_gives_no_latency():
     silent = bag.Topic(name='/sclerp/planner_status',
                        msgtype='diagnostic_msgs/msg/DiagnosticArray',
                        receive_ns=np.zeros(0, dtype=np.int64))   # no stamps: none decoded
-    assert bag.status_change_latencies(_bag(silent)) == bag.StatusChanges(latency={},
-                                                                          replayed={})
+    assert bag.status_change_latencies(_bag(silent)) == bag.StatusChanges(
+        latency={}, replayed={}, changed_ns={})
 
 
 def test_a_history_replayed_at_a_late_match_is_not_a_late_change():
@@ -92,6 +95,7 @@ def test_a_history_replayed_at_a_late_match_is_not_a_late_change():
     changes = bag.status_change_latencies(_bag(planner))
     assert changes.replayed == {'keypoint_planner': 1}
     np.testing.assert_allclose(changes.latency['keypoint_planner'], [0.010, 0.200])
+    assert list(changes.changed_ns['keypoint_planner']) == [2990 * MS, 3100 * MS]
 
 
 @pytest.fixture

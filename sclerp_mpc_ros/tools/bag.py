@@ -315,11 +315,15 @@ class StatusChanges:
     replayed
         ``{name: count}``: changes left out because they were sent before the subscriber had
         heard anything of that status (a latched history replayed when it matched late).
+    changed_ns
+        ``{name: changed_ns [ns]}``: when each change of ``latency`` was decided (its node's
+        clock), in the same order: the change was on its way from then to the receive time.
 
     """
 
     latency: dict[str, np.ndarray]
     replayed: dict[str, int]
+    changed_ns: dict[str, np.ndarray]
 
 
 def change_latencies(received: Iterable[tuple[int, int, Mapping[str, Mapping[str, str]]]]
@@ -342,6 +346,7 @@ def change_latencies(received: Iterable[tuple[int, int, Mapping[str, Mapping[str
     too, so a large ``replayed`` count means such a lag.
     """
     changes: dict[str, list[float]] = {}
+    moments: dict[str, list[int]] = {}
     replayed: dict[str, int] = {}
     last: dict[str, str] = {}
     first_receive: dict[str, int] = {}
@@ -350,16 +355,19 @@ def change_latencies(received: Iterable[tuple[int, int, Mapping[str, Mapping[str
             changed = status.get(STATUS_CHANGED_KEY)
             if changed is None:
                 continue
-            seen = changes.setdefault(name, [])
+            seen, when = changes.setdefault(name, []), moments.setdefault(name, [])
             first = first_receive.setdefault(name, int(receive))
             if name in last and changed != last[name]:
                 if int(stamp) < first:
                     replayed[name] = replayed.get(name, 0) + 1
                 else:
                     seen.append((int(receive) - int(changed)) * 1e-9)
+                    when.append(int(changed))
             last[name] = changed
     return StatusChanges(latency={name: np.asarray(values, dtype=float)
-                                  for name, values in changes.items()}, replayed=replayed)
+                                  for name, values in changes.items()}, replayed=replayed,
+                         changed_ns={name: np.asarray(values, dtype=np.int64)
+                                     for name, values in moments.items()})
 
 
 def diagnostic_values(data: Bag, key: str, since_ns: int = 0) -> np.ndarray:

@@ -25,7 +25,7 @@ from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
 from sclerp_mpc_ros.scheduling import raise_priority
-from sclerp_mpc_ros.tools import bag, record
+from sclerp_mpc_ros.tools import bag, host_witness, record
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
 from sclerp_mpc_ros.tools.host_witness import HostWitness, Witnessed
@@ -47,8 +47,7 @@ NOMINAL = {topics.JOINT_STATES: 1000.0, topics.TWIST: 1.0 / 0.009,
            topics.JOINT_VELOCITY_COMMAND: 1000.0}
 HOST_SHARE = 0.5
 """A gap or a late status is the machine's when witnessed stalls cover this share of it."""
-ARM_COUNTERS = {'command_gaps_over_5ms': 'a gap > 5 ms', 'joint_limit_violations': 'a violation',
-                'late_ticks': 'a late tick'}
+ARM_COUNTERS = {'command_gaps_over_5ms': 'a gap > 5 ms', 'joint_limit_violations': 'a violation'}
 """The arm's counters (/fake_panda/status) whose increases are set against the stalls."""
 
 
@@ -114,6 +113,21 @@ def _arm_windows(data, witnessed: Witnessed) -> dict[str, tuple[int, int]]:
                                                         int(status.stamp_ns[i + 1])) > 0
                                    for i in grew))
     return out
+
+
+def _skipped_ticks(data, witnessed: Witnessed) -> tuple[int, int]:
+    """
+    Count the arm's skipped ticks (holes in the /joint_states stamps), and those with a stall.
+
+    The arm stamps each state on its tick grid and publishes one per timer call, so a timer
+    call 1.5 periods late or more leaves a hole of a stamp or more. A hole from the state
+    stamped ``s0`` to the next ``s1`` is the machine's when a witnessed stall overlaps
+    ``[s0 - 1 ms, s1]`` (the state ``s0`` may itself have gone out late).
+    """
+    stamps = data.topic(topics.JOINT_STATES).stamp_ns
+    holes = np.nonzero(np.diff(stamps) > 1.5e6)[0]
+    return len(holes), sum(witnessed.covered_ns(int(stamps[i]) - 1_000_000, int(stamps[i + 1])) > 0
+                           for i in holes)
 
 
 def _late_changes_in_stalls(changes: bag.StatusChanges, witnessed: Witnessed) -> tuple[int, int]:
@@ -227,6 +241,7 @@ def _demo_figures() -> dict:
         out['host'] = {'recorder_gaps': _in_stalls(witness.result,
                                                    out['answered']['gap_spans']),
                        'arm': _arm_windows(data, witness.result),
+                       'skipped_ticks': _skipped_ticks(data, witness.result),
                        'late_changes': _late_changes_in_stalls(out['probe_latency'],
                                                                witness.result)}
         for name, nominal in NOMINAL.items():
@@ -338,15 +353,19 @@ def run(report: list[str]) -> None:
                'cyclictest measures): on each CPU a process that only sleeps 1 ms at a time at '
                '`SCHED_FIFO` 99, above every thread of the cascade, so that only the kernel and '
                'the host (a virtual CPU the hypervisor does not run) can make it wake late; its '
-               'wake-ups later than 2 ms, per CPU, the longest, and its own cost. Set against '
-               "the cascade's misses: the recorder's command gaps over 5 ms and the late status "
+               f'wake-ups later than {1e-6 * host_witness.THRESHOLD_NS:.1f} ms (stalls), per '
+               'CPU, those over 2 ms, the longest, and its own cost. Set against the '
+               "cascade's misses: the recorder's command gaps over 5 ms and the late status "
                f'changes at the probe that witnessed stalls cover by at least {HOST_SHARE:.0%} '
                '(either CPU: with the arm on one and the controller on the other, either '
-               "stalled stops the loop), and the arm's 100 ms status windows in which its "
-               'count of gaps over 5 ms, of violations or of its own late ticks grew, with '
-               'those in which a witnessed stall overlaps.', '',
-               '| executor | witness stalls > 2 ms per CPU | of which > 5 ms | longest per CPU '
-               '[ms] | witness cost [% of a CPU] | recorder gaps > 5 ms in stalls | '
+               "stalled stops the loop); the arm's skipped ticks (holes in its /joint_states "
+               'stamps: its timer came 1.5 periods late or more) with a stall from the state '
+               "before the hole to the one after; and the arm's 100 ms status windows in which "
+               'its count of command gaps over 5 ms or of violations grew, with those in which '
+               'a stall overlaps.', '',
+               f'| executor | witness stalls > {1e-6 * host_witness.THRESHOLD_NS:.1f} ms per '
+               'CPU | of which > 2 ms | longest per CPU [ms] | witness cost [% of a CPU] | '
+               "recorder gaps > 5 ms in stalls | arm's skipped ticks with a stall | "
                + ' | '.join(f'arm windows with {what}: with a stall'
                             for what in ARM_COUNTERS.values())
                + ' | late status changes in stalls |',
@@ -369,9 +388,10 @@ def _host_row(executor: str, figures: dict) -> str:
         100.0 * witnessed.cpu_seconds[cpu] / witnessed.seconds[cpu]))
     arm = ' | '.join('{} / {}'.format(*host['arm'].get(key, ('-', '-'))) for key in ARM_COUNTERS)
     return (f'| {executor} | {per_cpu(lambda cpu: str(len(witnessed.on(cpu))))} | '
-            f'{per_cpu(lambda cpu: str(sum(s.duration_ns > 5e6 for s in witnessed.on(cpu))))} | '
+            f'{per_cpu(lambda cpu: str(sum(s.duration_ns > 2e6 for s in witnessed.on(cpu))))} | '
             f'{longest} | {cost} | {host["recorder_gaps"]} of {figures["answered"]["gaps"]} | '
-            f'{arm} | {host["late_changes"][1]} of {host["late_changes"][0]} |')
+            '{1} of {0} | '.format(*host['skipped_ticks'])
+            + f'{arm} | {host["late_changes"][1]} of {host["late_changes"][0]} |')
 
 
 def _every_ms(changes: bag.StatusChanges) -> np.ndarray:

@@ -25,16 +25,21 @@ def _witnessed(stalls):
 
 
 def test_a_stopped_witness_reports_the_stop_as_one_stall():
-    process = subprocess.Popen([sys.executable, '-m', host_witness.__name__, '--seconds', '3'],
-                               stdout=subprocess.PIPE, text=True)
+    # beside it, one whose threshold (100 ms) is longer than the stop: it reports none of it
+    command = [sys.executable, '-m', host_witness.__name__, '--seconds', '3']
+    processes = [subprocess.Popen(command + extra, stdout=subprocess.PIPE, text=True)
+                 for extra in ([], ['--threshold-ms', '100'])]
     time.sleep(1.5)   # the interpreter's start and re-exec, then the loop
     stopped = time.time_ns()
-    process.send_signal(signal.SIGSTOP)
+    for process in processes:
+        process.send_signal(signal.SIGSTOP)
     time.sleep(0.08)
-    process.send_signal(signal.SIGCONT)
+    for process in processes:
+        process.send_signal(signal.SIGCONT)
     resumed = time.time_ns()
-    out, _ = process.communicate(timeout=30)
-    assert process.returncode == 0
+    out, tolerant = (process.communicate(timeout=30)[0] for process in processes)
+    assert [process.returncode for process in processes] == [0, 0]
+    assert not [duration for _, duration in json.loads(tolerant)['stalls'] if duration > 40 * MS]
     stalls = [Stall(0, start, duration) for start, duration in json.loads(out)['stalls']]
     long = [stall for stall in stalls if stall.duration_ns > 40 * MS]
     assert len(long) == 1, stalls

@@ -34,8 +34,13 @@ import time
 
 PERIOD_NS = 1_000_000
 """The witness's sleep [ns]: one wake-up per millisecond, the 1 kHz loop's period."""
-THRESHOLD_NS = 2_000_000
-"""A wake-up later than this [ns] is recorded as a stall (the idle machine: p99 0.05 ms)."""
+THRESHOLD_NS = 500_000
+"""
+A wake-up later than this [ns] is recorded as a stall (the idle machine: p99 0.05 ms).
+
+A third of what makes the arm skip a tick (its timer 1.5 periods late): a stall that
+joins the arm's own latency is caught too.
+"""
 
 
 @dataclass(frozen=True)
@@ -134,8 +139,10 @@ class HostWitness:
     environment as it is; they touch no DDS.
     """
 
-    def __init__(self, cpus: Iterable[int] | None = None) -> None:
+    def __init__(self, cpus: Iterable[int] | None = None,
+                 threshold_ns: int = THRESHOLD_NS) -> None:
         self.cpus = sorted(os.sched_getaffinity(0) if cpus is None else cpus)
+        self.threshold_ns = int(threshold_ns)
         self.result: Witnessed | None = None
         self._folder = tempfile.TemporaryDirectory(prefix='host_witness_')
         self._processes: list[tuple[int, subprocess.Popen, Path]] = []
@@ -144,7 +151,8 @@ class HostWitness:
         for cpu in self.cpus:
             out = Path(self._folder.name) / f'cpu{cpu}.json'
             self._processes.append((cpu, subprocess.Popen(
-                [sys.executable, '-m', __name__, '--cpu', str(cpu), '--out', str(out)]), out))
+                [sys.executable, '-m', __name__, '--cpu', str(cpu), '--out', str(out),
+                 '--threshold-ms', str(self.threshold_ns * 1e-6)]), out))
         return self
 
     def __exit__(self, *_exc) -> None:
@@ -185,8 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seconds', type=float, default=None,
                         help='stop after this long (default: at SIGTERM or SIGINT)')
     parser.add_argument('--out', default=None, help='JSON file (default: standard output)')
+    parser.add_argument('--threshold-ms', type=float, default=THRESHOLD_NS * 1e-6,
+                        help='a wake-up later than this [ms] is a stall (default: %(default)s)')
     args = parser.parse_args(argv)
-    result = json.dumps(witness(args.cpu, args.seconds))
+    result = json.dumps(witness(args.cpu, args.seconds, round(args.threshold_ms * 1e6)))
     if args.out is None:
         print(result)
     else:

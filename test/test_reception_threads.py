@@ -15,7 +15,9 @@ from conftest import may_use_fifo, thread_scheduling
 import pytest
 from sclerp_mpc_ros import scheduling
 from sclerp_mpc_ros.nodes import base
+from sclerp_mpc_ros.nodes.fake_panda import FakePandaNode
 from sclerp_mpc_ros.nodes.keypoint_planner import KeypointPlannerNode
+from sclerp_mpc_ros.nodes.kinematic_controller import KinematicControllerNode
 from sclerp_mpc_ros.nodes.mpc import MpcNode
 from sclerp_mpc_ros.tools import record
 
@@ -28,6 +30,13 @@ def test_the_planners_reception_threads_sit_below_the_mpc_and_above_the_normal()
     assert getattr(KeypointPlannerNode, 'REALTIME_PRIORITY', 0) == 0, 'planning stays normal'
     assert 0 < KeypointPlannerNode.RECEPTION_PRIORITY < MpcNode.REALTIME_PRIORITY
     assert KeypointPlannerNode.RECEPTION_PRIORITY < record.RECEPTION_PRIORITY
+
+
+def test_the_recorder_and_the_probe_sit_below_the_1khz_pair():
+    # the recorder (and bench_rates' status probe, at the same priorities) never preempts
+    # the loop: every thread of it below the controller, the arm above the controller
+    top = max(record.PRIORITY, record.RECEPTION_PRIORITY)
+    assert FakePandaNode.REALTIME_PRIORITY > KinematicControllerNode.REALTIME_PRIORITY > top
 
 
 def test_a_node_already_at_its_priority_raises_nothing(monkeypatch):

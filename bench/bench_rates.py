@@ -34,12 +34,11 @@ from sclerp_mpc_ros.tools.subscription_taker import receive_time_ns
 
 WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
-PROBE_PRIORITY = record.PRIORITY
-"""SCHED_FIFO priority of the status probe's thread and of the DDS threads it starts, the
-recorder's: above the MPC's step and every normal process, below the 1 kHz pair (the
-controller's 5, the arm's 10); its DDS reception threads, which stamp the receive times, at
-``record.reception_priority`` of it. Not below the MPC: the taking thread holds locks that
-the reception threads wait for (``record.PRIORITY``)."""
+PROBE_PRIORITY = 1
+"""SCHED_FIFO priority of the status probe's thread and of the DDS threads it starts: above
+every normal process, below the 1 kHz pair (the controller's 5, the arm's 10); its DDS
+reception threads, which stamp the receive times, at the recorder's
+``record.RECEPTION_PRIORITY`` (4, above the MPC's step)."""
 STATUS_LATENCY_TARGET = 0.020
 """Every status change on the wire within this [s] (issue 11)."""
 LATE_NAMED = 4
@@ -270,8 +269,7 @@ def run(report: list[str]) -> None:
                'topic left out), deviation from nominal, receive-period percentiles (at the '
                'recorder: its own scheduling is in them). The arm runs at SCHED_FIFO 10 and the '
                'controller at SCHED_FIFO 5, each on a CPU of its own, the MPC at SCHED_FIFO 3, '
-               f'the recorder at SCHED_FIFO {record.PRIORITY} (record --priority; its DDS '
-               f'reception threads at {record.reception_priority(record.PRIORITY)}, '
+               'the recorder at SCHED_FIFO 1 (record --priority; its DDS reception threads at 4, '
                'record.RECEPTION_PRIORITY), the planner and the '
                'recorder unpinned (nodes/base.raise_priority, '
                'bringup.cpu_plan).', '',
@@ -341,8 +339,7 @@ def run(report: list[str]) -> None:
                "(with what was lost on the way and the subscriber's own lag): an independent "
                f'probe in the bench process that takes only the statuses (`SCHED_FIFO` '
                f'{PROBE_PRIORITY}, below the 1 kHz pair; its DDS reception threads at '
-               f"{record.reception_priority(PROBE_PRIORITY)}, as the recorder's), and the "
-               'recorder. Left out '
+               f"{record.RECEPTION_PRIORITY}, as the recorder's), and the recorder. Left out "
                '(`bag.change_latencies`): a change sent '
                'before the subscriber had received anything of that status, which it got in the '
                'transient-local history replayed when it matched the publisher late (the '

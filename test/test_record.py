@@ -238,7 +238,6 @@ def test_a_stopped_recorder_takes_what_is_queued_then_closes():
 
 
 @pytest.mark.parametrize('options, priority', [((), record.PRIORITY),
-                                               (('--priority', '1'), 1),
                                                (('--priority', '3'), 3),
                                                (('--priority', '6'), 6),
                                                (('--priority', '0'), 0)])
@@ -272,9 +271,7 @@ def test_the_receiving_threads_run_at_the_priority_asked(tmp_path, ros_popen, pu
 
 def test_the_reception_threads_run_above_the_mpc_unless_asked_higher_or_normal():
     assert [record.reception_priority(p) for p in (0, 1, 3, 4, 6)] == [0, 4, 4, 4, 6]
-    # by default the taking thread too: it holds locks the reception threads wait for (the
-    # 1 kHz pair above both: test_reception_threads)
-    assert record.RECEPTION_PRIORITY >= record.PRIORITY > MpcNode.REALTIME_PRIORITY
+    assert record.RECEPTION_PRIORITY > MpcNode.REALTIME_PRIORITY > record.PRIORITY
     reception = [name for name in ('dds.shm.25415', 'dds.udp.7400', 'dds.tcp.5100',
                                    'dds.shm.wdog', 'dds.ev.0', 'dds.asyn.0.0', 'python3')
                  if scheduling.RECEPTION_THREAD.fullmatch(name)]

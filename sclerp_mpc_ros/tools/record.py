@@ -12,12 +12,11 @@ the recording: what DDS has already delivered is still written (``_drain``), the
 closed. Gaps are reported (``tools/stream_gaps.py``): holes in the header stamps of the
 streams, each of 50 ms or more as it is written, and a summary per topic at the end.
 
-The receiving threads run at ``SCHED_FIFO`` 4 by default (``--priority``, 0: normal
-scheduling), above the MPC: a starved recorder stops the publishers of the cascade, and one
-preempted while it holds a lock of the DDS reception threads keeps them from stamping
-(:data:`PRIORITY`); a busy writer thread hands them the GIL within :data:`SWITCH_INTERVAL`.
-The DDS threads that take the samples in and stamp their reception, the bag's times, run at
-4 or ``--priority`` if higher (:data:`RECEPTION_PRIORITY`).
+The receiving threads run at ``SCHED_FIFO`` 1 by default (``--priority``, 0: normal
+scheduling): a starved recorder stops the publishers of the cascade (:data:`PRIORITY`),
+and a busy writer thread hands them the GIL within :data:`SWITCH_INTERVAL`. The DDS
+threads that take the samples in and stamp their reception, the bag's times, run at 4
+(:data:`RECEPTION_PRIORITY`).
 
 Exit status: 0 bag closed, 1 recording failed, 2 bad arguments (DIR exists, unknown topic).
 """
@@ -38,30 +37,27 @@ from sclerp_mpc_ros.tools.common import add_namespace_argument, EXIT_BAD_INPUT, 
 from sclerp_mpc_ros.tools.common import EXIT_OK, positive_float, tool_main
 from sclerp_mpc_ros.tools.stream_gaps import header_stamp_ns, REPORTED_HOLE, StreamGaps
 
-PRIORITY = 4
+PRIORITY = 1
 """Default ``SCHED_FIFO`` priority of the recorder's receiving threads (``--priority``).
 
-Below the arm (10) and the controller (5), above the MPC (3) and every normal process. A
+Below the arm (10), the controller (5) and the MPC (3), above every normal process. A
 recorder at the normal priority on a busy machine is starved by the 1 kHz pair; given a
 shared-memory profile (its default has no such port: middleware), it then answers late when
 a publisher opens its shared-memory port (Fast DDS's health check sleeps a
 third of the port's timeout, and every publisher of that process waits: docs/nodes.md,
 "Middleware"), and its receive times, the bag's, carry its own scheduling.
 
-Above the MPC, not below it (1 until 2026-12): the thread that takes the messages shares a
-lock with the reception threads (the wait set's, the reader's), and preempted while it held
-it, by the MPC's step, it kept them from taking samples in. Sampled every millisecond under
-a load (docs/tools.md, "record"), the recorder's user-data reception thread waited on a
-futex in 2.3-2.8 % of the samples at 1, and in 51 of 55 and 45 of 47 of its receive gaps
-over 4 ms that no host stall explained, with the taking thread runnable and not running for
-the whole gap; at 4, in 0.03-0.04 % of the samples and in 2 of 9 such gaps."""
+Below the MPC although this thread holds locks that the reception threads wait for (the wait
+set's, the readers'), so that the MPC's step preempting it can hold up their stamping: at 4
+that inversion went, but the MPC's solve time in the node rose (p99 by 76-488 µs in 3
+pairs) and the bag's periods did not measurably improve (docs/tools.md, "record")."""
 RECEPTION_PRIORITY = 4
 """
-``SCHED_FIFO`` priority of the DDS reception threads (``scheduling.RECEPTION_THREAD``) for a
-``--priority`` below it (the other DDS threads stay at ``--priority``).
+``SCHED_FIFO`` priority of the DDS reception threads (``scheduling.RECEPTION_THREAD``; the
+other DDS threads stay at ``--priority``).
 
 They stamp each sample's reception, the bag's time: above the MPC (3), whose step preempted
-them at the recorder's former priority (1), below the controller (5). Their work is a few
+them at the recorder's priority (1), below the controller (5). Their work is a few
 microseconds a message. In 16 pairs of demos interleaved, the /joint_velocity_command
 receive period p99 was 1.29-2.05 ms with them at 4 against 1.91-4.60 ms at 1, lower in
 every pair; the arm's own figures the same (docs/tools.md, "record")."""
@@ -409,8 +405,8 @@ def register(subparsers) -> None:
                         help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
     parser.add_argument('--priority', type=fifo_priority, default=PRIORITY, metavar='P',
                         help=f'SCHED_FIFO priority of the receiving threads, 0: normal '
-                             f'scheduling (default {PRIORITY}: below the 1 kHz pair, above '
-                             f'the MPC and every normal process; the DDS reception threads '
+                             f'scheduling (default {PRIORITY}: below the 1 kHz pair and the '
+                             f'MPC, above every normal process; the DDS reception threads '
                              f'at {RECEPTION_PRIORITY} or P if higher; without the '
                              f'permission: a warning, normal scheduling)')
     add_namespace_argument(parser, 'record the cascade')

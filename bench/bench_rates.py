@@ -6,7 +6,8 @@ runs ``sclerp-mpc demo`` (bringup + recorder + the default keypoints + stop) and
 the rate of /joint_states (1 kHz nominal) and /sclerp/twist (111.1 Hz nominal) over the
 recording, and the p50/p99/max of the receive-time period. The recorder runs as a fifth
 process, as in every recorded run; a status probe in the bench process witnesses the status
-latency (:class:`StatusProbe`).
+latency (:class:`StatusProbe`), and a host witness per CPU (``tools.host_witness``) the
+machine's stalls, against which the loop's misses are set.
 """
 from __future__ import annotations
 

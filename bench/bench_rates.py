@@ -26,19 +26,19 @@ from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.base import EXECUTOR_VARIABLE
 from sclerp_mpc_ros.nodes.conversions import stamp_ns
 from sclerp_mpc_ros.scheduling import raise_priority
-from sclerp_mpc_ros.tools import bag, host_witness, record
+from sclerp_mpc_ros.tools import bag, record
 from sclerp_mpc_ros.tools.bag_metadata import BagError
 from sclerp_mpc_ros.tools.demo import run_demo
-from sclerp_mpc_ros.tools.host_witness import HostWitness, Witnessed
+from sclerp_mpc_ros.tools.host_witness import HostWitness, THRESHOLD_NS, Witnessed
 from sclerp_mpc_ros.tools.ros_node import tool_node
 from sclerp_mpc_ros.tools.subscription_taker import receive_time_ns
 
 WARM_UP = 1.0
 """Seconds at the start of each recorded topic left out (process start-up)."""
-PROBE_PRIORITY = 1
-"""SCHED_FIFO priority of the status probe's thread and of the DDS threads it starts: above
-every normal process, below the 1 kHz pair (the controller's 5, the arm's 10); its DDS
-reception threads, which stamp the receive times, at the recorder's
+PROBE_PRIORITY = record.PRIORITY
+"""SCHED_FIFO priority of the status probe's thread and of the DDS threads it starts, the
+recorder's: above every normal process, below the 1 kHz pair (the controller's 5, the arm's
+10); its DDS reception threads, which stamp the receive times, at the recorder's
 ``record.RECEPTION_PRIORITY`` (4, above the MPC's step)."""
 STATUS_LATENCY_TARGET = 0.020
 """Every status change on the wire within this [s] (issue 11)."""
@@ -354,7 +354,7 @@ def run(report: list[str]) -> None:
                'cyclictest measures): on each CPU a process that only sleeps 1 ms at a time at '
                '`SCHED_FIFO` 99, above every thread of the cascade, so that only the kernel and '
                'the host (a virtual CPU the hypervisor does not run) can make it wake late; its '
-               f'wake-ups later than {1e-6 * host_witness.THRESHOLD_NS:.1f} ms (stalls), per '
+               f'wake-ups later than {1e-6 * THRESHOLD_NS:.1f} ms (stalls), per '
                'CPU, those over 2 ms, the longest, and its own cost. Set against the '
                "cascade's misses: the recorder's command gaps over 5 ms and the late status "
                f'changes at the probe that witnessed stalls cover by at least {HOST_SHARE:.0%} '
@@ -364,7 +364,7 @@ def run(report: list[str]) -> None:
                "before the hole to the one after; and the arm's 100 ms status windows in which "
                'its count of command gaps over 5 ms or of violations grew, with those in which '
                'a stall overlaps.', '',
-               f'| executor | witness stalls > {1e-6 * host_witness.THRESHOLD_NS:.1f} ms per '
+               f'| executor | witness stalls > {1e-6 * THRESHOLD_NS:.1f} ms per '
                'CPU | of which > 2 ms | longest per CPU [ms] | witness cost [% of a CPU] | '
                "recorder gaps > 5 ms in stalls | arm's skipped ticks with a stall | "
                + ' | '.join(f'arm windows with {what}: with a stall'

@@ -99,7 +99,7 @@ def test_tcp_ratios_of_a_constant_joint_acceleration(kinematics):
                                radius * twists[:, 5], rtol=1e-6)
 
 
-def test_joint_ratios_hold_a_lost_sample_like_libfranka():
+def test_joint_ratios_through_a_hole_count_what_the_samples_show():
     """Joint 2 at v = alpha (k + 1) dt from rest; the sample of tick 50 is lost."""
     alpha = 5.0
     ticks = np.arange(100)
@@ -111,17 +111,17 @@ def test_joint_ratios_hold_a_lost_sample_like_libfranka():
     # only the start from rest jumps the acceleration: alpha / dt
     assert complete.jerk_ratio == pytest.approx(alpha / DT / limits.jerk[1])
     assert complete.violations == {'velocity': 0, 'acceleration': 0, 'jerk': 1}
-    assert complete.held_ticks == 0
+    assert complete.unobserved_ticks == 0
 
+    # the true signal passes through the hole (a = alpha, j = 0): nothing more is counted
+    # (holding v_49 at tick 50, as a guess, would read a = 2 alpha, j = 2 alpha / dt)
     kept = ticks != 50
     lost = signals.joint_signal_figures(velocities[kept], DT, limits, ticks[kept])
-    # tick 50 holds v_49 (a = 0, j = -alpha/dt); tick 51 is checked against it over 1 ms:
-    # a = 2 alpha, j = 2 alpha/dt; tick 52: a = alpha, j = -alpha/dt
-    assert lost.held_ticks == 1
-    assert lost.velocity_ratio == pytest.approx(alpha * 100 * DT / limits.velocity[1])
-    assert lost.acceleration_ratio == pytest.approx(2 * alpha / limits.acceleration[1])
-    assert lost.jerk_ratio == pytest.approx(2 * alpha / DT / limits.jerk[1])
-    assert lost.violations == {'velocity': 0, 'acceleration': 1, 'jerk': 4}
+    assert lost.unobserved_ticks == 1
+    assert lost.velocity_ratio == pytest.approx(complete.velocity_ratio)
+    assert lost.acceleration_ratio == pytest.approx(complete.acceleration_ratio)
+    assert lost.jerk_ratio == pytest.approx(complete.jerk_ratio)
+    assert lost.violations == complete.violations
 
     # without the start from rest, the first sample has no predecessor
     moving = signals.joint_signal_figures(velocities, DT, limits, from_rest=False)
@@ -129,9 +129,62 @@ def test_joint_ratios_hold_a_lost_sample_like_libfranka():
     assert moving.jerk_ratio == pytest.approx(0.0, abs=1e-6)
 
 
-def test_held_signal():
-    held = signals.held_signal(np.array([3, 4, 7]), np.array([[1.0], [2.0], [5.0]]))
-    np.testing.assert_array_equal(held[:, 0], [1.0, 2.0, 2.0, 2.0, 5.0])
+def test_a_jump_hidden_in_a_hole_is_counted():
+    """Joint 4 at rest, then 1.5 A 3 dt faster after a hole of 3 ticks (2 samples lost)."""
+    limits = PANDA_JOINT_LIMITS
+    ticks = np.concatenate((np.arange(50), np.arange(52, 100)))
+    velocities = np.zeros((len(ticks), 7))
+    step = 1.5 * limits.acceleration[3] * 3 * DT
+    velocities[ticks >= 52, 3] = step
+    figures = signals.joint_signal_figures(velocities, DT, limits, ticks)
+    # any signal through the hole: mean a = step / (3 dt) = 1.5 A; with a = 0 on both
+    # sides, the least largest jerk of 0, a1, a2, a3, 0 with a1 + a2 + a3 = 3 m is at
+    # a = (d, 2d, d) for d = 3 m / 4
+    mean = step / (3 * DT)
+    assert figures.unobserved_ticks == 2
+    assert figures.acceleration_ratio == pytest.approx(1.5)
+    assert figures.jerk_ratio == pytest.approx(0.75 * mean / DT / limits.jerk[3])
+    assert figures.violations == {'velocity': 0, 'acceleration': 1, 'jerk': 1}   # 2.25 J
+
+
+@pytest.mark.parametrize('count', [1, 2, 3, 6])
+@pytest.mark.parametrize('ends', ['both', 'before', 'after'])
+def test_smallest_step_is_the_linear_programme_s(count, ends):
+    """Against scipy's HiGHS on: min d s.t. |steps| <= d, sum a = n mean (random data)."""
+    from scipy.optimize import linprog
+    rng = np.random.default_rng(count * 7 + len(ends))
+    for _ in range(20):
+        before, after, mean = rng.normal(size=3) * rng.choice([0.1, 1.0, 10.0], size=3)
+        known = {'both': (before, after), 'before': (before, None),
+                 'after': (None, after)}[ends]
+        # variables a_1..a_n, d; rows: +-(a_{i+1} - a_i) - d <= 0, with the known ends
+        rows, bounds = [], []
+        chain = [None if known[0] is None else ('c', known[0])]
+        chain += [('x', i) for i in range(count)]
+        chain += [None if known[1] is None else ('c', known[1])]
+        for left, right in zip(chain[:-1], chain[1:]):
+            if left is None or right is None:
+                continue
+            for sign in (1.0, -1.0):
+                row, rhs = np.zeros(count + 1), 0.0
+                for term, factor in ((right, sign), (left, -sign)):
+                    if term[0] == 'x':
+                        row[term[1]] += factor
+                    else:
+                        rhs -= factor * term[1]
+                row[-1] = -1.0
+                rows.append(row)
+                bounds.append(rhs)
+        cost = np.zeros(count + 1)
+        cost[-1] = 1.0
+        equal = np.append(np.ones(count), 0.0)[None]
+        result = linprog(cost, A_ub=np.array(rows), b_ub=np.array(bounds), A_eq=equal,
+                         b_eq=[count * mean], bounds=[(None, None)] * count + [(0, None)])
+        assert result.status == 0
+        got = signals.smallest_step(None if known[0] is None else np.array([known[0]]),
+                                    np.array([mean]),
+                                    None if known[1] is None else np.array([known[1]]), count)
+        assert got[0] == pytest.approx(result.fun, rel=1e-7, abs=1e-9)
 
 
 def test_tracking_error_of_a_known_offset(kinematics):

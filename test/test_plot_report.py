@@ -230,16 +230,15 @@ def test_report_figures_are_the_known_ones(run_bag):
         ALPHA / limits['acceleration_limit'][5], rel=1e-6)
     assert arm['max_jerk_ratio'] == pytest.approx(
         2 * ALPHA / DT / limits['jerk_limit'][5], rel=1e-6)  # +alpha to -alpha at the peak
-    # the joints as libfranka checks them: ticks 100, 101 hold v_99, tick 102 is checked
-    # against it: a = 3 alpha, j = 3 alpha / dt; tick 103 j = -2 alpha / dt; the peak
-    # -2 alpha / dt
+    # the joints as libfranka checks them, ticks 100 and 101 unobserved: the samples around
+    # them allow a = alpha and j = 0 through them (the true signal), so the figures are
+    # those of the triangle: a = alpha, j = -2 alpha / dt at the peak (one violation)
     joint = PANDA_JOINT_LIMITS
-    assert arm['held_ticks'] == 2
+    assert arm['unobserved_ticks'] == 2
     assert arm['max_joint_velocity_ratio'] == pytest.approx(0.6 / joint.velocity[0])
-    assert arm['max_joint_acceleration_ratio'] == pytest.approx(
-        3 * ALPHA / joint.acceleration[0])
-    assert arm['max_joint_jerk_ratio'] == pytest.approx(3 * ALPHA / DT / joint.jerk[0])
-    assert arm['joint_violations'] == {'velocity': 0, 'acceleration': 0, 'jerk': 3}
+    assert arm['max_joint_acceleration_ratio'] == pytest.approx(ALPHA / joint.acceleration[0])
+    assert arm['max_joint_jerk_ratio'] == pytest.approx(2 * ALPHA / DT / joint.jerk[0])
+    assert arm['joint_violations'] == {'velocity': 0, 'acceleration': 0, 'jerk': 1}
     # the MPC's command, /sclerp/twist
     command = metrics['mpc_command']
     assert command['max_acceleration_ratio'] == pytest.approx(

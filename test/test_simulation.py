@@ -35,7 +35,7 @@ def check_run(metrics):
     for key in ('max_joint_velocity_ratio', 'max_joint_acceleration_ratio',
                 'max_joint_jerk_ratio'):
         assert arm[key] <= 0.95 + 1e-9, (key, arm[key])
-    assert arm['held_ticks'] == 0
+    assert arm['unobserved_ticks'] == 0
 
 
 @pytest.fixture(scope='module')

@@ -271,7 +271,7 @@ def arm_metrics(data: RunData) -> dict:
       :func:`~sclerp_mpc_ros.core.tcp_motion.tcp_derivative_ratios`;
     * ``max_joint_velocity_ratio``, ``max_joint_acceleration_ratio``,
       ``max_joint_jerk_ratio``, ``joint_violations`` ``{velocity, acceleration, jerk}``,
-      ``held_ticks``: :func:`~sclerp_mpc_ros.core.signals.joint_signal_figures`;
+      ``unobserved_ticks``: :func:`~sclerp_mpc_ros.core.signals.joint_signal_figures`;
     * ``first_motion_s``: time of the first sample the TCP moved
       (:func:`first_motion_index`; 0, the request, if it never moved);
       ``time_to_goal_s``: from then to the last sample outside the goal tolerances
@@ -320,7 +320,7 @@ def arm_metrics(data: RunData) -> dict:
         'max_joint_acceleration_ratio': joints.acceleration_ratio,
         'max_joint_jerk_ratio': joints.jerk_ratio,
         'joint_violations': joints.violations,
-        'held_ticks': joints.held_ticks,
+        'unobserved_ticks': joints.unobserved_ticks,
         'first_motion_s': first_motion,
         'time_to_goal_s': time_to_goal,
     }

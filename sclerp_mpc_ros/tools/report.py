@@ -8,8 +8,9 @@ receive time can lag by seconds; the receive time is used only when a stamp is z
 goal its last pose, the reference ends ``(samples - 1) * sample_period`` later. The arm
 is measured from ``/joint_states`` (header stamps from time 0 on): the TCP is the forward
 kinematics of the positions, the joint signal their velocities on the 1 ms tick grid of the
-stamps (a gap of n ticks, samples the recorder lost, holds the last sample n - 1 ticks: a
-conservative guess; the arm counts its own violations). The MPC's
+stamps (a gap of n ticks, samples the recorder lost or ticks the arm stepped late without
+publishing, is not guessed: it counts only what every signal through it must reach,
+core.signals; the arm counts its own violations on every tick). The MPC's
 desired pose at those instants is ``/sclerp/desired_pose`` interpolated by ScLERP, the path
 that ``/sclerp/path``, the intermediate keypoints those of the last ``/sclerp/keypoints``
 request before it (all but its last pose). The MPC's command is ``/sclerp/twist`` (uniform
@@ -263,7 +264,8 @@ def summary(metrics: dict) -> str:
         f"acceleration {arm['max_joint_acceleration_ratio']:.3f}, "
         f"jerk {arm['max_joint_jerk_ratio']:.3f}; violations {violations['velocity']}/"
         f"{violations['acceleration']}/{violations['jerk']} (v/a/j ticks), "
-        f"{arm['held_ticks']} held; counted by the arm {metrics['joint_limit_violations']} "
+        f"{arm['unobserved_ticks']} unobserved; "
+        f"counted by the arm {metrics['joint_limit_violations']} "
         f"({metrics['joint_limit_violations_at_missed_commands']} at missed or late commands, "
         f"{metrics['joint_limit_violations_after_arm_late_ticks']} of them after the arm's own "
         'late ticks)',

@@ -66,3 +66,30 @@ def test_ticks_a_late_timer_skipped_are_stepped_as_on_time_ticks(arms, stall):
         assert np.all(np.abs(moved) < 0.06 - 1e-3)
     else:                                             # fresh: bridged, then held
         assert np.all(np.abs(moved) >= 0.06)
+
+
+def test_a_command_kept_before_a_skipped_tick_is_applied_at_that_tick(arms):
+    """
+    Joint 1's commands at a = 4, 8, 12, then 8 rad/s^2 (jerk +-4000 < 7500 rad/s^3).
+
+    The last one is kept before its tick is due; the late arm's timer then skips that tick.
+    Applied there, as the on-time arm applies it, and bridged after: no violation. (Taken
+    at the next tick instead, advanced a period, it read a = 4 after 12: a jerk of -8000.)
+    """
+    (on_time, on_time_clock), (late, late_clock) = arms
+    velocities = np.cumsum([4.0, 8.0, 12.0, 8.0]) * 1e-3
+    for node, clock in arms:
+        node._on_timer()
+        clock.ns += PERIOD_NS
+        for velocity in velocities[:-1]:
+            node._keep(np.array([velocity, 0, 0, 0, 0, 0, 0]), node._state_stamp)
+            tick(node, clock)
+        node._keep(np.array([velocities[-1], 0, 0, 0, 0, 0, 0]), node._state_stamp)
+    tick(on_time, on_time_clock)                   # takes it
+    tick(on_time, on_time_clock)                   # none: bridged at a = 8
+    tick(late, late_clock, 2)                      # skips the tick it was due at
+    assert late.late_ticks == 1 and on_time.late_ticks == 0
+    assert late.arm.total_violations == on_time.arm.total_violations == 0
+    np.testing.assert_allclose(late.arm.q, on_time.arm.q, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(late.arm.dq, on_time.arm.dq, rtol=0.0, atol=1e-12)
+    assert late.arm.dq[0] == pytest.approx(velocities[-1] + 8.0e-3)

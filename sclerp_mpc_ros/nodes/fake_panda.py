@@ -2,8 +2,10 @@
 fake_panda: a simulated Panda that clocks the control loop at ``period`` (1 kHz).
 
 Every period it publishes /joint_states stamped on the arm's tick grid ``t_0 + k dt`` (a
-late timer callback still gets the next tick of the grid; a skipped tick is integrated like
-a tick without a command at its own time: bridged, or ramped once the command is stale);
+late timer callback still gets the next tick of the grid; a tick it skipped is integrated at
+its own time with what had come by then, as the real arm's clock, which does not stall, would
+have: the command kept before the tick was due, else bridged, or ramped once the command is
+stale; no state is published for it);
 the controller answers each state with a velocity command stamped with that state's stamp
 (or, with ``command_type: float64_multi_array``, a ``std_msgs/Float64MultiArray`` in joint
 order, as ros2_control's forward controllers take it; without a stamp a late command cannot
@@ -127,9 +129,9 @@ class FakePandaNode(CascadeNode):
         """
         Step the arm by one tick at ``now`` [s]: the newest command, bridged, or the ramp.
 
-        ``take``: the newest command may be applied (on time: it answers the state of the
-        tick before); False for a tick the timer skipped, which is stepped as a tick without
-        a new command at its own time (the command comes at the tick that takes it, late).
+        ``take``: the newest command had come by ``now`` and may be applied (advanced by the
+        periods it is late, :meth:`_lag`); False at a tick the timer skipped if it came after
+        that tick was due: it is then taken, late, at a later tick.
         """
         fresh = (self._last_command_time is not None
                  and now - self._last_command_time <= self._command_timeout)
@@ -180,8 +182,11 @@ class FakePandaNode(CascadeNode):
         tick = max(self._tick + 1, round((now_ns - self._t0) / self._period_ns))
         skipped = tick - self._tick - 1    # ticks this timer was late for
         before = self.arm.total_violations
-        for late in range(self._tick + 1, tick):   # as on time: bridged, or ramped once stale
-            self._apply((self._t0 + late * self._period_ns) * 1e-9, take=False)
+        for late in range(self._tick + 1, tick):   # as on time, with what had come by then
+            self._tick = late
+            due = (self._t0 + late * self._period_ns) * 1e-9
+            self._apply(due, take=self._last_command_time is not None
+                        and self._last_command_time <= due)
         if skipped:
             self.late_ticks += skipped
             self._late_until = tick + BRIDGED_PERIODS

@@ -33,6 +33,7 @@ def arms():
         node = FakePandaNode(context=context, namespace=namespace)
         clock = SetClock()
         node.get_clock = lambda clock=clock: clock
+        node.now_ns = lambda clock=clock: clock.ns
         made.append((node, clock))
     yield made
     for node, _ in made:

@@ -116,7 +116,7 @@ class FakePandaNode(CascadeNode):
     def _keep(self, command: np.ndarray, stamp: int | None) -> None:
         """Hold ``command`` (answering the state stamped ``stamp`` [ns]) for the next tick."""
         self._pending = (command, stamp)
-        self._last_command_time = self.get_clock().now().nanoseconds * 1e-9
+        self._last_command_time = self.now_ns() * 1e-9
 
     def _lag(self, stamp: int | None) -> int:
         """Periods a command answering the state stamped ``stamp`` [ns] is late at this tick."""
@@ -175,7 +175,7 @@ class FakePandaNode(CascadeNode):
         self.report_status(self._status_pub, array)
 
     def _on_timer(self) -> None:
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = self.now_ns()
         now = now_ns * 1e-9
         if self._t0 is None:
             self._t0 = now_ns   # [ns]: the tick grid is exact integer nanoseconds

@@ -300,7 +300,7 @@ class KeypointPlannerNode(CascadeNode):
 
     def _age(self, message) -> float:
         """Return the age [s] of a stamped message on this node's clock."""
-        return (self.get_clock().now().nanoseconds - stamp_ns(message.header.stamp)) * 1e-9
+        return (self.now_ns() - stamp_ns(message.header.stamp)) * 1e-9
 
     def _on_keypoints(self, message: PoseArray | MultiDOFJointTrajectory) -> None:
         """Plan a topic request (PoseArray or timed) once per stamp and answer it."""

@@ -107,7 +107,7 @@ class KinematicControllerNode(CascadeNode):
         self._check = JointStateCheck(self.values['joint_jump_tolerance'],
                                       float(config.joint_limits.acceleration.max()),
                                       self._supervisor.state_timeout)
-        self._start_time = self.get_clock().now().nanoseconds * 1e-9
+        self._start_time = self.now_ns() * 1e-9
         self._last_command = np.zeros(len(names))
         self._answered_ns: int | None = None   # stamp of the last joint state answered
         self._zero = np.zeros(len(names))
@@ -193,7 +193,7 @@ class KinematicControllerNode(CascadeNode):
         if fault is not None or self._supervisor.fault is not None:
             self._refuse(fault)
             return
-        t = control_time(stamp, self.get_clock().now().nanoseconds)
+        t = control_time(stamp, self.now_ns())
         plan = self._plan
         segment = None if plan is None else plan_step(plan, t)
         mode, reseed = self._supervisor.joint_state(
@@ -271,7 +271,7 @@ class KinematicControllerNode(CascadeNode):
             'velocity'))
 
     def _untrust(self, fault: Mode, why: str) -> None:
-        t = self.get_clock().now().nanoseconds * 1e-9
+        t = self.now_ns() * 1e-9
         if self._supervisor.untrust(fault, t, self._last_command):
             self._ramp_timer.reset()
         self._set_status((self._supervisor.mode, None))
@@ -287,7 +287,7 @@ class KinematicControllerNode(CascadeNode):
 
     # ------------------------------------------------------------------------ safety
     def _watchdog(self) -> None:
-        t = self.get_clock().now().nanoseconds * 1e-9
+        t = self.now_ns() * 1e-9
         if self._supervisor.watchdog(t, self._last_command):
             self._set_status((Mode.JOINT_STATES_STALE, None))
             stale = self._supervisor.state_age(t)
@@ -301,13 +301,13 @@ class KinematicControllerNode(CascadeNode):
         if self._supervisor.ramp_done(command):
             command = self._zero
             self._ramp_timer.cancel()
-        self._publish(command, self.get_clock().now().nanoseconds)
+        self._publish(command, self.now_ns())
         if self._supervisor.stopping and not np.any(command):
             self._finish()
 
     def request_stop(self) -> None:
         """Brake inside the joint limits, then send zero and finish."""
-        action = self._supervisor.request_stop(self.get_clock().now().nanoseconds * 1e-9,
+        action = self._supervisor.request_stop(self.now_ns() * 1e-9,
                                                time.monotonic(), self._last_command)
         self._set_status((Mode.STOPPING, None))
         if action == StopAction.FINISH:
@@ -317,13 +317,13 @@ class KinematicControllerNode(CascadeNode):
 
     def _finish(self) -> None:
         self._controller.shaper.reset()  # at rest (|v| < REST_VELOCITY): exact zeros from now
-        self._publish(self._zero, self.get_clock().now().nanoseconds)
+        self._publish(self._zero, self.now_ns())
         self.finished = True
 
     def on_linger(self) -> None:
         """Send the zero command again: best effort, a single last one can be lost."""
         if self.finished:
-            self._publish(self._zero, self.get_clock().now().nanoseconds)
+            self._publish(self._zero, self.now_ns())
 
     @property
     def status(self) -> str:
@@ -342,7 +342,7 @@ class KinematicControllerNode(CascadeNode):
                 self._publish_status()   # the previous change, not published yet
             self._status = status
             self._status_dirty = True
-            self._status_changed_ns = self.get_clock().now().nanoseconds
+            self._status_changed_ns = self.now_ns()
         if not self._status_dirty:
             return
         if time.monotonic() - self._status_sent > STATUS_MIN_INTERVAL:
@@ -358,7 +358,7 @@ class KinematicControllerNode(CascadeNode):
     def _count_publishers(self) -> None:
         """One arm: a second publisher of /joint_states is a fault (at the status period)."""
         count = self.count_publishers(relative(topics.JOINT_STATES))
-        t = self.get_clock().now().nanoseconds * 1e-9
+        t = self.now_ns() * 1e-9
         if count > 1:
             self._untrust(Mode.MULTIPLE_PUBLISHERS, f'{count} publishers on {topics.JOINT_STATES}')
         else:

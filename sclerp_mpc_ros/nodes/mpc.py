@@ -124,7 +124,7 @@ class MpcNode(CascadeNode):
         self._next_tick_ns: int | None = None
         self.fallbacks = 0
         self.steps = 0
-        self._start_time = self.get_clock().now().nanoseconds * 1e-9
+        self._start_time = self.now_ns() * 1e-9
         frame = self.values['base_frame']
         self._trajectory_pub = self.create_publisher(
             MultiDOFJointTrajectory, relative(topics.DESIRED_TRAJECTORY), topics.STREAM_QOS)
@@ -188,7 +188,7 @@ class MpcNode(CascadeNode):
                     f'pose, or at rest out of {self.values["arm_tolerance"]}')
             self._lost(loss, what)
         if self._tracker.active and not active:
-            self._next_tick_ns = self._grid_point(self.get_clock().now().nanoseconds)
+            self._next_tick_ns = self._grid_point(self.now_ns())
             self.get_logger().info('desired pose seeded from the measured TCP pose')
 
     def _on_status(self, message: DiagnosticArray) -> None:
@@ -320,7 +320,7 @@ class MpcNode(CascadeNode):
     # ------------------------------------------------------------------------- steps
     def _on_timer(self) -> None:
         self._take_measured()
-        now = self.get_clock().now().nanoseconds
+        now = self.now_ns()
         if self._tracker.check_silence(now * 1e-9) != Loss.NONE:
             self._lost(Loss.ARM_SILENT, f'no measured TCP pose for '
                                         f'{self.values["arm_timeout"]} s')

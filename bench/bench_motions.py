@@ -103,8 +103,10 @@ def run(report: list[str]) -> None:
         '## Motion classes: the measured arm against the time-optimal (bench_motions.py)', '',
         'Tracking = TCP (forward kinematics of the joint positions) against the MPC desired '
         'pose; deviation = TCP to the closest point of the planned path; miss = closest '
-        'approach to an intermediate keypoint; ratios = max |value| / limit of the TCP own '
-        'twist, acceleration and jerk (Cartesian, per axis) and of the joint signal per 1 ms '
+        'approach to an intermediate keypoint of the request (a corner is blended to pass it '
+        'within `blend_position`, 5 mm, and `blend_angle`, 0.02 rad); ratios = max |value| / '
+        'limit of the TCP own twist, acceleration and jerk (Cartesian, per axis) and of the '
+        'joint signal per 1 ms '
         '(velocity / acceleration / jerk against the Panda limits); violations = ticks over a '
         'joint '
         'limit at the fake arm; time = first motion to the last instant outside 1 mm / '

@@ -3,10 +3,12 @@ import json
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from sclerp_mpc_ros.core import dual_quaternion as dq
 from sclerp_mpc_ros.core import params
 from sclerp_mpc_ros.core.keypoints import load_keypoints, parse_keypoints
+from sclerp_mpc_ros.core.kinematics import ArmKinematics
 from sclerp_mpc_ros.core.optimality import run_optimal_time
 from sclerp_mpc_ros.core.simulation import CONTROL_COLUMNS, MPC_COLUMNS, simulate
 from sclerp_mpc_ros.tools.cli import main, PATH_COLUMNS
@@ -42,6 +44,34 @@ def check_run(metrics):
 def default_run():
     values = params.load_parameters()
     return simulate(load_keypoints(DEFAULT_KEYPOINTS, 'panda_link0'), values, 10.0)
+
+
+def test_keypoint_miss_is_the_closest_approach_to_the_requested_keypoints(default_run):
+    """Oracle: Pinocchio's FK of the logged q against the keypoints of the file, not the path."""
+    kinematics = ArmKinematics()
+    model, data = kinematics.model, kinematics.model.createData()
+    control = default_run.control_rows
+    positions, rotations = [], []
+    for q in control[:, 1:8]:
+        pin.framesForwardKinematics(model, data, q)
+        placement = data.oMf[kinematics.frame_id]
+        positions.append(placement.translation.copy())
+        rotations.append(placement.rotation.copy())
+    positions = np.array(positions)
+    requested = load_keypoints(DEFAULT_KEYPOINTS, 'panda_link0').keypoints[:-1]
+    misses, angles = [], []
+    for keypoint in requested:
+        target = dq.to_se3(keypoint.pose)
+        distance = np.linalg.norm(positions - target.translation, axis=1)
+        closest = int(np.argmin(distance))
+        misses.append(distance[closest])
+        angles.append(np.linalg.norm(pin.log3(target.rotation.T @ rotations[closest])))
+    arm = default_run.metrics['arm']
+    worst = int(np.argmax(misses))
+    assert arm['max_keypoint_miss_m'] == pytest.approx(misses[worst], abs=1e-9)
+    assert arm['max_keypoint_miss_rad'] == pytest.approx(max(angles), abs=1e-6)
+    # the corners are blended: passed within blend_position (5 mm), not through
+    assert 0.004 < misses[worst] <= 0.005 + 1e-4
 
 
 def test_default_motion_reaches_the_goal_inside_the_limits(default_run):

@@ -148,30 +148,34 @@ def simulate(keypoints: KeypointList, values: dict, time_limit: float) -> Simula
                 break
 
     control = np.array(control_rows)
-    result_metrics = run_metrics(run_data(control, path, values, kinematics,
+    intermediate = np.array([k.pose for k in keypoints.keypoints[:-1]]).reshape(-1, 8)
+    result_metrics = run_metrics(run_data(control, path, intermediate, values, kinematics,
                                           arm.total_violations, solve_times, step_times))
     return SimulationResult(path=path, mpc_rows=np.array(mpc_rows), control_rows=control,
                             metrics=result_metrics, controller_status_counts=status_counts,
                             plan_warnings=plan.warnings)
 
 
-def run_data(control: np.ndarray, path: SampledPath, values: dict, kinematics: ArmKinematics,
-             joint_limit_violations: int, solve_times, step_times) -> RunData:
+def run_data(control: np.ndarray, path: SampledPath, keypoints: np.ndarray, values: dict,
+             kinematics: ArmKinematics, joint_limit_violations: int, solve_times,
+             step_times) -> RunData:
     """
     Build the metrics input of a simulated run from its control rows (:data:`CONTROL_COLUMNS`).
 
     The arm is measured: TCP = FK of the logged ``q``, joint signal = the velocity commands
-    (one per tick, from rest), desired pose = the ``des_*`` columns at the same tick.
+    (one per tick, from rest), desired pose = the ``des_*`` columns at the same tick; its
+    keypoint misses against ``keypoints`` (M, 8), the request's intermediate keypoints (as
+    ``report`` measures a bag: the path passes a blended corner within ``blend_position``
+    of its keypoint, not through it).
     """
     mpc_limits = values['mpc']
     desired = control[:, DESIRED_POSE_COLUMNS]
-    keypoint_indices = [i for i in path.keypoint_indices if i != len(path.poses) - 1]
     return RunData(
         times=control[:, 0], tcp_poses=tcp_poses(kinematics, control[:, 1:8]),
         joint_velocities=control[:, 8:15], joint_ticks=np.arange(len(control)),
         control_period=values['kinematic_controller']['period'],
         desired_poses=dq.from_position_quaternion_xyzw(desired[:, :3], desired[:, 3:]),
-        path_poses=path.poses, goal=path.goal, keypoints=path.poses[keypoint_indices],
+        path_poses=path.poses, goal=path.goal, keypoints=keypoints,
         path_end_time=path.duration,
         twist_limit=np.array(mpc_limits['twist_limit']),
         acceleration_limit=np.array(mpc_limits['acceleration_limit']),

@@ -37,6 +37,7 @@ from sclerp_mpc_ros.middleware import apply_dds_defaults
 from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.diagnostics import CHANGED_KEY
 from sclerp_mpc_ros.nodes.garbage import freeze_start_up_objects
+from sclerp_mpc_ros.nodes.loop_log import LoopLog
 
 EXIT_BAD_PARAMETERS = 2
 LINGER = 0.1
@@ -76,6 +77,8 @@ class CascadeNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._system_time = not self.get_clock().ros_time_is_active   # see now_ns
+        self.loop_log = LoopLog(self.get_logger())
+        """Logging for the loops' callbacks, throttled per key (rclpy's costs 0.4 ms a call)."""
         self.diagnostic = DiagnosticStatus(level=DiagnosticStatus.OK, message='STARTING')
         """The node's latest status (:meth:`report_status`), for /diagnostics."""
         self._status_changed_ns = 0
@@ -317,6 +320,8 @@ def run(node_class, args: list[str] | None = None) -> int:
             refused.append(reception)
         for reason in refused:
             node.get_logger().warning(reason)
+        # rcutils' first message costs a millisecond or so: here, not in the first callback
+        node.loop_log.info('started', f'running (pid {os.getpid()})')
         executor = make_executor()
         executor.add_node(node)
         freeze_start_up_objects()

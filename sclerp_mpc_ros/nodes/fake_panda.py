@@ -93,8 +93,7 @@ class FakePandaNode(CascadeNode):
         except (KeyError, ValueError) as error:
             self.rejected_commands += 1
             reason = 'no velocities' if isinstance(error, KeyError) else error
-            self.get_logger().error(f'velocity command refused: {reason}',
-                                    throttle_duration_sec=1.0)
+            self.loop_log.error('command', f'velocity command refused: {reason}')
             return
         self._keep(command, stamp)
 
@@ -107,9 +106,9 @@ class FakePandaNode(CascadeNode):
         command = np.array(message.data, dtype=float)
         if command.shape != (self._joint_count,) or not np.isfinite(command).all():
             self.rejected_commands += 1
-            self.get_logger().error(
-                f'velocity command refused: {self._joint_count} finite values in joint '
-                f'order expected, got {message.data.tolist()}', throttle_duration_sec=1.0)
+            self.loop_log.error(
+                'command', f'velocity command refused: {self._joint_count} finite values in '
+                f'joint order expected, got {message.data.tolist()}')
             return
         self._keep(command, self._state_stamp)
 

@@ -166,12 +166,11 @@ class KinematicControllerNode(CascadeNode):
         try:
             plan = decode_plan(message)
         except ValueError as error:
-            self.get_logger().error(f'desired trajectory refused: {error}',
-                                    throttle_duration_sec=1.0)
+            self.loop_log.error('trajectory', f'desired trajectory refused: {error}')
             return
         if plan[0].start_time < self._start_time:
-            self.get_logger().info('desired trajectory from before this node started ignored',
-                                   throttle_duration_sec=1.0)
+            self.loop_log.info('old trajectory',
+                               'desired trajectory from before this node started ignored')
             return
         self._plan = plan
 
@@ -182,11 +181,10 @@ class KinematicControllerNode(CascadeNode):
             stamp, values = self._states.decode(message)
             q = values['position']
         except KeyError:
-            self.get_logger().error('joint state refused: no positions',
-                                    throttle_duration_sec=1.0)
+            self.loop_log.error('joint state', 'joint state refused: no positions')
             return
         except ValueError as error:
-            self.get_logger().error(f'joint state refused: {error}', throttle_duration_sec=1.0)
+            self.loop_log.error('joint state', f'joint state refused: {error}')
             return
         velocity = values.get('velocity')
         fault = self._check.sample(stamp, q, self._last_command if velocity is None else velocity)
@@ -246,7 +244,7 @@ class KinematicControllerNode(CascadeNode):
     def _reseed(self, q: np.ndarray, velocity: np.ndarray | None) -> None:
         """Start (or restart after a gap) from the measured state: no jump in the command."""
         self._controller.reset(q, velocity=velocity)
-        self.get_logger().info('seeded from the measured joint state')
+        self.loop_log.info('seeded', 'seeded from the measured joint state', period=0.0)
 
     def _engage(self, q: np.ndarray, segment: MotionSegment, t: float) -> Mode:
         """Take up ``segment`` only if its pose now is within engage_tolerance of the TCP."""
@@ -255,10 +253,10 @@ class KinematicControllerNode(CascadeNode):
         mode = self._supervisor.engage(float(position), float(angle))
         if mode != Mode.TRACKING:
             self._tracking = (measured, desired)   # the status reports the gap
-            self.get_logger().warning(
+            self.loop_log.warning(
+                'engage',
                 f'desired pose {float(position):.4f} m, {float(angle):.4f} rad from the TCP: '
-                f'not taken up (engage_tolerance {self.values["engage_tolerance"]})',
-                throttle_duration_sec=1.0)
+                f'not taken up (engage_tolerance {self.values["engage_tolerance"]})')
         return mode
 
     def _refuse(self, fault: Mode | None) -> None:
@@ -275,8 +273,7 @@ class KinematicControllerNode(CascadeNode):
         if self._supervisor.untrust(fault, t, self._last_command):
             self._ramp_timer.reset()
         self._set_status((self._supervisor.mode, None))
-        self.get_logger().error(f'{why}: {self._supervisor.fault.name}, braking',
-                                throttle_duration_sec=1.0)
+        self.loop_log.error('fault', f'{why}: {self._supervisor.fault.name}, braking')
 
     def _brake(self, q: np.ndarray) -> np.ndarray:
         return self._controller.shaper.step(self._zero, q)
@@ -291,8 +288,8 @@ class KinematicControllerNode(CascadeNode):
         if self._supervisor.watchdog(t, self._last_command):
             self._set_status((Mode.JOINT_STATES_STALE, None))
             stale = self._supervisor.state_age(t)
-            self.get_logger().warning(f'no joint state for {stale * 1e3:.0f} ms: ramping the '
-                                      'command to zero', throttle_duration_sec=1.0)
+            self.loop_log.warning('stale', f'no joint state for {stale * 1e3:.0f} ms: '
+                                  'ramping the command to zero')
             self._ramp_timer.reset()
 
     def _ramp_tick(self) -> None:
@@ -364,8 +361,8 @@ class KinematicControllerNode(CascadeNode):
         else:
             fault = self._supervisor.fault
             if self._supervisor.clear_fault(t):
-                self.get_logger().info(f'{fault.name} cleared: waiting for a desired pose at '
-                                       'the TCP')
+                self.loop_log.info('cleared', f'{fault.name} cleared: waiting for a desired '
+                                   'pose at the TCP', period=0.0)
                 self._set_status((self._supervisor.mode, None))
 
     def _on_status_timer(self) -> None:
@@ -374,7 +371,7 @@ class KinematicControllerNode(CascadeNode):
 
     def _publish_status(self) -> None:
         if self._supervisor.deadline_passed(time.monotonic()):
-            self.get_logger().error('stop deadline passed: sending zero')
+            self.loop_log.error('deadline', 'stop deadline passed: sending zero', period=0.0)
             self._finish()
         level = LEVELS[severity(*self._status)]
         times = np.array(self._step_times) * 1e6

@@ -189,7 +189,8 @@ class MpcNode(CascadeNode):
             self._lost(loss, what)
         if self._tracker.active and not active:
             self._next_tick_ns = self._grid_point(self.now_ns())
-            self.get_logger().info('desired pose seeded from the measured TCP pose')
+            self.loop_log.info('seeded', 'desired pose seeded from the measured TCP pose',
+                               period=0.0)
 
     def _on_status(self, message: DiagnosticArray) -> None:
         """
@@ -236,9 +237,8 @@ class MpcNode(CascadeNode):
 
     def _lost(self, loss: Loss, what: str) -> None:
         """Log and publish a loss of the tracking (the path is aborted, then re-seeded)."""
-        self.get_logger().warning(f'{what}: motion aborted ({loss.name}), the desired pose '
-                                  'follows the measured TCP pose to rest',
-                                  throttle_duration_sec=1.0)
+        self.loop_log.warning('aborted', f'{what}: motion aborted ({loss.name}), the desired '
+                              'pose follows the measured TCP pose to rest')
         self._publish_loss(detail=what)
 
     def _publish_loss(self, detail: str = '') -> None:
@@ -259,14 +259,16 @@ class MpcNode(CascadeNode):
         speed = float(np.linalg.norm(self._segment.twist[:3])) if self._segment else 0.0
         self._tracker.abort()
         self.stops += 1
-        self.get_logger().warning(f'stop requested: braking to rest from {speed:.3f} m/s')
+        self.loop_log.warning('stop', f'stop requested: braking to rest from {speed:.3f} m/s',
+                              period=0.0)
         response.success = True
         response.message = f'braking to rest from {speed:.3f} m/s, then holding'
         return response
 
     def _on_path(self, message: PoseArray) -> None:
         if from_time(message.header.stamp) < self._start_time:
-            self.get_logger().info('path planned before this node started ignored')
+            self.loop_log.info('old path', 'path planned before this node started ignored',
+                               period=0.0)
             return
         if message.header.frame_id != self.values['base_frame']:
             self._refuse_path(f'path in frame {message.header.frame_id!r}, not '
@@ -295,7 +297,7 @@ class MpcNode(CascadeNode):
             return
         self._path_stamp = stamp_ns(message.header.stamp)
         where = 'spliced at the seed' if gap is None else f'start gap {gap}, spliced'
-        self.get_logger().info(f'new path: {len(poses)} samples, {where}')
+        self.loop_log.info('path', f'new path: {len(poses)} samples, {where}', period=0.0)
 
     def _refuse_path(self, why: str, path: PoseArray | None = None) -> None:
         """
@@ -308,7 +310,8 @@ class MpcNode(CascadeNode):
         overwritten while it was starved for some 90 ms) still learns it.
         """
         self.path_refusals += 1
-        self.get_logger().error(f'path refused, current motion unchanged: {why}')
+        self.loop_log.error('refused', f'path refused, current motion unchanged: {why}',
+                            period=0.0)
         refused = 0 if path is None else stamp_ns(path.header.stamp)
         self._last_refusal = {'refused_path_stamp': refused, 'last_refusal': why}
         array = status_array('mpc', ERROR, 'PATH_REFUSED',
@@ -338,9 +341,9 @@ class MpcNode(CascadeNode):
         if steps == 0:
             return
         if self._next_tick_ns <= now:
-            self.get_logger().warning(
-                f'MPC {((now - self._next_tick_ns) * 1e-6):.1f} ms behind: grid restarted',
-                throttle_duration_sec=1.0)
+            self.loop_log.warning(
+                'behind', f'MPC {((now - self._next_tick_ns) * 1e-6):.1f} ms behind: grid '
+                'restarted')
             self._next_tick_ns = self._grid_point(now) + self._period_ns
         self._publish(result, self._tracker.reference)
 

@@ -5,11 +5,18 @@ A late timer callback steps the ticks it skipped as the arm would have stepped t
 bridged or held while the last command is fresh, then ramped to rest once it is stale
 (``COMMAND_TIMEOUT_PERIODS``). The oracle is the same node ticked on time.
 """
+import time
+
 import numpy as np
 import pytest
 import rclpy
+from rclpy.parameter import Parameter
 from rclpy.time import Time
+from sclerp_mpc_ros.core.joint_limits import PANDA_JOINT_NAMES
+from sclerp_mpc_ros.nodes import topics
 from sclerp_mpc_ros.nodes.fake_panda import COMMAND_TIMEOUT_PERIODS, FakePandaNode
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 PERIOD_NS = 1_000_000
 
@@ -54,7 +61,7 @@ def test_ticks_a_late_timer_skipped_are_stepped_as_on_time_ticks(arms, stall):
         node._on_timer()                              # the grid starts (its first tick leads
         clock.ns += PERIOD_NS                         # by a period): from here on, on time
         for k in range(1, 31):                        # a command answering every state ...
-            node._keep(np.full(7, 2.0e-3 * k), node._state_stamp)   # 2 rad/s^2 ramp
+            node._keep(np.full(7, 2.0e-3 * k), node._state_stamp, clock.ns)   # 2 rad/s^2 ramp
             tick(node, clock)
     for _ in range(stall):                            # ... then none: the one ticked on time
         tick(on_time, on_time_clock)
@@ -83,9 +90,10 @@ def test_a_command_kept_before_a_skipped_tick_is_applied_at_that_tick(arms):
         node._on_timer()
         clock.ns += PERIOD_NS
         for velocity in velocities[:-1]:
-            node._keep(np.array([velocity, 0, 0, 0, 0, 0, 0]), node._state_stamp)
+            node._keep(np.array([velocity, 0, 0, 0, 0, 0, 0]), node._state_stamp, clock.ns)
             tick(node, clock)
-        node._keep(np.array([velocities[-1], 0, 0, 0, 0, 0, 0]), node._state_stamp)
+        node._keep(np.array([velocities[-1], 0, 0, 0, 0, 0, 0]), node._state_stamp,
+                   clock.ns)
     tick(on_time, on_time_clock)                   # takes it
     tick(on_time, on_time_clock)                   # none: bridged at a = 8
     tick(late, late_clock, 2)                      # skips the tick it was due at
@@ -94,3 +102,43 @@ def test_a_command_kept_before_a_skipped_tick_is_applied_at_that_tick(arms):
     np.testing.assert_allclose(late.arm.q, on_time.arm.q, rtol=0.0, atol=1e-12)
     np.testing.assert_allclose(late.arm.dq, on_time.arm.dq, rtol=0.0, atol=1e-12)
     assert late.arm.dq[0] == pytest.approx(velocities[-1] + 8.0e-3)
+
+
+@pytest.mark.parametrize('command_type', ['joint_state', 'float64_multi_array'])
+def test_commands_are_taken_at_the_tick_with_the_time_they_were_sent(command_type):
+    """Over DDS (one process): the newest command, its stamp, the publisher's send time."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        topic = '/command_taken_test'
+        arm = FakePandaNode(context=context, parameter_overrides=[
+            Parameter('command_type', value=command_type),
+            Parameter('command_topic', value=topic)])
+        sender = rclpy.create_node('command_sender', context=context)
+        stamped = command_type == 'joint_state'
+        publisher = sender.create_publisher(JointState if stamped else Float64MultiArray,
+                                            topic, topics.CONTROL_QOS)
+        velocities = np.linspace(-0.3, 0.3, 7)
+        deadline = time.monotonic() + 10.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        stamp = 123_456_789
+        if stamped:
+            message = JointState(name=list(PANDA_JOINT_NAMES), velocity=velocities.tolist())
+            message.header.stamp.nanosec = stamp
+        else:
+            message = Float64MultiArray(data=velocities.tolist())
+        before = time.time_ns()
+        publisher.publish(message)
+        after = time.time_ns()
+        while arm._pending is None and time.monotonic() < deadline:
+            arm._take_commands()
+            time.sleep(0.001)
+        command, taken_stamp = arm._pending
+        np.testing.assert_array_equal(command, velocities)
+        assert taken_stamp == (stamp if stamped else arm._state_stamp)
+        assert before <= arm._last_command_time * 1e9 <= after + 1e3   # float seconds
+        arm.destroy_node()
+        sender.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

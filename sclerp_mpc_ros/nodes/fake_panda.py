@@ -3,9 +3,10 @@ fake_panda: a simulated Panda that clocks the control loop at ``period`` (1 kHz)
 
 Every period it publishes /joint_states stamped on the arm's tick grid ``t_0 + k dt`` (a
 late timer callback still gets the next tick of the grid; a tick it skipped is integrated at
-its own time with what had come by then, as the real arm's clock, which does not stall, would
-have: the command kept before the tick was due, else bridged, or ramped once the command is
-stale; no state is published for it);
+its own time with what a real arm, whose clock does not stall, would have had by then: a
+command the controller sent before the tick was due (the middleware's source timestamp; the
+commands are taken at each tick), else bridged, or ramped once the command is stale; no state
+is published for it);
 the controller answers each state with a velocity command stamped with that state's stamp
 (or, with ``command_type: float64_multi_array``, a ``std_msgs/Float64MultiArray`` in joint
 order, as ros2_control's forward controllers take it; without a stamp a late command cannot
@@ -23,12 +24,13 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
+import rclpy
 from sclerp_mpc_ros.core.fake_arm import FakePanda
 from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.nodes.base import CascadeNode, run
+from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sclerp_mpc_ros.nodes.topics import relative
@@ -73,20 +75,42 @@ class FakePandaNode(CascadeNode):
         self._commands = JointStateDecoder(names)
         self._publisher = self.create_publisher(JointState, relative(topics.JOINT_STATES),
                                                 topics.STREAM_QOS)
-        if self.values['command_type'] == 'joint_state':
-            self.create_subscription(JointState, self.values['command_topic'],
-                                     self._on_command, topics.CONTROL_QOS, raw=True)
-        else:
-            self.create_subscription(Float64MultiArray, self.values['command_topic'],
-                                     self._on_array_command, topics.CONTROL_QOS)
+        # The commands are taken at each tick with their message info (when the controller
+        # sent each), from a node that no executor spins: no command wakes this process
+        self._inputs = rclpy.create_node(f'{self.get_name()}_inputs', context=self.context,
+                                         namespace=self.get_namespace(),
+                                         start_parameter_services=False)
+        stamped = self.values['command_type'] == 'joint_state'
+        self._command_sub = self._inputs.create_subscription(
+            JointState if stamped else Float64MultiArray, self.values['command_topic'],
+            ignore_message, topics.CONTROL_QOS, raw=stamped)
+        self._on_message = self._on_command if stamped else self._on_array_command
         self._status_pub = self.create_publisher(DiagnosticArray,
                                                  relative(topics.FAKE_PANDA_STATUS),
                                                  topics.EVENT_QOS)
         self.create_timer(config.period, self._on_timer)
         self.create_timer(STATUS_PERIOD, self._publish_status)
 
-    def _on_command(self, message: bytes) -> None:
-        """Keep the newest serialized velocity command (matched by joint name)."""
+    def destroy_node(self) -> None:
+        """Destroy the input node too."""
+        self._inputs.destroy_node()
+        super().destroy_node()
+
+    def _take_commands(self) -> None:
+        """
+        Take the commands that came since the last tick; the newest is kept (:meth:`_keep`).
+
+        Each with the time the controller sent it (the middleware's source timestamp, the
+        system clock; the take's time where it has none).
+        """
+        subscription = self._command_sub
+        while (taken := subscription.handle.take_message(subscription.msg_type,
+                                                         subscription.raw)) is not None:
+            message, info = taken
+            self._on_message(message, info['source_timestamp'] or self.now_ns())
+
+    def _on_command(self, message: bytes, sent_ns: int) -> None:
+        """Keep a serialized velocity command (matched by joint name), sent at ``sent_ns``."""
         try:
             stamp, values = self._commands.decode(message)
             command = values['velocity']
@@ -95,11 +119,11 @@ class FakePandaNode(CascadeNode):
             reason = 'no velocities' if isinstance(error, KeyError) else error
             self.loop_log.error('command', f'velocity command refused: {reason}')
             return
-        self._keep(command, stamp)
+        self._keep(command, stamp, sent_ns)
 
-    def _on_array_command(self, message: Float64MultiArray) -> None:
+    def _on_array_command(self, message: Float64MultiArray, sent_ns: int) -> None:
         """
-        Keep the newest Float64MultiArray command (velocities in joint order).
+        Keep a Float64MultiArray command (velocities in joint order), sent at ``sent_ns``.
 
         It has no stamp: the arm cannot tell a late command from one on time.
         """
@@ -110,12 +134,17 @@ class FakePandaNode(CascadeNode):
                 'command', f'velocity command refused: {self._joint_count} finite values in '
                 f'joint order expected, got {message.data.tolist()}')
             return
-        self._keep(command, self._state_stamp)
+        self._keep(command, self._state_stamp, sent_ns)
 
-    def _keep(self, command: np.ndarray, stamp: int | None) -> None:
-        """Hold ``command`` (answering the state stamped ``stamp`` [ns]) for the next tick."""
+    def _keep(self, command: np.ndarray, stamp: int | None, sent_ns: int) -> None:
+        """
+        Hold ``command`` (answering the state stamped ``stamp`` [ns]) for the next tick.
+
+        ``sent_ns``: when the controller sent it, the time a real arm, whose clock does not
+        stall, would have had it by (the transport's tenth of a millisecond not modelled).
+        """
         self._pending = (command, stamp)
-        self._last_command_time = self.now_ns() * 1e-9
+        self._last_command_time = sent_ns * 1e-9
 
     def _lag(self, stamp: int | None) -> int:
         """Periods a command answering the state stamped ``stamp`` [ns] is late at this tick."""
@@ -179,6 +208,7 @@ class FakePandaNode(CascadeNode):
         if self._t0 is None:
             self._t0 = now_ns   # [ns]: the tick grid is exact integer nanoseconds
         tick = max(self._tick + 1, round((now_ns - self._t0) / self._period_ns))
+        self._take_commands()
         skipped = tick - self._tick - 1    # ticks this timer was late for
         before = self.arm.total_violations
         for late in range(self._tick + 1, tick):   # as on time, with what had come by then

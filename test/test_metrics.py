@@ -147,6 +147,13 @@ def test_a_jump_hidden_in_a_hole_is_counted():
     assert figures.violations == {'velocity': 0, 'acceleration': 1, 'jerk': 1}   # 2.25 J
 
 
+def test_joint_ticks_must_increase_one_per_sample():
+    velocities = np.zeros((3, 7))
+    for ticks in ([0, 1, 1], [0, 2, 1], [0, 1]):
+        with pytest.raises(ValueError, match='increasing ticks'):
+            signals.joint_signal_figures(velocities, DT, ticks=np.array(ticks))
+
+
 @pytest.mark.parametrize('count', [1, 2, 3, 6])
 @pytest.mark.parametrize('ends', ['both', 'before', 'after'])
 def test_smallest_step_is_the_linear_programme_s(count, ends):

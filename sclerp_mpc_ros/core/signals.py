@@ -149,8 +149,8 @@ def joint_signal_figures(velocities: np.ndarray, period: float,
     limits : JointLimits
         Velocity, acceleration and jerk bounds per joint.
     ticks : np.ndarray, shape (N,), optional
-        Integer tick of each sample (increasing); a gap of ``n`` ticks is a hole of
-        ``n - 1`` unobserved ticks. Default: one sample per tick.
+        Integer tick of each sample (strictly increasing, else ``ValueError``); a gap of
+        ``n`` ticks is a hole of ``n - 1`` unobserved ticks. Default: one sample per tick.
     from_rest : bool
         The signal starts from ``v = a = 0`` before the first sample (a motion's start);
         otherwise the first sample has no predecessor and only its velocity is checked.
@@ -159,6 +159,8 @@ def joint_signal_figures(velocities: np.ndarray, period: float,
     velocities = np.asarray(velocities, dtype=float).reshape(-1, len(limits.velocity))
     ticks = (np.arange(len(velocities)) if ticks is None
              else np.asarray(ticks, dtype=np.int64))
+    if ticks.shape != (len(velocities),) or np.any(np.diff(ticks) <= 0):
+        raise ValueError(f'{len(velocities)} increasing ticks expected, one per sample')
     if from_rest and len(ticks):
         ticks = np.concatenate((ticks[:1] - 2, ticks[:1] - 1, ticks))
         velocities = np.concatenate((np.zeros((2, velocities.shape[1])), velocities))

@@ -46,8 +46,8 @@ def test_reference_twist_is_constant_per_segment_and_reproduces_the_path():
     rng = np.random.default_rng(2)
     x0, k1, k2 = (random_pose(rng) for _ in range(3))
     path = build_path(x0, [Keypoint(k1), Keypoint(k2)], STOP)
-    sampled = path_from_poses(path.pose(segment_samples(path, (34, 23))), DT, (34, 57))
-    first, second = sampled.keypoint_indices
+    sampled = path_from_poses(path.pose(segment_samples(path, (34, 23))), DT)
+    first, second = 34, 57   # the keypoints' samples: 34, then 23 more
     np.testing.assert_allclose(sampled.reference_twists[1:first + 1],
                                np.repeat(sampled.reference_twists[1:2], first, axis=0),
                                atol=1e-9)
@@ -141,7 +141,7 @@ def test_bi_invariance(seed):
 def test_window_holds_the_goal_past_the_end():
     rng = np.random.default_rng(6)
     geometry = build_path(random_pose(rng), [Keypoint(random_pose(rng))], STOP)
-    path = path_from_poses(geometry.pose(segment_samples(geometry, (5,))), DT, (5,))
+    path = path_from_poses(geometry.pose(segment_samples(geometry, (5,))), DT)
     poses, twists = path.window(3, 4)
     np.testing.assert_array_equal(poses[-1], path.goal)
     assert len(path.times) == 6

@@ -205,9 +205,7 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
                             + ' (infeasible_durations is refuse)')
     warnings.extend(stretched)
     poses = geometry.pose(timing.s)
-    indices = tuple(int(min(np.searchsorted(timing.s, s_k - 1e-9), len(timing.s) - 1))
-                    for _, s_k in sorted(geometry.keypoint_s.items()))
-    path = path_from_poses(poses, config.sample_period, indices)
+    path = path_from_poses(poses, config.sample_period)
     try:
         check_reachable(path.poses)
         check_inside_box(path.poses, config.workspace_box)

@@ -148,8 +148,6 @@ class SampledPath:
     twists
         (N, 6) the same as ``[p_dot; omega]`` of the TCP point at each sample, base axes
         [m/s, rad/s]: what the MPC tracks and bounds.
-    keypoint_indices
-        Sample index of each keypoint that was kept (zero-length segments are dropped).
 
     """
 
@@ -157,7 +155,6 @@ class SampledPath:
     poses: np.ndarray
     reference_twists: np.ndarray
     twists: np.ndarray
-    keypoint_indices: tuple[int, ...]
 
     @cached_property
     def positions(self) -> np.ndarray:
@@ -221,8 +218,7 @@ def rotation_turns(poses: np.ndarray) -> np.ndarray:
     return turns
 
 
-def path_from_poses(poses: np.ndarray, sample_period: float,
-                    keypoint_indices: tuple[int, ...] = ()) -> SampledPath:
+def path_from_poses(poses: np.ndarray, sample_period: float) -> SampledPath:
     """
     Path of poses sampled every ``sample_period``, with their reference twists (eq:xi_r).
 
@@ -234,5 +230,4 @@ def path_from_poses(poses: np.ndarray, sample_period: float,
         reference[1:] = sm.reference_twist(poses[:-1], poses[1:], sample_period)
     twists = dq.dq_to_twist(reference, dq.translation(poses))
     times = np.arange(len(poses)) * sample_period
-    return SampledPath(times=times, poses=poses, reference_twists=reference, twists=twists,
-                       keypoint_indices=keypoint_indices)
+    return SampledPath(times=times, poses=poses, reference_twists=reference, twists=twists)

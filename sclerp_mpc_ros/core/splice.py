@@ -171,8 +171,7 @@ def splice_path(path: SampledPath, current: np.ndarray, config: SpliceConfig
         times=path.times, poses=poses,
         reference_twists=np.concatenate((head.reference_twists,
                                          path.reference_twists[kept + 1:])),
-        twists=np.concatenate((head.twists, path.twists[kept + 1:])),
-        keypoint_indices=path.keypoint_indices)
+        twists=np.concatenate((head.twists, path.twists[kept + 1:])))
     return spliced, gap
 
 

@@ -164,10 +164,10 @@ class CascadeNode(Node):
         Return the node clock's time [ns]: ``get_clock().now().nanoseconds``, for less.
 
         Without ``use_sim_time`` rclpy's ROS clock reads the system clock (``CLOCK_REALTIME``),
-        as ``time.time_ns()`` does: at the 1 kHz loops' cadence 1 µs against 22 µs for
-        ``Clock.now()`` (its lock and its ``Time`` object; p50 on this machine, each call
-        1 ms after the last). With ``use_sim_time`` (at start-up or set later) it is the
-        clock's own time, from /clock.
+        as ``time.time_ns()`` does: at the 1 kHz loops' cadence 1-3 µs against 21-22 µs
+        for ``Clock.now()`` (its lock and its ``Time`` object; p50 on this machine, each
+        call 1 ms after the last; docs/nodes.md). With ``use_sim_time`` (at start-up or set
+        later) it is the clock's own time, from /clock.
         """
         return time.time_ns() if self._system_time else self.get_clock().now().nanoseconds
 

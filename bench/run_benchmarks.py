@@ -16,7 +16,7 @@ import sys
 import time
 
 HERE = Path(__file__).resolve().parent
-MODULES = ('bench_mpc', 'bench_controller', 'bench_motions', 'bench_rates')
+MODULES = ('bench_mpc', 'bench_controller', 'bench_motions', 'bench_rates', 'bench_large_request')
 
 
 PACE_ADDITIONS = 2_000_000

@@ -149,6 +149,44 @@ def test_3_4_small_norm_error_is_normalised_and_empty_or_current_pose_means_no_m
     assert at_rest(cascade.nodes[FakePandaNode])
 
 
+def distinct_reachable_poses(start, count):
+    """``count`` poses 10 µm apart on a line from ``start`` (down and forward: 0.1 m in all)."""
+    p, q = dq.to_position_quaternion_xyzw(start)
+    step = np.array([1.0, 0.0, -1.0]) * 1e-5 / np.sqrt(2.0)
+    return [raw_pose((p + (k + 1) * step).tolist(), q.tolist()) for k in range(count)]
+
+
+def test_6c_a_request_of_10000_poses_is_refused_at_once_and_nothing_moves(cascade):
+    start = cascade.wait_until_up()
+    planner, fake = cascade.nodes[KeypointPlannerNode], cascade.nodes[FakePandaNode]
+    q_before, twists_before = fake.arm.q.copy(), len(cascade.twist_log()[0])
+    cascade.send_raw(request(distinct_reachable_poses(start, 10_000)))
+    assert cascade.wait_for(lambda: 'REFUSED' in cascade.status_messages('keypoint_planner'),
+                            10.0 * PATIENCE)
+    assert planner.rejections == 1
+    values = next(v for code, v in cascade.status_details('keypoint_planner')
+                  if code == 'REFUSED')
+    assert values['detail'] == ('10000 keypoints in one request, more than '
+                                'max_keypoints = 1000'), values['detail']
+    # the MPC went on stepping (its twist: zero, the desired pose: where the arm is)
+    twists = len(cascade.twist_log()[0])
+    assert cascade.wait_for(lambda: len(cascade.twist_log()[0]) > twists + 20, 5.0 * PATIENCE)
+    assert twists > twists_before
+    assert np.max(np.abs(cascade.twist_log()[0][-1])) == 0.0
+    assert cascade.on_goal(start, tol_p=1e-9, tol_r=1e-9)
+    assert cascade.desired is not None and np.allclose(cascade.desired, start, atol=1e-9)
+    assert at_rest(fake) and np.max(np.abs(fake.arm.q - q_before)) < 1e-12   # round-off
+    # its first max_keypoints poses are planned and reached: it was the count that was refused
+    poses = distinct_reachable_poses(start, 1000)
+    cascade.send_raw(request(poses))
+    assert cascade.wait_for(lambda: 'PLANNED' in cascade.status_messages('keypoint_planner'),
+                            20.0 * PATIENCE)
+    p, q = poses[-1].position, poses[-1].orientation
+    goal = dq.from_position_quaternion_xyzw([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+    assert cascade.wait_for(lambda: cascade.on_goal(goal), 20.0 * PATIENCE)
+    assert commands_legal(fake)
+
+
 def test_9_silent_mpc_brings_the_joints_to_rest_inside_the_limits(cascade):
     start = cascade.wait_until_up()
     fake = moving(cascade, offset_goal(start, [0.25, 0.0, -0.1]))

@@ -153,6 +153,25 @@ def _duration_warnings(geometry: GeometricPath, timing: Timing,
     return out
 
 
+def check_keypoint_count(count: int, config: PlannerConfig) -> None:
+    """
+    Refuse a request of more than ``config.max_keypoints`` keypoints, naming both numbers.
+
+    The first check of a request, before its poses are even validated: a request of 10,000
+    poses costs the planner 0.4 s to validate and 23 s to plan on this machine (docs/safety.md
+    case 6c), and is answered at once instead.
+
+    Raises
+    ------
+    KeypointError
+        ``count > config.max_keypoints``.
+
+    """
+    if count > config.max_keypoints:
+        raise KeypointError(f'{count} keypoints in one request, more than '
+                            f'max_keypoints = {config.max_keypoints}')
+
+
 def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
                  controller: KinematicController, mpc_config: MpcConfig,
                  start: np.ndarray | None = None) -> Plan:
@@ -181,9 +200,7 @@ def plan_request(q0, keypoints: Sequence[Keypoint], config: PlannerConfig,
         refuse``, a duration the limits cannot meet.
 
     """
-    if len(keypoints) > config.max_keypoints:
-        raise KeypointError(f'{len(keypoints)} keypoints in one request, more than '
-                            f'max_keypoints = {config.max_keypoints}')
+    check_keypoint_count(len(keypoints), config)
     try:   # the keypoints first: cheap, before the joint path
         check_inside_box([k.pose for k in keypoints], config.workspace_box, 'keypoint')
         check_outside_boxes([k.pose for k in keypoints], config.keep_out_boxes, 'keypoint')

@@ -59,7 +59,8 @@ from sclerp_mpc_ros.core.controller import KinematicController
 from sclerp_mpc_ros.core.keypoints import durations_from_times, Keypoint, KeypointError
 from sclerp_mpc_ros.core.keypoints import make_keypoint
 from sclerp_mpc_ros.core.params import arm_kinematics, planning_configs, replan_policy
-from sclerp_mpc_ros.core.planning import joint_state_at, Plan, plan_request, PlannerStatus
+from sclerp_mpc_ros.core.planning import check_keypoint_count, joint_state_at, Plan, plan_request
+from sclerp_mpc_ros.core.planning import PlannerStatus
 from sclerp_mpc_ros.core.splice import predicted_on_path, predicted_start, start_gap
 from sclerp_mpc_ros.core.splice import StartGap, StartGapError
 from sclerp_mpc_ros.nodes import topics
@@ -329,6 +330,7 @@ class KeypointPlannerNode(CascadeNode):
         self.requests += 1
         self.get_logger().info(f'request of {count} keypoints received')
         try:
+            check_keypoint_count(count, self._config)   # before the poses are converted
             plan, keypoints, planning = self.plan(header.frame_id, targets())
         except KeypointError as error:
             self.rejections += 1

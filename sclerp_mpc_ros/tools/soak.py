@@ -17,6 +17,8 @@ counters. bench/bench_soak.py (``make soak``) reports the figures and checks the
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
+from contextlib import ExitStack
 import os
 from pathlib import Path
 import subprocess
@@ -233,6 +235,70 @@ def logged(path: Path) -> dict[str, dict[str, int]]:
     return counts
 
 
+class Stack:
+    """
+    The stack as processes and a :class:`SoakClient` on a node of this process, once ready.
+
+    ``sclerp-mpc bringup`` with ``params_files`` (YAML merged over the installed config),
+    its output in ``log``; entered when the planner is ready, the client connected and every
+    node process up (:data:`READY_TIMEOUT`). On exit the client stops and the bringup is
+    stopped with SIGINT: ``exit_code`` is its exit status (130: stopped by the SIGINT).
+    ``values``: the effective parameters; ``ready_pose``: the TCP at the arm's initial joints;
+    ``priority``: the client's (:class:`SoakClient`).
+    """
+
+    def __init__(self, log: Path, params_files: Sequence[Path] = (), priority: int = 0) -> None:
+        self.log, self.params_files, self.priority = log, list(params_files), priority
+        self.values = params.load_parameters(self.params_files)
+        planner = self.values['keypoint_planner']
+        self.ready_pose = params.arm_kinematics(planner, 'keypoint_planner').fk(
+            np.array(self.values['fake_panda']['initial_positions']))
+        self.exit_code: int | None = None
+        self.nodes: dict[str, int] = {}
+        self._exits = ExitStack()
+
+    def __enter__(self) -> 'Stack':
+        from sclerp_mpc_ros.tools.ros_node import tool_node
+        os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
+        with ExitStack() as exits:
+            log = exits.enter_context(open(self.log, 'w'))
+            command = [sys.executable, '-m', 'sclerp_mpc_ros.tools.cli', 'bringup']
+            for path in self.params_files:
+                command += ['--params', str(path)]
+            self.bringup = subprocess.Popen(command, env=child_environment(), stdout=log,
+                                            stderr=subprocess.STDOUT)
+            exits.callback(self._stop)
+            node = exits.enter_context(tool_node('sclerp_soak'))
+            self.client = SoakClient(node, self.values['keypoint_planner']['base_frame'],
+                                     self.priority)
+            exits.callback(self.client.close)
+            self._wait_until_ready()
+            self._exits = exits.pop_all()
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self._exits.close()
+
+    def _stop(self) -> None:
+        self.exit_code = stop_process(self.bringup, 'bringup', STOP_TIMEOUT)
+
+    def _wait_until_ready(self) -> None:
+        client, deadline = self.client, time.monotonic() + READY_TIMEOUT
+        while not (client.ready and client.publisher.get_subscription_count() >= 1
+                   and len(node_processes(self.bringup.pid)) == len(NODES)):
+            if time.monotonic() > deadline or self.bringup.poll() is not None:
+                raise RuntimeError(f'the stack was not ready within {READY_TIMEOUT:g} s '
+                                   f'(see {self.log})')
+            time.sleep(0.1)
+        self.nodes = node_processes(self.bringup.pid)
+
+    def arm_counters(self) -> dict:
+        """Return the arm's last status and its violation counters (-1: not reported)."""
+        message, values = self.client.arm
+        return {'status': message, **{key: int(values.get(key, -1)) for key in (
+            'joint_limit_violations', 'violations_at_missed_commands', 'missed_commands')}}
+
+
 def measure(duration: float, bursts: int | None = None, warm_up: float | None = None,
             logs: str | None = None, seed: int = 0) -> dict:
     """
@@ -243,54 +309,21 @@ def measure(duration: float, bursts: int | None = None, warm_up: float | None = 
     """
     bursts = max(3, int(duration // 60) - 1) if bursts is None else bursts
     warm_up = min(30.0, duration / 4) if warm_up is None else warm_up
-    os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
-    values = params.load_parameters([])
-    planner = values['keypoint_planner']
-    ready_pose = params.arm_kinematics(planner, 'keypoint_planner').fk(
-        np.array(values['fake_panda']['initial_positions']))
-    from sclerp_mpc_ros.tools.ros_node import tool_node
     with tempfile.TemporaryDirectory(prefix='sclerp_soak_') as scratch:
         folder = Path(logs or scratch)
         folder.mkdir(parents=True, exist_ok=True)
-        with open(folder / 'bringup.log', 'w') as log:
-            bringup = subprocess.Popen(
-                [sys.executable, '-m', 'sclerp_mpc_ros.tools.cli', 'bringup'],
-                env=child_environment(), stdout=log, stderr=subprocess.STDOUT)
-            try:
-                with tool_node('sclerp_soak') as node:
-                    client = SoakClient(node, planner['base_frame'])
-                    try:
-                        figures = _run(client, bringup, ready_pose, duration, bursts, warm_up,
-                                       seed)
-                    finally:
-                        client.close()
-            finally:
-                stopped = stop_process(bringup, 'bringup', STOP_TIMEOUT)
+        with Stack(folder / 'bringup.log') as stack:
+            run = _Soak(stack.client, stack.bringup, stack.nodes, stack.ready_pose, seed)
+            figures = run.run(duration, bursts)
+            figures['rates_hz'] = rates(stack.client.counts, run.start + warm_up,
+                                        run.start + figures['duration_s'])
+            figures['rss_mb'] = memory(figures.pop('rss_samples'), warm_up)
+            time.sleep(0.3)   # the arm's status comes every 0.1 s
+            figures['arm'] = stack.arm_counters()
         figures['logged'] = logged(folder / 'bringup.log')
+    values = stack.values
     nominal = {topics.JOINT_STATES: 1.0 / values['fake_panda']['period'],
                topics.TWIST: 1.0 / values['mpc']['period']}
     for name, rate in figures['rates_hz'].items():
         rate['nominal'] = nominal[name]
-    return {**figures, 'bringup_exit': stopped, 'warm_up_s': warm_up}
-
-
-def _run(client: SoakClient, bringup: subprocess.Popen, ready_pose: np.ndarray, duration: float,
-         bursts: int, warm_up: float, seed: int) -> dict:
-    """Wait for the stack, run the schedule, collect the figures."""
-    deadline = time.monotonic() + READY_TIMEOUT
-    while not (client.ready and client.publisher.get_subscription_count() >= 1
-               and len(node_processes(bringup.pid)) == len(NODES)):
-        if time.monotonic() > deadline or bringup.poll() is not None:
-            raise RuntimeError(f'the stack was not ready within {READY_TIMEOUT:g} s '
-                               '(see bringup.log)')
-        time.sleep(0.1)
-    run = _Soak(client, bringup, node_processes(bringup.pid), ready_pose, seed)
-    figures = run.run(duration, bursts)
-    figures['rates_hz'] = rates(client.counts, run.start + warm_up,
-                                run.start + figures['duration_s'])
-    figures['rss_mb'] = memory(figures.pop('rss_samples'), warm_up)
-    time.sleep(0.3)   # the arm's status comes every 0.1 s
-    message, values = client.arm
-    figures['arm'] = {'status': message, **{key: int(values.get(key, -1)) for key in (
-        'joint_limit_violations', 'violations_at_missed_commands', 'missed_commands')}}
-    return figures
+    return {**figures, 'bringup_exit': stack.exit_code, 'warm_up_s': warm_up}

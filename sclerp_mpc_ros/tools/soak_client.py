@@ -5,13 +5,16 @@ The soak's ROS client: sends the requests, follows the answers, the path and the
 a thread with the EventsExecutor. It publishes one-keypoint requests on /sclerp/keypoints
 (:meth:`SoakClient.send`), keeps the planner's answer to each (/sclerp/planner_status), the
 latest latched /sclerp/path and the last /fake_panda/status, follows the TCP (/sclerp/ee_pose)
-to the goal of the watched request with ``core.goal_monitor.GoalMonitor``, and counts the
-messages of :data:`RATE_TOPICS` in :data:`RATE_WINDOW` windows. ``tools/soak.py`` runs the
-schedule with it; rclpy and the message types are imported only when a client is made.
+to the goal of the watched request with ``core.goal_monitor.GoalMonitor``, counts the
+messages of :data:`RATE_TOPICS` in :data:`RATE_WINDOW` windows, and keeps every MPC twist and
+TCP position with its receive time and stamp (``twists``, ``tcp``: gaps, steps, motion).
+``tools/soak.py`` runs the schedule with it; rclpy and the message types are imported only
+when a client is made.
 """
 from __future__ import annotations
 
 from collections import Counter
+import sys
 import threading
 import time
 
@@ -34,7 +37,14 @@ def answer_name(code: PlannerStatus | None) -> str:
 class SoakClient:
     """The soak's ROS node: requests, answers, path, TCP goal monitor, arm status, counts."""
 
-    def __init__(self, node, base_frame: str) -> None:
+    def __init__(self, node, base_frame: str, priority: int = 0) -> None:
+        """
+        Subscribe on ``node`` and spin it in a thread of its own.
+
+        ``priority`` > 0: that thread at ``SCHED_FIFO`` ``priority`` and the DDS reception
+        threads at ``record.reception_priority`` of it, as the recorder's: receive times
+        that are the wire's, not those of a process the machine's other work starves.
+        """
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
         from rclpy.experimental import EventsExecutor
@@ -45,6 +55,9 @@ class SoakClient:
         self.ready = False
         self.goals: dict[int, np.ndarray] = {}          # request stamp [ns] -> goal
         self.answers: dict[int, tuple[str, float]] = {}  # stamp -> (code, duration [s])
+        # (time.monotonic() [s], header stamp [ns], twist (6,) / TCP position (3,)) per message
+        self.twists: list[tuple[float, int, np.ndarray]] = []
+        self.tcp: list[tuple[float, int, np.ndarray]] = []
         self.path: tuple[int, np.ndarray] | None = None  # stamp [ns], last pose of the path
         self.arm: tuple[str, dict[str, str]] = ('', {})
         self.counts = {name: Counter() for name in RATE_TOPICS}
@@ -54,9 +67,9 @@ class SoakClient:
         self._last_stamp = 0
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=topics.STREAM_QOS.reliability)  # like the recorder's
-        for name, message_type in ((topics.JOINT_STATES, JointState),
-                                   (topics.TWIST, TwistStamped)):
-            node.create_subscription(message_type, name, self._counter(name), deep, raw=True)
+        node.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state, deep,
+                                 raw=True)
+        node.create_subscription(TwistStamped, topics.TWIST, self._on_twist, deep)
         node.create_subscription(DiagnosticArray, topics.PLANNER_STATUS, self._on_planner,
                                  topics.LATCHED_STATUS_QOS)
         node.create_subscription(DiagnosticArray, topics.FAKE_PANDA_STATUS, self._on_arm,
@@ -65,11 +78,19 @@ class SoakClient:
         node.create_subscription(PoseStamped, topics.EE_POSE, self._on_pose, topics.CONTROL_QOS)
         self.executor = EventsExecutor(context=node.context)
         self.executor.add_node(node)
-        self._spinning = True
+        self._spinning, self._priority = True, priority
         self._thread = threading.Thread(target=self._spin, name='soak-client', daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
+        if self._priority > 0:
+            from sclerp_mpc_ros.scheduling import raise_priority
+            from sclerp_mpc_ros.tools import record
+            refused = raise_priority(self._priority)   # this thread only
+            if refused is None:
+                record.raise_reception_threads(self._priority)
+            else:
+                print(f'soak client: {refused}; at the normal priority', file=sys.stderr)
         while self._spinning:
             self.executor.spin_once(timeout_sec=0.05)
 
@@ -79,12 +100,14 @@ class SoakClient:
         self._thread.join(timeout=5.0)
         self.executor.shutdown()
 
-    def _counter(self, name: str):
-        counts = self.counts[name]
+    def _on_joint_state(self, _message: bytes) -> None:
+        self.counts[topics.JOINT_STATES][int(time.monotonic() // RATE_WINDOW)] += 1
 
-        def count(_message: bytes) -> None:
-            counts[int(time.monotonic() // RATE_WINDOW)] += 1
-        return count
+    def _on_twist(self, message) -> None:
+        from sclerp_mpc_ros.nodes.conversions import stamp_ns, twist_to_array
+        now = time.monotonic()
+        self.counts[topics.TWIST][int(now // RATE_WINDOW)] += 1
+        self.twists.append((now, stamp_ns(message.header.stamp), twist_to_array(message.twist)))
 
     def _on_planner(self, array) -> None:
         from sclerp_mpc_ros.nodes.diagnostics import first_status
@@ -111,8 +134,11 @@ class SoakClient:
             self.path = (stamp_ns(message.header.stamp), pose_to_dq(message.poses[-1]))
 
     def _on_pose(self, message) -> None:
+        from sclerp_mpc_ros.nodes.conversions import stamp_ns
         monitor = self.monitor
         p, q = message.pose.position, message.pose.orientation
+        self.tcp.append((time.monotonic(), stamp_ns(message.header.stamp),
+                         np.array([p.x, p.y, p.z])))
         if monitor is not None and monitor.update((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
                                                   time.monotonic()):
             self._reached_by = monitor

@@ -250,6 +250,7 @@ class PlannerStub(ContextNode):
         from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array
         super().__init__('planner_stub')
         self.requests: list = []
+        self.received_at: list[float] = []   # time.monotonic() of each request
         status = self.node.create_publisher(DiagnosticArray, topics.PLANNER_STATUS,
                                             topics.LATCHED_STATUS_QOS)
 
@@ -274,6 +275,7 @@ class PlannerStub(ContextNode):
 
         def on_request(message):
             self.requests.append(message)
+            self.received_at.append(time.monotonic())
             request = {topics.PLANNER_REQUEST: stamp_ns(message.header.stamp)}
             if len(self.requests) <= ignore:
                 return
@@ -336,19 +338,23 @@ def test_send_keypoints_waits_for_the_new_path_and_the_goal(tmp_path, ros_popen,
 
 
 @pytest.mark.ros
-def test_send_keypoints_resends_an_unanswered_request(tmp_path, ros_popen):
+def test_send_keypoints_resends_an_unanswered_request_ever_less_often(tmp_path, ros_popen):
+    from sclerp_mpc_ros.tools.send_keypoints import RESEND_S
     keypoints = tmp_path / 'keypoints.yaml'
     keypoints.write_text(KEYPOINT_FILE)
-    stub = PlannerStub(ignore=1)
+    stub = PlannerStub(ignore=2)
     try:
-        process = _send(ros_popen, keypoints, '--timeout', '20')
-        out, err = process.communicate(timeout=30)
+        process = _send(ros_popen, keypoints, '--timeout', '30')
+        out, err = process.communicate(timeout=40)
     finally:
         stub.close()
     assert process.returncode == 0, (out, err)
     assert 'planned: 0.495 s' in out
-    first, second = stub.requests        # the same request twice: the same stamp
-    assert first.header.stamp == second.header.stamp
+    first, second, third = stub.requests   # the same request three times: the same stamp
+    assert first.header.stamp == second.header.stamp == third.header.stamp
+    # sent again after 2 s, then after 4 s (twice the wait before): a sender can be late,
+    # never early, so only the second wait's lower bound is checked (0.5 s for the reception)
+    assert stub.received_at[2] - stub.received_at[1] >= 2.0 * RESEND_S - 0.5
 
 
 @pytest.mark.ros

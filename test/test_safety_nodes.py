@@ -150,7 +150,7 @@ def test_3_4_small_norm_error_is_normalised_and_empty_or_current_pose_means_no_m
 
 
 def distinct_reachable_poses(start, count):
-    """``count`` poses 10 µm apart on a line from ``start`` (down and forward: 0.1 m in all)."""
+    """``count`` poses 10 µm apart on a line from ``start``, forward and down at 45°."""
     p, q = dq.to_position_quaternion_xyzw(start)
     step = np.array([1.0, 0.0, -1.0]) * 1e-5 / np.sqrt(2.0)
     return [raw_pose((p + (k + 1) * step).tolist(), q.tolist()) for k in range(count)]

@@ -5,7 +5,8 @@ The file is validated like ``simulate`` does (frame = the planner's ``base_frame
 one ``geometry_msgs/PoseArray`` on ``/sclerp/keypoints`` (reliable, volatile) once the
 planner's subscription is matched and its status (/sclerp/planner_status, latched) says it
 is ready. The planner answers the request by its stamp (PLANNED or REFUSED, with the reason);
-unanswered, the same request is sent again every 2 s (the planner plans a stamp once).
+unanswered, the same request is sent again after 2 s, then after twice the wait before, up
+to 16 s (the planner plans a stamp once; a large request takes it seconds to plan).
 PoseArray has no durations: the planner times every segment of a topic request with its
 nominal speeds, so ``duration`` entries are ignored (with a warning); ``--timed`` sends them
 instead, as a ``MultiDOFJointTrajectory`` on /sclerp/timed_keypoints (every keypoint needs
@@ -33,8 +34,13 @@ from sclerp_mpc_ros.tools.common import EXIT_INTERRUPTED, EXIT_OK, positive_floa
 EXIT_REFUSED = 3
 MATCH_SETTLE_S = 0.5
 """Wait after the first matched subscriber, for the others (e.g. a recorder) to match."""
-RESEND_S = 2.0
-"""Unanswered this long, the request goes again (same stamp: the planner plans it once)."""
+RESEND_S, RESEND_MAX_S = 2.0, 16.0
+"""
+Unanswered for ``RESEND_S`` [s], the request goes again (same stamp: the planner plans it
+once); each wait after that is twice the one before, at most ``RESEND_MAX_S``: the planner
+answers nothing while it plans (38 s for 10,000 keypoints over DDS on the 2-core machine of
+docs/safety.md case 6c), and every copy of a large request is one more for it to read.
+"""
 
 
 def timed_message(keypoints, stamp=None):
@@ -246,12 +252,14 @@ class _PlannerClient:
         count = len(getattr(message, 'poses', None) or getattr(message, 'points', None))
         print(f'sent {count} keypoints in {message.header.frame_id} on {self.topic}',
               flush=True)
+        wait = [RESEND_S]
         resend_at = [time.monotonic() + RESEND_S]
 
         def resend():
             if time.monotonic() >= resend_at[0]:
                 self.publisher.publish(message)
-                resend_at[0] = time.monotonic() + RESEND_S
+                wait[0] = min(2.0 * wait[0], RESEND_MAX_S)
+                resend_at[0] = time.monotonic() + wait[0]
         if not self._spin_until(lambda: self.answers, 'no answer from the planner',
                                 every=resend):
             return EXIT_FAILED

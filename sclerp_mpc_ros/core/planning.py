@@ -158,8 +158,9 @@ def check_keypoint_count(count: int, config: PlannerConfig) -> None:
     Refuse a request of more than ``config.max_keypoints`` keypoints, naming both numbers.
 
     The first check of a request, before its poses are even validated: a request of 10,000
-    poses costs the planner 0.4 s to validate and 23 s to plan on this machine (docs/safety.md
-    case 6c), and is answered at once instead.
+    poses costs the planner 0.4 s to validate and 23 s to plan on the 2-core machine of
+    docs/safety.md case 6c (offline; 38-46 s in the running stack), and is answered at once
+    instead.
 
     Raises
     ------

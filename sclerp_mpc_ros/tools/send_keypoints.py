@@ -38,7 +38,7 @@ RESEND_S, RESEND_MAX_S = 2.0, 16.0
 """
 Unanswered for ``RESEND_S`` [s], the request goes again (same stamp: the planner plans it
 once); each wait after that is twice the one before, at most ``RESEND_MAX_S``: the planner
-answers nothing while it plans (38 s for 10,000 keypoints over DDS on the 2-core machine of
+answers nothing while it plans (38-46 s for 10,000 keypoints over DDS on the 2-core machine of
 docs/safety.md case 6c), and every copy of a large request is one more for it to read.
 """
 

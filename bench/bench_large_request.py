@@ -77,7 +77,7 @@ def cadence(times: np.ndarray) -> dict:
 
 
 def largest_step(stamps_s: np.ndarray, twists: np.ndarray, limit: np.ndarray) -> float:
-    """Largest ``|Δ twist| / Δ stamp`` between two twists, as a share of ``limit`` (per axis)."""
+    """Return the largest ``|Δ twist| / Δ stamp`` of two twists as a share of ``limit``."""
     rate = np.abs(np.diff(twists, axis=0)) / np.diff(stamps_s)[:, None]
     return float((rate / limit).max())
 
@@ -96,9 +96,9 @@ class Sender:
     ``sclerp-mpc send-keypoints FILE --wait`` as a process of its own, its lines timed.
 
     A user's request: read and validated from the file, sent once the planner is ready (again
-    every 2 s while unanswered), the answer printed, the TCP followed to the goal. Apart from
-    the measuring client: making and publishing a PoseArray of 10,000 poses takes the
-    sending process 0.2-0.4 s, its interpreter and its DDS writer included.
+    after 2, 4, 8, 16, 16 ... s while unanswered), the answer printed, the TCP followed to the
+    goal. Apart from the measuring client: making and publishing a PoseArray of 10,000 poses
+    takes the sending process 0.2-0.4 s, its interpreter and its DDS writer included.
     """
 
     def __init__(self, path: Path) -> None:

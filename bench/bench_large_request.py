@@ -34,7 +34,7 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 from sclerp_mpc_ros.core import dual_quaternion as dq
-from sclerp_mpc_ros.tools import record
+from sclerp_mpc_ros.tools import bag, record
 from sclerp_mpc_ros.tools.processes import child_environment, stop_process
 from sclerp_mpc_ros.tools.soak import Stack
 
@@ -68,12 +68,16 @@ def circle_request(ready: np.ndarray, count: int = POSES) -> np.ndarray:
 
 
 def cadence(times: np.ndarray) -> dict:
-    """Return the mean and lowest whole-second rates [Hz] and largest gap [ms] of ``times``."""
-    seconds = np.floor(times - times[0]).astype(int)
-    whole = np.bincount(seconds)[:-1]   # the last second is not whole
-    return {'rate': (len(times) - 1) / (times[-1] - times[0]),
+    """
+    Return the mean and lowest whole-second rates [Hz] and largest gap [ms] of ``times`` [s].
+
+    The mean and the gap are ``bag.period_statistics``'s (as the bags' rates are read).
+    """
+    figures = bag.period_statistics(np.round(np.asarray(times) * 1e9).astype(np.int64))
+    whole = np.bincount(np.floor(times - times[0]).astype(int))[:-1]   # the last: not whole
+    return {'rate': figures['rate_hz'],
             'lowest_second': float(whole.min()) if whole.size else float('nan'),
-            'gap_ms': float(np.diff(times).max() * 1e3)}
+            'gap_ms': figures['max'] * 1e-3}
 
 
 def largest_step(stamps_s: np.ndarray, twists: np.ndarray, limit: np.ndarray) -> float:

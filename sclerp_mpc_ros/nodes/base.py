@@ -194,6 +194,20 @@ def ignore_message(_message) -> None:
     """
 
 
+def take_queued(subscription) -> list[tuple[object, dict]]:
+    """
+    Take every message queued in ``subscription`` (of a node never spun), oldest first.
+
+    Each as ``(message, message info)``: the message deserialized, or its bytes for a raw
+    subscription; the info is rmw's (``source_timestamp``, ``received_timestamp`` [ns], ...).
+    """
+    taken_all = []
+    while (taken := subscription.handle.take_message(subscription.msg_type,
+                                                     subscription.raw)) is not None:
+        taken_all.append(taken)
+    return taken_all
+
+
 def _plain(value):
     """Parameter values as Python scalars and lists (ROS gives arrays for lists)."""
     if hasattr(value, 'tolist'):

@@ -30,7 +30,7 @@ from sclerp_mpc_ros.core.joint_limits import BRIDGED_PERIODS
 from sclerp_mpc_ros.core.joint_shaper import JointVelocityShaper
 from sclerp_mpc_ros.core.params import fake_arm_config
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run
+from sclerp_mpc_ros.nodes.base import CascadeNode, ignore_message, run, take_queued
 from sclerp_mpc_ros.nodes.diagnostics import ERROR, OK, status_array, WARN
 from sclerp_mpc_ros.nodes.joint_state_cdr import JointStateDecoder, JointStateEncoder
 from sclerp_mpc_ros.nodes.topics import relative
@@ -103,10 +103,7 @@ class FakePandaNode(CascadeNode):
         Each with the time the controller sent it (the middleware's source timestamp, the
         system clock; the take's time where it has none).
         """
-        subscription = self._command_sub
-        while (taken := subscription.handle.take_message(subscription.msg_type,
-                                                         subscription.raw)) is not None:
-            message, info = taken
+        for message, info in take_queued(self._command_sub):
             self._on_message(message, info['source_timestamp'] or self.now_ns())
 
     def _on_command(self, message: bytes, sent_ns: int) -> None:

@@ -34,7 +34,7 @@ from sclerp_mpc_interfaces.action import FollowKeypoints
 from sclerp_mpc_ros.core.goal_monitor import Ending, FollowWatch, Outcome
 from sclerp_mpc_ros.core.keypoints import durations_from_times, KeypointError
 from sclerp_mpc_ros.nodes import topics
-from sclerp_mpc_ros.nodes.base import ignore_message
+from sclerp_mpc_ros.nodes.base import ignore_message, take_queued
 from sclerp_mpc_ros.nodes.conversions import pose_arrays
 from sclerp_mpc_ros.nodes.diagnostics import first_status
 from sclerp_mpc_ros.nodes.topics import relative
@@ -75,10 +75,7 @@ def goal_targets(goal: FollowKeypoints.Goal) -> list[tuple]:
 
 def _take_queued(subscription) -> list:
     """Take every message queued in ``subscription`` (of a node never spun), oldest first."""
-    messages = []
-    while (taken := subscription.handle.take_message(subscription.msg_type, False)) is not None:
-        messages.append(taken[0])
-    return messages
+    return [message for message, _ in take_queued(subscription)]
 
 
 @dataclass
